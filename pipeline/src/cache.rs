@@ -1,0 +1,208 @@
+//! The content-addressed cache: verified blobs by hash, and stage entries by cache key. Crash-safe, shared by processes.
+
+use crate::fsutil::write_atomic;
+use crate::hash::ContentHash;
+use serde::{Deserialize, Serialize};
+use std::fs;
+use std::io;
+use std::path::{Path, PathBuf};
+
+/// A cache folder (`artifacts/.cache`).
+#[derive(Clone, Debug)]
+pub struct Cache {
+    root: PathBuf,
+}
+
+/// What a stage computed for one key: its outputs' hashes, and a checksum of the entry itself.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Entry {
+    pub key: ContentHash,
+    pub kind: String,
+    pub stage_id: String,
+    pub outputs: Vec<OutputRef>,
+    pub duration_ms: f64,
+    pub lfd_version: String,
+    /// Hash of this entry written with `checksum` set to all zeros.
+    pub checksum: ContentHash,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
+pub struct OutputRef {
+    pub name: String,
+    pub ty: String,
+    pub hash: ContentHash,
+    pub size: u64,
+}
+
+/// The answer to a lookup.
+#[derive(Debug)]
+pub enum Lookup {
+    Hit(Entry, Vec<Vec<u8>>),
+    Miss,
+    /// Present but unusable; the reason names what failed verification.
+    Corrupt(String),
+}
+
+impl Cache {
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    fn entry_path(&self, key: &ContentHash) -> PathBuf {
+        let hex = key.to_string();
+        self.root.join("entries").join(&hex[..2]).join(format!("{hex}.json"))
+    }
+
+    fn object_path(&self, hash: &ContentHash) -> PathBuf {
+        let hex = hash.to_string();
+        self.root.join("objects").join(&hex[..2]).join(hex)
+    }
+
+    /// Reads and verifies the entry only (not its blobs).
+    pub fn entry(&self, key: &ContentHash) -> Result<Option<Entry>, String> {
+        let path = self.entry_path(key);
+        let bytes = match fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(format!("cannot read `{}`: {e}", path.display())),
+        };
+        let entry: Entry =
+            serde_json::from_slice(&bytes).map_err(|e| format!("entry `{}` does not parse: {e}", path.display()))?;
+        if entry.checksum != entry_checksum(&entry) {
+            return Err(format!("entry `{}` fails its checksum", path.display()));
+        }
+        if entry.key != *key {
+            return Err(format!("entry `{}` holds key {}", path.display(), entry.key.short()));
+        }
+        Ok(Some(entry))
+    }
+
+    /// Reads an entry and all its blobs, verifying every hash.
+    pub fn get(&self, key: &ContentHash) -> Lookup {
+        let entry = match self.entry(key) {
+            Ok(Some(e)) => e,
+            Ok(None) => return Lookup::Miss,
+            Err(reason) => return Lookup::Corrupt(reason),
+        };
+        let mut blobs = Vec::with_capacity(entry.outputs.len());
+        for out in &entry.outputs {
+            match self.object(&out.hash) {
+                Ok(Some(b)) => blobs.push(b),
+                Ok(None) => {
+                    return Lookup::Corrupt(format!("output `{}` ({}) is missing", out.name, out.hash.short()));
+                }
+                Err(reason) => return Lookup::Corrupt(reason),
+            }
+        }
+        Lookup::Hit(entry, blobs)
+    }
+
+    /// Reads a blob and checks that its bytes hash to its name.
+    pub fn object(&self, hash: &ContentHash) -> Result<Option<Vec<u8>>, String> {
+        let path = self.object_path(hash);
+        match fs::read(&path) {
+            Ok(b) if ContentHash::of(&b) == *hash => Ok(Some(b)),
+            Ok(_) => Err(format!("blob `{}` does not match its hash", path.display())),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(format!("cannot read `{}`: {e}", path.display())),
+        }
+    }
+
+    /// Stores blobs first, then the entry that names them, so a reader never sees an entry without its blobs.
+    pub fn put(&self, mut entry: Entry, blobs: &[&[u8]]) -> io::Result<Entry> {
+        for (out, bytes) in entry.outputs.iter().zip(blobs) {
+            let path = self.object_path(&out.hash);
+            let ok = fs::read(&path).is_ok_and(|b| ContentHash::of(&b) == out.hash);
+            if !ok {
+                write_atomic(&path, bytes)?;
+            }
+        }
+        entry.checksum = entry_checksum(&entry);
+        let json = serde_json::to_vec_pretty(&entry).map_err(io::Error::other)?;
+        write_atomic(&self.entry_path(&entry.key), &json)?;
+        Ok(entry)
+    }
+
+    /// Every entry key and blob hash on disk, for `gc`.
+    pub fn list(&self) -> (Vec<PathBuf>, Vec<PathBuf>) {
+        (files_under(&self.root.join("entries")), files_under(&self.root.join("objects")))
+    }
+}
+
+/// The checksum of an entry: its JSON with the checksum field zeroed.
+pub fn entry_checksum(entry: &Entry) -> ContentHash {
+    let mut copy = entry.clone();
+    copy.checksum = ContentHash([0; 32]);
+    ContentHash::of(&serde_json::to_vec(&copy).unwrap_or_default())
+}
+
+fn files_under(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let Ok(shards) = fs::read_dir(dir) else {
+        return out;
+    };
+    for shard in shards.flatten() {
+        if let Ok(files) = fs::read_dir(shard.path()) {
+            out.extend(files.flatten().map(|f| f.path()));
+        }
+    }
+    out.sort();
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(key: ContentHash, blob: &[u8]) -> Entry {
+        Entry {
+            key,
+            kind: "k".into(),
+            stage_id: "s".into(),
+            outputs: vec![OutputRef {
+                name: "o".into(),
+                ty: "T".into(),
+                hash: ContentHash::of(blob),
+                size: blob.len() as u64,
+            }],
+            duration_ms: 1.0,
+            lfd_version: "0".into(),
+            checksum: ContentHash([0; 32]),
+        }
+    }
+
+    #[test]
+    fn put_then_get_verifies() {
+        let dir = tempfile::tempdir().unwrap();
+        let cache = Cache::new(dir.path());
+        let key = ContentHash::of(b"key");
+        assert!(matches!(cache.get(&key), Lookup::Miss));
+        cache.put(entry(key, b"data"), &[b"data"]).unwrap();
+        let Lookup::Hit(e, blobs) = cache.get(&key) else { panic!("hit") };
+        assert_eq!(blobs, vec![b"data".to_vec()]);
+        assert_eq!(e.checksum, entry_checksum(&e));
+    }
+
+    #[test]
+    fn corrupt_blob_and_entry_are_detected() {
+        let dir = tempfile::tempdir().unwrap();
+        let cache = Cache::new(dir.path());
+        let key = ContentHash::of(b"key");
+        cache.put(entry(key, b"data"), &[b"data"]).unwrap();
+        let (entries, objects) = cache.list();
+        fs::write(&objects[0], b"dat4").unwrap();
+        assert!(matches!(cache.get(&key), Lookup::Corrupt(r) if r.contains("does not match")));
+        fs::write(&objects[0], b"data").unwrap();
+        let text = fs::read_to_string(&entries[0]).unwrap().replace("\"duration_ms\": 1.0", "\"duration_ms\": 2.0");
+        fs::write(&entries[0], text).unwrap();
+        assert!(matches!(cache.get(&key), Lookup::Corrupt(r) if r.contains("checksum")));
+        fs::write(&entries[0], b"{ trunc").unwrap();
+        assert!(matches!(cache.get(&key), Lookup::Corrupt(r) if r.contains("does not parse")));
+    }
+}

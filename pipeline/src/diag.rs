@@ -1,0 +1,148 @@
+//! Diagnostics: a message tied to a place in a source, rendered with a snippet and a hint. No IO.
+
+use std::fmt::{self, Write as _};
+
+/// Where a value came from: a line and column in one of the sources of a [`Sources`] table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Span {
+    /// Index into [`Sources`] (0 is the experiment file).
+    pub source: u16,
+    /// 1-based line.
+    pub line: u32,
+    /// 1-based column, counted in characters.
+    pub column: u32,
+    /// Length in characters (at least 1 when rendered).
+    pub len: u32,
+}
+
+/// The texts that spans point into: the experiment file, and one entry per `--set` argument.
+#[derive(Clone, Debug, Default)]
+pub struct Sources {
+    entries: Vec<(String, String)>,
+}
+
+impl Sources {
+    /// Adds a source with a display name and its text; returns its index.
+    pub fn add(&mut self, name: impl Into<String>, text: impl Into<String>) -> u16 {
+        self.entries.push((name.into(), text.into()));
+        u16::try_from(self.entries.len() - 1).unwrap_or(u16::MAX)
+    }
+
+    /// Display name of a source (a path, or `--set` for an override).
+    pub fn name(&self, source: u16) -> &str {
+        self.entries.get(usize::from(source)).map_or("<unknown>", |e| e.0.as_str())
+    }
+
+    fn line(&self, span: Span) -> Option<&str> {
+        let text = &self.entries.get(usize::from(span.source))?.1;
+        text.lines().nth(span.line.checked_sub(1)? as usize)
+    }
+}
+
+/// One problem found in an experiment, with its place and an optional fix.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Diagnostic {
+    pub span: Option<Span>,
+    pub message: String,
+    pub hint: Option<String>,
+}
+
+impl Diagnostic {
+    pub fn new(span: Option<Span>, message: impl Into<String>) -> Self {
+        Self { span, message: message.into(), hint: None }
+    }
+
+    #[must_use]
+    pub fn with_hint(mut self, hint: impl Into<String>) -> Self {
+        self.hint = Some(hint.into());
+        self
+    }
+
+    /// Renders `error: …`, the `--> file:line:col` line, a snippet with a caret, and the hint.
+    pub fn render(&self, sources: &Sources) -> String {
+        let mut out = format!("error: {}\n", self.message);
+        if let Some(span) = self.span {
+            let _ = writeln!(out, "  --> {}:{}:{}", sources.name(span.source), span.line, span.column);
+            if let Some(line) = sources.line(span) {
+                let number = span.line.to_string();
+                let pad = " ".repeat(number.len());
+                let caret_pad = " ".repeat(span.column.saturating_sub(1) as usize);
+                let width = span.len.max(1) as usize;
+                let _ = writeln!(out, "{pad} |");
+                let _ = writeln!(out, "{number} | {line}");
+                let _ = writeln!(out, "{pad} | {caret_pad}{}", "^".repeat(width));
+            }
+        }
+        if let Some(hint) = &self.hint {
+            let _ = writeln!(out, "  = hint: {hint}");
+        }
+        out
+    }
+}
+
+/// Every problem of one experiment, reported together.
+#[derive(Debug)]
+pub struct Diagnostics {
+    pub sources: Sources,
+    pub items: Vec<Diagnostic>,
+}
+
+impl fmt::Display for Diagnostics {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for item in &self.items {
+            writeln!(f, "{}", item.render(&self.sources))?;
+        }
+        let n = self.items.len();
+        write!(f, "error: experiment is invalid: {n} problem{}", if n == 1 { "" } else { "s" })
+    }
+}
+
+impl std::error::Error for Diagnostics {}
+
+/// The closest candidate to `word` by edit distance, if it is close enough to be a likely typo.
+pub fn nearest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+    let limit = (word.chars().count() / 3).max(2);
+    candidates.into_iter().map(|c| (edit_distance(word, c), c)).filter(|(d, _)| *d <= limit).min().map(|(_, c)| c)
+}
+
+/// Levenshtein distance over characters.
+pub fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diag = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let up = row[j + 1];
+            row[j + 1] = (up + 1).min(row[j] + 1).min(diag + usize::from(ca != *cb));
+            diag = up;
+        }
+    }
+    row[b.len()]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn renders_snippet_with_caret_and_hint() {
+        let mut sources = Sources::default();
+        let s = sources.add("exp.yaml", "a: 1\nkind: algn\n");
+        let d = Diagnostic::new(Some(Span { source: s, line: 2, column: 7, len: 4 }), "unknown stage kind `algn`")
+            .with_hint("did you mean `align`?");
+        assert_eq!(
+            d.render(&sources),
+            "error: unknown stage kind `algn`\n  --> exp.yaml:2:7\n  |\n2 | kind: algn\n  |       ^^^^\n  = hint: did you mean `align`?\n"
+        );
+    }
+
+    #[test]
+    fn nearest_finds_typos_only() {
+        let names = ["align", "load_demos", "gmm"];
+        assert_eq!(nearest("algin", names), Some("align"));
+        assert_eq!(nearest("load_demo", names), Some("load_demos"));
+        assert_eq!(nearest("banana", names), None);
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+    }
+}

@@ -1,0 +1,16 @@
+//! The lfd engine: experiment YAML → checked plan → cached, parallel, crash-safe execution. Knows no algorithm.
+
+pub mod cache;
+pub mod diag;
+pub mod exec;
+pub mod fsutil;
+pub mod hash;
+pub mod plan;
+pub mod record;
+pub mod spec;
+pub mod stage;
+pub mod yaml;
+
+pub use diag::{Diagnostic, Diagnostics};
+pub use plan::{Plan, load};
+pub use stage::{FileInput, ParamError, Port, Registry, Stage, StageContext, StageError};

@@ -1,0 +1,111 @@
+//! The serde types that mirror experiment YAML; they define the JSON Schema and the known keys. Never used to run.
+
+use schemars::JsonSchema;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+
+/// An experiment file.
+#[derive(Debug, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSpec {
+    /// Name of the experiment; outputs go to `artifacts/<name>/` (default: the file name without `.yaml`).
+    pub name: Option<String>,
+    /// Free text shown in reports.
+    pub description: Option<String>,
+    /// Seed that every stage's randomness is derived from, together with the stage id (default 0).
+    #[serde(default)]
+    pub seed: u64,
+    /// Shared values that stages reference as `${params.NAME}`.
+    #[serde(default)]
+    pub params: BTreeMap<String, serde_json::Value>,
+    /// Sweep: each key is a `--set` path (`STAGE.PARAM` or `params.NAME`), each value a non-empty list.
+    /// Every combination becomes a variant that shares unchanged upstream stages through the cache.
+    #[serde(default)]
+    pub matrix: BTreeMap<String, Vec<serde_json::Value>>,
+    /// Numeric tolerances used by `lfd check` and `lfd diff`, per stage or `STAGE/OUTPUT` (default exact).
+    #[serde(default)]
+    pub tolerances: BTreeMap<String, ToleranceSpec>,
+    /// The stages, keyed by id (letters, digits, `_` and `-`).
+    pub stages: BTreeMap<String, StageSpec>,
+}
+
+/// One stage of an experiment.
+#[derive(Debug, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct StageSpec {
+    /// The stage kind, e.g. `load_demos` (see `lfd stages`).
+    pub kind: String,
+    /// Free text shown in `lfd dag` and reports.
+    pub description: Option<String>,
+    /// Input port → `STAGE_ID/OUTPUT`.
+    #[serde(default)]
+    pub inputs: BTreeMap<String, String>,
+    /// The kind's params; unknown names are errors.
+    #[serde(default)]
+    pub params: serde_json::Value,
+}
+
+/// Tolerances for numeric comparison: `|a − b| ≤ abs + rel·max(|a|, |b|)`.
+#[derive(Clone, Copy, Debug, Default, Deserialize, JsonSchema, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ToleranceSpec {
+    /// Absolute tolerance (default 0).
+    #[serde(default)]
+    pub abs: f64,
+    /// Relative tolerance (default 0).
+    #[serde(default)]
+    pub rel: f64,
+}
+
+/// Property names of a type's JSON Schema: the keys a YAML map of that type may have.
+pub fn known_keys<T: JsonSchema>() -> Vec<String> {
+    let schema = schemars::schema_for!(T);
+    schema.get("properties").and_then(|p| p.as_object()).map(|p| p.keys().cloned().collect()).unwrap_or_default()
+}
+
+/// The JSON Schema of experiment files, with each stage kind's params spelled out.
+pub fn experiment_schema(registry: &crate::stage::Registry) -> serde_json::Value {
+    let mut schema = serde_json::to_value(schemars::schema_for!(ExperimentSpec)).unwrap_or_default();
+    let variants: Vec<serde_json::Value> = registry
+        .iter()
+        .map(|stage| {
+            let inputs: serde_json::Map<String, serde_json::Value> = stage
+                .inputs()
+                .iter()
+                .map(|p| {
+                    (
+                        p.name.to_owned(),
+                        serde_json::json!({"type": "string", "description": format!("{} (`{}`), wired as STAGE/OUTPUT", p.doc, p.ty)}),
+                    )
+                })
+                .collect();
+            let mut params = serde_json::to_value(stage.params_schema()).unwrap_or_default();
+            if let Some(obj) = params.as_object_mut() {
+                obj.remove("$schema");
+            }
+            serde_json::json!({
+                "type": "object",
+                "description": stage.summary(),
+                "additionalProperties": false,
+                "required": ["kind"],
+                "properties": {
+                    "kind": {"const": stage.kind()},
+                    "description": {"type": "string"},
+                    "inputs": {"type": "object", "additionalProperties": false, "properties": inputs},
+                    "params": params,
+                }
+            })
+        })
+        .collect();
+    if let Some(stages) = schema.pointer_mut("/properties/stages") {
+        *stages = serde_json::json!({
+            "type": "object",
+            "description": "The stages, keyed by id (letters, digits, `_` and `-`).",
+            "additionalProperties": {"oneOf": variants},
+        });
+    }
+    if let Some(defs) = schema.get_mut("$defs").and_then(|d| d.as_object_mut()) {
+        defs.remove("StageSpec");
+    }
+    schema
+}

@@ -1,0 +1,213 @@
+//! The contract between the engine and a stage kind: ports, params checking, and a pure `run`. No algorithm here.
+
+use schemars::Schema;
+use serde::de::DeserializeOwned;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// A named, typed input or output of a stage kind. Types are names of artifact types (e.g. `Demos`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Port {
+    pub name: &'static str,
+    pub ty: &'static str,
+    /// File extension of the stored artifact (`json`, `svg`, `png`, `html`).
+    pub ext: &'static str,
+    pub doc: &'static str,
+}
+
+/// A problem with one param value, at a path inside the stage's `params` map.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ParamError {
+    /// Keys (and list indices) from the `params` map down to the offending value; empty for the map itself.
+    pub path: Vec<String>,
+    pub message: String,
+    pub hint: Option<String>,
+}
+
+impl ParamError {
+    pub fn new(path: &[&str], message: impl Into<String>) -> Self {
+        Self { path: path.iter().map(|s| (*s).to_owned()).collect(), message: message.into(), hint: None }
+    }
+
+    #[must_use]
+    pub fn with_hint(mut self, hint: impl Into<String>) -> Self {
+        self.hint = Some(hint.into());
+        self
+    }
+}
+
+/// Why a stage's run failed. The message names the file and line where it applies.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{message}")]
+pub struct StageError {
+    pub message: String,
+    pub hint: Option<String>,
+}
+
+impl StageError {
+    pub fn new(message: impl Into<String>) -> Self {
+        Self { message: message.into(), hint: None }
+    }
+
+    #[must_use]
+    pub fn with_hint(mut self, hint: impl Into<String>) -> Self {
+        self.hint = Some(hint.into());
+        self
+    }
+}
+
+/// A file a stage asked for (by a glob in its params), read by the engine.
+#[derive(Clone, Debug)]
+pub struct FileInput {
+    /// Path as written relative to the experiment's folder, with `/` separators.
+    pub path: String,
+    pub bytes: Vec<u8>,
+}
+
+/// Everything a stage run may look at. The engine fills it; the stage never touches the filesystem.
+pub struct StageContext<'a> {
+    pub stage_id: &'a str,
+    /// Checked params, canonical JSON (defaults filled in).
+    pub params: &'a serde_json::Value,
+    /// Inputs in the order of [`Stage::inputs`].
+    pub inputs: Vec<&'a [u8]>,
+    /// Files matched by [`Stage::file_patterns`], sorted by path.
+    pub files: &'a [FileInput],
+    /// Seed of this stage's RNG, mixed from the experiment seed and the stage id.
+    pub rng_seed: u64,
+    pub progress: &'a (dyn Fn(f64) + Sync),
+    pub cancel: &'a AtomicBool,
+}
+
+impl StageContext<'_> {
+    /// Decodes the checked params into the stage's params type.
+    pub fn params<P: DeserializeOwned>(&self) -> Result<P, StageError> {
+        serde_json::from_value(self.params.clone())
+            .map_err(|e| StageError::new(format!("checked params no longer decode: {e}")))
+    }
+
+    /// Decodes input `index` as JSON of type `T`.
+    pub fn input<T: DeserializeOwned>(&self, index: usize) -> Result<T, StageError> {
+        let bytes = self.inputs.get(index).ok_or_else(|| StageError::new(format!("input {index} is missing")))?;
+        serde_json::from_slice(bytes).map_err(|e| StageError::new(format!("input {index} does not decode: {e}")))
+    }
+
+    /// Reports progress in [0, 1] for long stages.
+    pub fn report_progress(&self, fraction: f64) {
+        (self.progress)(fraction.clamp(0.0, 1.0));
+    }
+
+    /// True once the user asked to stop (Ctrl-C); long stages should return early.
+    pub fn cancelled(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed)
+    }
+}
+
+/// A stage kind. Implementations live in the `stages` crate; the engine only calls this trait.
+pub trait Stage: Send + Sync {
+    /// The `kind:` name in experiment YAML.
+    fn kind(&self) -> &'static str;
+    /// Bumped when the implementation changes its outputs; part of the cache key.
+    fn version(&self) -> u32;
+    /// One line for `--help` and the schema.
+    fn summary(&self) -> &'static str;
+    fn inputs(&self) -> &'static [Port];
+    fn outputs(&self) -> &'static [Port];
+    /// Whether the stage draws random numbers (then its RNG seed enters the cache key).
+    fn randomized(&self) -> bool {
+        false
+    }
+    /// JSON Schema of the `params` map.
+    fn params_schema(&self) -> Schema;
+    /// Checks params (defaults filled in) and returns them in canonical form, or every problem found.
+    fn check(&self, params: serde_json::Value) -> Result<serde_json::Value, Vec<ParamError>>;
+    /// Globs, relative to the experiment's folder, of files the stage reads (from checked params).
+    fn file_patterns(&self, _params: &serde_json::Value) -> Vec<String> {
+        Vec::new()
+    }
+    /// Computes the outputs (bytes, in the order of [`Stage::outputs`]) from the inputs.
+    fn run(&self, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError>;
+}
+
+/// The set of stage kinds an engine knows, in one list.
+pub struct Registry {
+    stages: Vec<Box<dyn Stage>>,
+}
+
+impl Registry {
+    pub fn new(stages: Vec<Box<dyn Stage>>) -> Self {
+        let mut stages = stages;
+        stages.sort_by_key(|s| s.kind());
+        Self { stages }
+    }
+
+    pub fn get(&self, kind: &str) -> Option<&dyn Stage> {
+        self.stages.iter().find(|s| s.kind() == kind).map(AsRef::as_ref)
+    }
+
+    pub fn kinds(&self) -> impl Iterator<Item = &str> {
+        self.stages.iter().map(|s| s.kind())
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = &dyn Stage> {
+        self.stages.iter().map(AsRef::as_ref)
+    }
+}
+
+/// Decodes a params map into `P`, reporting every unknown key (with the nearest known one) before type errors.
+/// Known keys are read from `P`'s JSON Schema, so the list cannot drift from the type.
+pub fn decode_params<P: DeserializeOwned + schemars::JsonSchema>(
+    value: serde_json::Value,
+) -> Result<P, Vec<ParamError>> {
+    let value = if value.is_null() { serde_json::Value::Object(serde_json::Map::new()) } else { value };
+    let schema = schemars::schema_for!(P);
+    let known: Vec<String> =
+        schema.get("properties").and_then(|p| p.as_object()).map(|p| p.keys().cloned().collect()).unwrap_or_default();
+    let Some(map) = value.as_object() else {
+        return Err(vec![ParamError::new(&[], "`params` must be a map of names to values")]);
+    };
+    let unknown: Vec<ParamError> = map
+        .keys()
+        .filter(|k| !known.contains(k))
+        .map(|k| {
+            let err = ParamError::new(&[k.as_str()], format!("unknown param `{k}`"));
+            match crate::diag::nearest(k, known.iter().map(String::as_str)) {
+                Some(near) => err.with_hint(format!("did you mean `{near}`?")),
+                None => err.with_hint(format!("known params: {}", known.join(", "))),
+            }
+        })
+        .collect();
+    if !unknown.is_empty() {
+        return Err(unknown);
+    }
+    serde_path_to_error::deserialize::<_, P>(value).map_err(|e| {
+        let path: Vec<String> = e
+            .path()
+            .iter()
+            .filter_map(|seg| match seg {
+                serde_path_to_error::Segment::Map { key } => Some(key.clone()),
+                serde_path_to_error::Segment::Seq { index } => Some(index.to_string()),
+                _ => None,
+            })
+            .collect();
+        let inner = e.into_inner().to_string();
+        let message = match path.last() {
+            Some(last) => format!("param `{}`: {}", path.join("."), humanize(&inner, last)),
+            None => humanize(&inner, ""),
+        };
+        vec![ParamError { path, message, hint: None }]
+    })
+}
+
+/// Rewords serde's messages a little for people writing YAML.
+fn humanize(message: &str, _field: &str) -> String {
+    let message = message.split(" at line ").next().unwrap_or(message);
+    if let Some(rest) = message.strip_prefix("missing field ") {
+        return format!("missing param {rest}");
+    }
+    message.to_owned()
+}
+
+/// Serializes a checked params struct into canonical JSON.
+pub fn canonical<P: serde::Serialize>(params: &P) -> Result<serde_json::Value, Vec<ParamError>> {
+    serde_json::to_value(params).map_err(|e| vec![ParamError::new(&[], format!("params do not serialize: {e}"))])
+}

@@ -1,0 +1,173 @@
+//! Command-line arguments and exit codes. The commands themselves are in `commands/`.
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+/// Exit codes: what kind of failure it was.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Code {
+    /// Everything succeeded (and, for `check`/`diff`, nothing differs).
+    Ok = 0,
+    /// A stage failed, or `check`/`diff` found a difference.
+    Failed = 1,
+    /// The experiment, a lock file or the command line is invalid.
+    Invalid = 2,
+    /// Reading or writing files failed (disk full, permissions).
+    Io = 3,
+    /// Stopped by Ctrl-C.
+    Interrupted = 130,
+}
+
+#[derive(Parser)]
+#[command(
+    name = "lfd",
+    version,
+    about = "Learning from demonstration: experiment YAML → cached, reproducible artifacts",
+    after_help = "Exit codes: 0 success, 1 a stage failed (or check/diff found a difference), 2 invalid experiment or usage, 3 file I/O error, 130 interrupted.\n\nExample:\n  lfd run experiments/mouse-3.yaml\n  lfd status experiments/mouse-3.yaml"
+)]
+pub struct Cli {
+    /// Folder for outputs, run records and the cache (default `artifacts`, or $`LFD_ARTIFACTS`).
+    #[arg(long, global = true, env = "LFD_ARTIFACTS", default_value = "artifacts")]
+    pub artifacts: PathBuf,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Options shared by commands that load an experiment.
+#[derive(clap::Args, Clone)]
+pub struct ExpArgs {
+    /// The experiment file.
+    pub experiment: PathBuf,
+    /// Override a value: `STAGE.PARAM=VALUE` or `params.NAME=VALUE` (YAML syntax; repeatable).
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    pub set: Vec<String>,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Run an experiment: stages in dependency order, cached by content, independent ones in parallel.
+    #[command(
+        after_help = "Example:\n  lfd run experiments/mouse-3.yaml\n  lfd run experiments/mouse-3.yaml --set align.samples=150 -j 1"
+    )]
+    Run {
+        #[command(flatten)]
+        exp: ExpArgs,
+        /// Worker threads (default: number of cores).
+        #[arg(short = 'j', long)]
+        jobs: Option<usize>,
+    },
+    /// Check an experiment without running it; reports every problem at once.
+    #[command(after_help = "Example:\n  lfd validate experiments/mouse-3.yaml --set gmm.components=4")]
+    Validate {
+        #[command(flatten)]
+        exp: ExpArgs,
+    },
+    /// Which stages are up to date, and why the others would rerun.
+    #[command(after_help = "Example:\n  lfd status experiments/mouse-3.yaml --set align.samples=150")]
+    Status {
+        #[command(flatten)]
+        exp: ExpArgs,
+    },
+    /// Print the stage graph as text, Mermaid or DOT.
+    #[command(after_help = "Example:\n  lfd dag experiments/mouse-3.yaml --format mermaid")]
+    Dag {
+        #[command(flatten)]
+        exp: ExpArgs,
+        #[arg(long, value_enum, default_value = "text")]
+        format: crate::commands::dag::Format,
+    },
+    /// Print an artifact of the latest run as JSON on stdout (or a summary).
+    #[command(
+        after_help = "Example:\n  lfd show experiments/mouse-3.yaml aligned/demos --summary\n  lfd show artifacts/mouse-3/gmm/model.json"
+    )]
+    Show {
+        /// The experiment file, or an artifact file (.json) to print.
+        target: PathBuf,
+        /// `STAGE` or `STAGE/OUTPUT` (with an experiment).
+        artifact: Option<String>,
+        /// Which variant of a sweep (its folder name, e.g. `gmm.components=2`).
+        #[arg(long)]
+        variant: Option<String>,
+        /// Print the structure (keys, array shapes, number ranges) instead of the values.
+        #[arg(long)]
+        summary: bool,
+    },
+    /// Delete an experiment's outputs and run records (the cache stays; see `gc`).
+    #[command(after_help = "Example:\n  lfd clean experiments/mouse-3.yaml")]
+    Clean {
+        /// The experiment file.
+        experiment: PathBuf,
+    },
+    /// Delete cache entries that no experiment's latest run uses, and leftovers of killed runs.
+    #[command(after_help = "Example:\n  lfd gc --dry-run")]
+    Gc {
+        /// Only list what would be deleted.
+        #[arg(long)]
+        dry_run: bool,
+    },
+    /// List stage kinds with their inputs, outputs and params.
+    #[command(after_help = "Example:\n  lfd stages align")]
+    Stages {
+        /// Show only this kind.
+        kind: Option<String>,
+    },
+    /// Write synthetic demonstration CSVs (deterministic for a seed).
+    #[command(after_help = "Example:\n  lfd generate mouse --demos 3 --seed 1 --out experiments/data/mouse-3")]
+    Generate {
+        #[arg(value_enum)]
+        task: crate::commands::generate::Task,
+        /// Number of demos.
+        #[arg(long, default_value_t = 3)]
+        demos: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Obstacle height (obstacle task).
+        #[arg(long)]
+        height: Option<f64>,
+        /// Obstacle tilt in radians (obstacle task).
+        #[arg(long)]
+        tilt: Option<f64>,
+        /// Folder to write `demo-NN.csv` into.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Print the JSON Schema of experiment files (kept in `experiments/schema.json`).
+    #[command(after_help = "Example:\n  lfd schema > experiments/schema.json")]
+    Schema,
+}
+
+/// Parses arguments and runs the command.
+pub fn run() -> anyhow::Result<Code> {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return Ok(if e.use_stderr() { Code::Invalid } else { Code::Ok });
+        }
+    };
+    let registry = stages::registry();
+    let ws = pipeline::exec::Workspace::new(&cli.artifacts);
+    match cli.command {
+        Command::Run { exp, jobs } => crate::commands::run::run(&registry, &ws, &exp, jobs),
+        Command::Validate { exp } => crate::commands::validate::run(&registry, &exp),
+        Command::Status { exp } => crate::commands::status::run(&registry, &ws, &exp),
+        Command::Dag { exp, format } => crate::commands::dag::run(&registry, &exp, format),
+        Command::Show { target, artifact, variant, summary } => {
+            crate::commands::show::run(&registry, &ws, &target, artifact.as_deref(), variant.as_deref(), summary)
+        }
+        Command::Clean { experiment } => crate::commands::clean::run(&registry, &ws, &experiment),
+        Command::Gc { dry_run } => crate::commands::gc::run(&ws, dry_run),
+        Command::Stages { kind } => crate::commands::stages::run(&registry, kind.as_deref()),
+        Command::Generate { task, demos, seed, height, tilt, out } => {
+            crate::commands::generate::run(&crate::commands::generate::Options {
+                task,
+                demos,
+                seed,
+                height,
+                tilt,
+                out: &out,
+            })
+        }
+        Command::Schema => crate::commands::schema::run(&registry),
+    }
+}

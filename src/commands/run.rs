@@ -1,0 +1,70 @@
+//! `lfd run`: executes an experiment and writes its run record.
+
+use crate::cli::{Code, ExpArgs};
+use crate::ui::{Progress, format_duration};
+use pipeline::exec::{Outcome, RunOptions, Workspace, execute};
+use pipeline::{Registry, record};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usize>) -> anyhow::Result<Code> {
+    let plan = match super::load(registry, exp) {
+        Ok(p) => p,
+        Err(code) => return Ok(code),
+    };
+    let jobs = match jobs {
+        Some(0) => {
+            eprintln!("error: `-j` must be at least 1");
+            return Ok(Code::Invalid);
+        }
+        Some(j) => j,
+        None => std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
+    };
+    let cancel = Arc::new(AtomicBool::new(false));
+    {
+        let cancel = Arc::clone(&cancel);
+        // A second Ctrl-C exits at once; writes are atomic, so nothing is left half-written.
+        let _ = ctrlc::set_handler(move || {
+            if cancel.swap(true, Ordering::SeqCst) {
+                std::process::exit(Code::Interrupted as i32);
+            }
+            eprintln!("stopping after the running stages finish (Ctrl-C again to stop now)");
+        });
+    }
+    let started = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis());
+    let variants = if plan.variants.len() > 1 { format!(", {} variants", plan.variants.len()) } else { String::new() };
+    eprintln!("running `{}` ({} stages{variants}, -j {jobs})", plan.name, plan.graph.node_count());
+    let progress = Progress::new();
+    let report = execute(&plan, ws, &RunOptions { jobs, cancel: Arc::clone(&cancel) }, &progress);
+    let rec = record::build(&plan, &report, jobs, started);
+    let saved = record::save(ws, &rec);
+    let mut failed = false;
+    for node in plan.order() {
+        if let Outcome::Failed(e) = &report.outcomes[node.index()] {
+            failed = true;
+            eprintln!("error: stage `{}` failed: {}", plan.label(node), e.message);
+            if let Some(h) = &e.hint {
+                eprintln!("  = hint: {h}");
+            }
+        }
+    }
+    let hits = report.outcomes.iter().filter(|o| matches!(o, Outcome::Done(d) if d.hit)).count();
+    let ran = report.outcomes.iter().filter(|o| matches!(o, Outcome::Done(d) if !d.hit)).count();
+    eprintln!(
+        "{} in {}: {ran} ran, {hits} cached; outputs in {}",
+        if report.succeeded() { "done" } else { "stopped" },
+        format_duration(report.wall),
+        ws.outputs_dir(&plan.name).display()
+    );
+    if let Err(e) = saved {
+        eprintln!("error: cannot write the run record under `{}`: {e}", ws.runs_dir(&plan.name).display());
+        return Ok(Code::Io);
+    }
+    Ok(if failed {
+        Code::Failed
+    } else if report.cancelled() {
+        Code::Interrupted
+    } else {
+        Code::Ok
+    })
+}

@@ -1,0 +1,27 @@
+//! `lfd status`: which stages are up to date, and why the others are stale.
+
+use crate::cli::{Code, ExpArgs};
+use pipeline::exec::Workspace;
+use pipeline::{Registry, record};
+
+pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs) -> anyhow::Result<Code> {
+    let plan = match super::load(registry, exp) {
+        Ok(p) => p,
+        Err(code) => return Ok(code),
+    };
+    let lines = record::status(&plan, ws);
+    let stale = lines.iter().filter(|l| !l.up_to_date).count();
+    for l in &lines {
+        if l.up_to_date {
+            println!("up to date  {}", l.label);
+        } else {
+            println!("stale       {}: {}", l.label, l.reasons.join("; "));
+        }
+    }
+    if stale == 0 {
+        println!("everything is up to date");
+    } else {
+        println!("{stale} of {} stages would run", lines.len());
+    }
+    Ok(Code::Ok)
+}

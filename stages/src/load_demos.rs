@@ -1,0 +1,455 @@
+//! `load_demos`: reads demonstrations from CSV files (one per demo) into a `Demos` artifact. Parses only the bytes it is given.
+//!
+//! Column convention (header row, any column order, names are case-sensitive):
+//! - `t`: time in seconds, strictly increasing;
+//! - `x`, `y` and optionally `z`: end-effector position (2-D or 3-D);
+//! - optionally `theta` (2-D, radians) or `qw`, `qx`, `qy`, `qz` (3-D unit quaternion): end-effector orientation;
+//! - `j.NAME`: joint angle of joint `NAME` in radians;
+//! - `OBJ.x`, `OBJ.y` (, `OBJ.z`) and optionally `OBJ.theta` / `OBJ.qw …`: position (and orientation) of object `OBJ` over time.
+//!
+//! Every file of a set must have the same columns.
+//!
+//! ```yaml
+//! demos:
+//!   kind: load_demos
+//!   params:
+//!     files: data/mouse-3/*.csv
+//! ```
+
+use crate::typed::{TypedStage, json};
+use crate::types::{DEMOS, Demo, Demos, Orientation};
+use pipeline::{FileInput, ParamError, Port, StageContext, StageError};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+pub struct LoadDemos;
+
+/// Params of `load_demos`.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Glob of CSV files relative to the experiment file, e.g. `data/mouse-3/*.csv`; files load in sorted path order.
+    pub files: String,
+    /// Fewest samples a demo may have (default 2).
+    #[serde(default = "default_min_samples")]
+    pub min_samples: usize,
+}
+
+fn default_min_samples() -> usize {
+    2
+}
+
+impl TypedStage for LoadDemos {
+    type Params = Params;
+    const KIND: &'static str = "load_demos";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str = "Reads demonstrations from CSV files, one file per demo";
+    const INPUTS: &'static [Port] = &[];
+    const OUTPUTS: &'static [Port] = &[Port { name: "demos", ty: DEMOS, ext: "json", doc: "the demonstrations" }];
+
+    fn validate(p: &Params) -> Vec<ParamError> {
+        let mut errors = Vec::new();
+        if p.files.trim().is_empty() {
+            errors.push(ParamError::new(&["files"], "`files` is empty").with_hint("give a glob such as `data/*.csv`"));
+        }
+        if p.files.starts_with('/') {
+            errors.push(
+                ParamError::new(&["files"], "`files` must be relative to the experiment file")
+                    .with_hint("so that the experiment runs on any machine"),
+            );
+        }
+        if p.min_samples < 2 {
+            errors.push(ParamError::new(
+                &["min_samples"],
+                format!("`min_samples` must be at least 2, got {}", p.min_samples),
+            ));
+        }
+        errors
+    }
+
+    fn files(p: &Params) -> Vec<String> {
+        vec![p.files.clone()]
+    }
+
+    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
+        let demos = load(ctx.files, p.min_samples)?;
+        Ok(vec![json(&demos)?])
+    }
+}
+
+/// Parses every file and checks they share one layout.
+pub fn load(files: &[FileInput], min_samples: usize) -> Result<Demos, StageError> {
+    let mut out: Option<(Layout, String, Demos)> = None;
+    for file in files {
+        let (layout, demo) = parse_file(file, min_samples)?;
+        match &mut out {
+            None => {
+                let demos = Demos {
+                    dims: layout.dims,
+                    joint_names: layout.joints.iter().map(|(n, _)| n.clone()).collect(),
+                    object_names: layout.objects.iter().map(|o| o.name.clone()).collect(),
+                    orientation: layout.orientation,
+                    demos: vec![demo],
+                };
+                out = Some((layout, file.path.clone(), demos));
+            }
+            Some((first, first_path, demos)) => {
+                if !first.same_columns(&layout) {
+                    return Err(StageError::new(format!(
+                        "`{}` has columns [{}] but `{first_path}` has [{}]",
+                        file.path,
+                        layout.describe(),
+                        first.describe()
+                    ))
+                    .with_hint("every demo of a set must have the same columns"));
+                }
+                demos.demos.push(demo);
+            }
+        }
+    }
+    out.map(|(_, _, d)| d).ok_or_else(|| StageError::new("no demonstration files were given"))
+}
+
+/// Where each quantity sits in a file's columns.
+#[derive(Debug)]
+struct Layout {
+    time: usize,
+    dims: usize,
+    ee: Vec<usize>,
+    orientation: Orientation,
+    ee_orientation: Vec<usize>,
+    joints: Vec<(String, usize)>,
+    objects: Vec<ObjectColumns>,
+}
+
+#[derive(Debug)]
+struct ObjectColumns {
+    name: String,
+    position: Vec<usize>,
+    orientation: Vec<usize>,
+}
+
+impl Layout {
+    fn same_columns(&self, other: &Layout) -> bool {
+        self.dims == other.dims
+            && self.orientation == other.orientation
+            && self.joints.iter().map(|j| &j.0).eq(other.joints.iter().map(|j| &j.0))
+            && self.objects.iter().map(|o| &o.name).eq(other.objects.iter().map(|o| &o.name))
+    }
+
+    fn describe(&self) -> String {
+        let mut parts = vec![format!("{}-D end effector", self.dims)];
+        if self.orientation != Orientation::None {
+            parts.push(format!("{:?} orientation", self.orientation).to_lowercase());
+        }
+        parts.extend(self.joints.iter().map(|(n, _)| format!("j.{n}")));
+        parts.extend(self.objects.iter().map(|o| format!("object {}", o.name)));
+        parts.join(", ")
+    }
+}
+
+const AXES: [&str; 3] = ["x", "y", "z"];
+const QUAT: [&str; 4] = ["qw", "qx", "qy", "qz"];
+
+fn layout(path: &str, headers: &[String]) -> Result<Layout, StageError> {
+    let find = |name: &str| headers.iter().position(|h| h == name);
+    let convention = "columns are `t`, `x`, `y` [, `z`], optional `theta` or `qw qx qy qz`, `j.JOINT`, and `OBJ.x`, `OBJ.y` [, `OBJ.z`]";
+    let missing =
+        |name: &str| StageError::new(format!("`{path}` line 1: missing column `{name}`")).with_hint(convention);
+    let time = find("t").ok_or_else(|| missing("t"))?;
+    let x = find("x").ok_or_else(|| missing("x"))?;
+    let y = find("y").ok_or_else(|| missing("y"))?;
+    let mut ee = vec![x, y];
+    if let Some(z) = find("z") {
+        ee.push(z);
+    }
+    let dims = ee.len();
+    let (orientation, ee_orientation) = orientation_columns(path, headers, "", dims)?;
+    let mut used: Vec<usize> =
+        [time].into_iter().chain(ee.iter().copied()).chain(ee_orientation.iter().copied()).collect();
+    let mut joints = Vec::new();
+    let mut objects: Vec<ObjectColumns> = Vec::new();
+    for (i, h) in headers.iter().enumerate() {
+        if used.contains(&i) {
+            continue;
+        }
+        if let Some(name) = h.strip_prefix("j.") {
+            if name.is_empty() {
+                return Err(
+                    StageError::new(format!("`{path}` line 1: column `j.` has no joint name")).with_hint(convention)
+                );
+            }
+            joints.push((name.to_owned(), i));
+            used.push(i);
+            continue;
+        }
+        let Some((obj, field)) = h.rsplit_once('.') else {
+            return Err(StageError::new(format!("`{path}` line 1: unknown column `{h}`")).with_hint(convention));
+        };
+        if obj.is_empty() || !(AXES.contains(&field) || QUAT.contains(&field) || field == "theta") {
+            return Err(StageError::new(format!("`{path}` line 1: unknown column `{h}`")).with_hint(convention));
+        }
+        if objects.iter().any(|o| o.name == obj) {
+            continue;
+        }
+        let mut position = Vec::new();
+        for axis in &AXES[..dims] {
+            let col = format!("{obj}.{axis}");
+            position.push(find(&col).ok_or_else(|| missing(&col))?);
+        }
+        if dims == 2 && find(&format!("{obj}.z")).is_some() {
+            return Err(StageError::new(format!(
+                "`{path}` line 1: object `{obj}` has a `z` column but the end effector is 2-D"
+            ))
+            .with_hint("add a `z` column or remove `{obj}.z`"));
+        }
+        let prefix = format!("{obj}.");
+        let (_, o_cols) = orientation_columns(path, headers, &prefix, dims)?;
+        used.extend(position.iter().copied().chain(o_cols.iter().copied()));
+        objects.push(ObjectColumns { name: obj.to_owned(), position, orientation: o_cols });
+    }
+    let object_orientation = objects.first().map_or(Orientation::None, |o| match o.orientation.len() {
+        1 => Orientation::Angle,
+        4 => Orientation::Quaternion,
+        _ => Orientation::None,
+    });
+    if let Some(o) = objects.iter().find(|o| o.orientation.len() != object_orientation.width()) {
+        return Err(StageError::new(format!(
+            "`{path}` line 1: object `{}` and object `{}` differ in orientation columns",
+            o.name, objects[0].name
+        ))
+        .with_hint("give every object the same orientation columns, or none"));
+    }
+    let orientation = if orientation == Orientation::None { object_orientation } else { orientation };
+    if object_orientation != Orientation::None && object_orientation != orientation {
+        return Err(StageError::new(format!(
+            "`{path}` line 1: objects and end effector use different orientation columns"
+        )));
+    }
+    Ok(Layout { time, dims, ee, orientation, ee_orientation, joints, objects })
+}
+
+fn orientation_columns(
+    path: &str,
+    headers: &[String],
+    prefix: &str,
+    dims: usize,
+) -> Result<(Orientation, Vec<usize>), StageError> {
+    let find = |name: &str| headers.iter().position(|h| h == &format!("{prefix}{name}"));
+    let theta = find("theta");
+    let quat: Vec<Option<usize>> = QUAT.iter().map(|q| find(q)).collect();
+    let any_quat = quat.iter().any(Option::is_some);
+    match (theta, any_quat) {
+        (Some(_), true) => Err(StageError::new(format!(
+            "`{path}` line 1: `{prefix}theta` and quaternion columns cannot both be given"
+        ))),
+        (Some(t), false) if dims == 2 => Ok((Orientation::Angle, vec![t])),
+        (Some(_), false) => Err(StageError::new(format!("`{path}` line 1: `{prefix}theta` is for 2-D data"))
+            .with_hint("3-D orientation is a quaternion `qw qx qy qz`")),
+        (None, true) if dims == 3 => {
+            let cols: Option<Vec<usize>> = quat.into_iter().collect();
+            cols.map(|c| (Orientation::Quaternion, c)).ok_or_else(|| {
+                StageError::new(format!(
+                    "`{path}` line 1: quaternion needs all of `{prefix}qw`, `{prefix}qx`, `{prefix}qy`, `{prefix}qz`"
+                ))
+            })
+        }
+        (None, true) => {
+            Err(StageError::new(format!("`{path}` line 1: quaternion columns `{prefix}q*` are for 3-D data"))
+                .with_hint("2-D orientation is one angle `theta`"))
+        }
+        (None, false) => Ok((Orientation::None, Vec::new())),
+    }
+}
+
+fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), StageError> {
+    let path = file.path.as_str();
+    if file.bytes.iter().all(u8::is_ascii_whitespace) {
+        return Err(StageError::new(format!("`{path}` is empty"))
+            .with_hint("a demo file needs a header row and at least two samples"));
+    }
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .flexible(false)
+        .trim(csv::Trim::All)
+        .from_reader(file.bytes.as_slice());
+    let headers: Vec<String> = reader
+        .headers()
+        .map_err(|e| StageError::new(format!("`{path}` line 1: cannot read the header: {e}")))?
+        .iter()
+        .map(str::to_owned)
+        .collect();
+    if let Some(dup) = headers.iter().enumerate().find(|(i, h)| headers[..*i].contains(h)) {
+        return Err(StageError::new(format!("`{path}` line 1: column `{}` appears twice", dup.1)));
+    }
+    let layout = layout(path, &headers)?;
+    let mut demo = Demo {
+        name: path.to_owned(),
+        time_secs: Vec::new(),
+        ee: Vec::new(),
+        ee_orientation: Vec::new(),
+        joints: Vec::new(),
+        objects: vec![Vec::new(); layout.objects.len()],
+        object_orientations: vec![
+            Vec::new();
+            if layout.orientation == Orientation::None { 0 } else { layout.objects.len() }
+        ],
+    };
+    let mut row = Vec::with_capacity(headers.len());
+    for record in reader.records() {
+        let record = record.map_err(|e| csv_error(path, &e))?;
+        let line = record.position().map_or(0, csv::Position::line);
+        row.clear();
+        for (value, name) in record.iter().zip(&headers) {
+            let v: f64 = value.parse().map_err(|_| {
+                StageError::new(format!("`{path}` line {line}, column `{name}`: `{value}` is not a number"))
+            })?;
+            if !v.is_finite() {
+                return Err(StageError::new(format!("`{path}` line {line}, column `{name}`: `{value}` is not finite"))
+                    .with_hint("remove or interpolate the sample; demos must not contain NaN or infinity"));
+            }
+            row.push(v);
+        }
+        let t = row[layout.time];
+        if let Some(&prev) = demo.time_secs.last()
+            && !(t > prev)
+        {
+            return Err(StageError::new(format!(
+                "`{path}` line {line}, column `t`: time {t} does not increase (previous {prev})"
+            ))
+            .with_hint("samples must be in time order without repeats"));
+        }
+        demo.time_secs.push(t);
+        demo.ee.push(layout.ee.iter().map(|&c| row[c]).collect());
+        if !layout.ee_orientation.is_empty() {
+            let q: Vec<f64> = layout.ee_orientation.iter().map(|&c| row[c]).collect();
+            check_quaternion(path, line, "", &q)?;
+            demo.ee_orientation.push(q);
+        }
+        demo.joints.push(layout.joints.iter().map(|(_, c)| row[*c]).collect());
+        for (k, o) in layout.objects.iter().enumerate() {
+            demo.objects[k].push(o.position.iter().map(|&c| row[c]).collect());
+            if !o.orientation.is_empty() {
+                let q: Vec<f64> = o.orientation.iter().map(|&c| row[c]).collect();
+                check_quaternion(path, line, &format!("{}.", o.name), &q)?;
+                demo.object_orientations[k].push(q);
+            }
+        }
+    }
+    if demo.len() < min_samples {
+        return Err(StageError::new(format!(
+            "`{path}` has {} samples, fewer than `min_samples` = {min_samples}",
+            demo.len()
+        )));
+    }
+    Ok((layout, demo))
+}
+
+fn check_quaternion(path: &str, line: u64, prefix: &str, q: &[f64]) -> Result<(), StageError> {
+    if q.len() == 4 {
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (norm - 1.0).abs() > 1e-3 {
+            return Err(StageError::new(format!(
+                "`{path}` line {line}: quaternion `{prefix}qw..{prefix}qz` has norm {norm:.6}, not 1"
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn csv_error(path: &str, e: &csv::Error) -> StageError {
+    match e.kind() {
+        csv::ErrorKind::UnequalLengths { pos, expected_len, len } => {
+            let line = pos.as_ref().map_or(0, csv::Position::line);
+            StageError::new(format!("`{path}` line {line}: row has {len} fields, the header has {expected_len}"))
+                .with_hint("every row needs one value per column")
+        }
+        _ => StageError::new(format!("`{path}`: {e}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(path: &str, text: &str) -> FileInput {
+        FileInput { path: path.into(), bytes: text.as_bytes().to_vec() }
+    }
+
+    fn err(text: &str) -> String {
+        load(&[file("d.csv", text)], 2).unwrap_err().message
+    }
+
+    #[test]
+    fn reads_positions_joints_and_objects() {
+        let d = load(&[file("a.csv", "t,x,y,j.elbow,file.x,file.y\n0,1,2,0.5,3,4\n0.1,1.5,2.5,0.6,3,4\n")], 2).unwrap();
+        assert_eq!(d.dims, 2);
+        assert_eq!(d.joint_names, vec!["elbow"]);
+        assert_eq!(d.object_names, vec!["file"]);
+        assert_eq!(d.demos[0].ee[1], vec![1.5, 2.5]);
+        assert_eq!(d.demos[0].objects[0][0], vec![3.0, 4.0]);
+        assert_eq!(d.demos[0].joints[1], vec![0.6]);
+    }
+
+    #[test]
+    fn reads_3d_with_quaternions() {
+        let d = load(
+            &[file(
+                "a.csv",
+                "t,x,y,z,cup.x,cup.y,cup.z,cup.qw,cup.qx,cup.qy,cup.qz\n0,0,0,0,1,1,1,1,0,0,0\n1,0,0,1,1,1,1,0,1,0,0\n",
+            )],
+            2,
+        )
+        .unwrap();
+        assert_eq!((d.dims, d.orientation), (3, Orientation::Quaternion));
+        assert_eq!(d.demos[0].object_orientations[0][1], vec![0.0, 1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn ragged_row_names_file_and_line() {
+        assert_eq!(err("t,x,y\n0,1,2\n1,2\n"), "`d.csv` line 3: row has 2 fields, the header has 3");
+    }
+
+    #[test]
+    fn non_numeric_and_non_finite_values_name_line_and_column() {
+        assert_eq!(err("t,x,y\n0,1,2\n1,abc,2\n"), "`d.csv` line 3, column `x`: `abc` is not a number");
+        assert_eq!(err("t,x,y\n0,1,2\n1,NaN,2\n"), "`d.csv` line 3, column `x`: `NaN` is not finite");
+        assert_eq!(err("t,x,y\n0,1,2\n1,inf,2\n"), "`d.csv` line 3, column `x`: `inf` is not finite");
+    }
+
+    #[test]
+    fn missing_and_unknown_columns() {
+        assert_eq!(err("t,x\n0,1\n1,2\n"), "`d.csv` line 1: missing column `y`");
+        assert_eq!(err("x,y\n0,1\n1,2\n"), "`d.csv` line 1: missing column `t`");
+        assert_eq!(err("t,x,y,speed\n0,1,2,3\n1,2,3,4\n"), "`d.csv` line 1: unknown column `speed`");
+        assert_eq!(err("t,x,y,bin.x\n0,1,2,3\n1,2,3,4\n"), "`d.csv` line 1: missing column `bin.y`");
+        assert_eq!(err("t,x,y,x\n0,1,2,3\n"), "`d.csv` line 1: column `x` appears twice");
+    }
+
+    #[test]
+    fn empty_short_and_unordered_files() {
+        assert_eq!(err(""), "`d.csv` is empty");
+        assert_eq!(err("t,x,y\n0,1,2\n"), "`d.csv` has 1 samples, fewer than `min_samples` = 2");
+        assert_eq!(err("t,x,y\n0,1,2\n0,1,2\n"), "`d.csv` line 3, column `t`: time 0 does not increase (previous 0)");
+    }
+
+    #[test]
+    fn files_with_different_columns_are_rejected() {
+        let e = load(&[file("a.csv", "t,x,y\n0,1,2\n1,1,2\n"), file("b.csv", "t,x,y,z\n0,1,2,3\n1,1,2,3\n")], 2)
+            .unwrap_err();
+        assert!(
+            e.message.starts_with("`b.csv` has columns [3-D end effector] but `a.csv` has [2-D end effector]"),
+            "{}",
+            e.message
+        );
+    }
+
+    #[test]
+    fn rejected_params() {
+        let bad = |files: &str, min: usize| LoadDemos::validate(&Params { files: files.into(), min_samples: min });
+        assert_eq!(bad("", 2)[0].path, vec!["files"]);
+        assert_eq!(bad("/abs/*.csv", 2)[0].path, vec!["files"]);
+        assert_eq!(bad("a.csv", 1)[0].path, vec!["min_samples"]);
+        assert!(bad("a.csv", 2).is_empty());
+    }
+}
