@@ -79,7 +79,7 @@ impl Observer for Progress {
                 format!("  cached  {label}  ({})", format_duration(d.duration))
             }
             Outcome::Done(d) => format!("  ran     {label}  ({})", format_duration(d.duration)),
-            Outcome::Failed(e) => format!("  FAILED  {label}: {}", e.message),
+            Outcome::Failed(_) => format!("  FAILED  {label}"),
             Outcome::Skipped(up) => format!("  skipped {label} (upstream `{up}` failed)"),
             Outcome::Cancelled => format!("  stopped {label}"),
         };

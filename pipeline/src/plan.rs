@@ -201,11 +201,11 @@ impl<'r> Loader<'r> {
         let seed = match root.get("seed") {
             Some(Node { value: Value::Int(i), .. }) if *i >= 0 => *i as u64,
             Some(n) => {
-                self.error(
-                    Some(n.span),
-                    format!("`seed` must be a non-negative integer, found {}", n.type_name()),
-                    None,
-                );
+                let got = match &n.value {
+                    Value::Int(i) => i.to_string(),
+                    _ => n.type_name().to_owned(),
+                };
+                self.error(Some(n.span), format!("`seed` must be a non-negative integer, got {got}"), None);
                 0
             }
             None => 0,
@@ -253,7 +253,20 @@ impl<'r> Loader<'r> {
                 return None;
             }
         };
-        let order = self.wiring(&raw)?;
+        let Some(order) = self.wiring(&raw) else {
+            // Still check params of every stage whose kind is known, so all problems show at once.
+            for rs in &raw {
+                let Some((kind, _)) = rs.kind else { continue };
+                let Some(stage) = self.registry.get(kind) else { continue };
+                let mut pnode = rs.params.clone();
+                let before = self.diags.len();
+                self.substitute(&mut pnode, &params);
+                if self.diags.len() == before {
+                    self.check_params(rs, stage, &pnode);
+                }
+            }
+            return None;
+        };
 
         // Overrides from the command line.
         let mut sets = Vec::new();
@@ -278,10 +291,6 @@ impl<'r> Loader<'r> {
         for a in sets.iter().filter(|a| a.path[0] == "params") {
             set_param(&mut params, &a.path[1..], a.value.clone());
         }
-        if !self.diags.is_empty() {
-            return None;
-        }
-
         let mut plan = Plan {
             name,
             file: file.to_path_buf(),
@@ -317,26 +326,15 @@ impl<'r> Loader<'r> {
                 let Some((kind, _)) = rs.kind else { continue };
                 let stage = self.registry.get(kind)?;
                 let mut pnode = rs.params.clone();
+                let before = self.diags.len();
                 self.substitute(&mut pnode, &vparams);
+                if self.diags.len() > before {
+                    continue; // Checking a value whose reference failed would only repeat the problem.
+                }
                 for a in sets.iter().chain(values.iter()).filter(|a| a.path[0] == rs.id.name) {
                     set_node(&mut pnode, &a.path[1..], a.value.clone());
                 }
-                let checked = match stage.check(pnode.to_json()) {
-                    Ok(v) => v,
-                    Err(errors) => {
-                        for e in errors {
-                            let span = pnode.span_at(e.path.iter().map(String::as_str));
-                            let span = if e.path.is_empty() || matches!(pnode.value, Value::Null) {
-                                raw_params_span(rs)
-                            } else {
-                                span
-                            };
-                            let message = format!("stage `{}`: {}", rs.id.name, e.message);
-                            self.error(Some(span), message, e.hint);
-                        }
-                        continue;
-                    }
-                };
+                let Some(checked) = self.check_params(rs, stage, &pnode) else { continue };
                 let mut inputs = Vec::new();
                 for port in stage.inputs() {
                     let Some((_, wire)) = rs.inputs.iter().find(|(k, _)| k.name == port.name) else {
@@ -382,6 +380,26 @@ impl<'r> Loader<'r> {
             plan.variants.push(variant);
         }
         Some(plan)
+    }
+
+    /// Runs the kind's params check and turns its errors into diagnostics at the offending values.
+    fn check_params(&mut self, rs: &RawStage, stage: &dyn Stage, pnode: &Node) -> Option<serde_json::Value> {
+        match stage.check(pnode.to_json()) {
+            Ok(v) => Some(v),
+            Err(errors) => {
+                for e in errors {
+                    let span = if e.path.is_empty() || matches!(pnode.value, Value::Null) {
+                        rs.params.span
+                    } else if e.on_key {
+                        pnode.key_span_at(e.path.iter().map(String::as_str))
+                    } else {
+                        pnode.span_at(e.path.iter().map(String::as_str))
+                    };
+                    self.error(Some(span), format!("stage `{}`: {}", rs.id.name, e.message), e.hint);
+                }
+                None
+            }
+        }
     }
 
     fn unknown_keys(&mut self, entries: &[(Key, Node)], known: &[String], what: &str) {
@@ -849,10 +867,6 @@ impl<'r> Loader<'r> {
         };
         self.error(Some(span), format!("`${{params.{name}}}` refers to an unknown param"), Some(hint));
     }
-}
-
-fn raw_params_span(rs: &RawStage) -> Span {
-    rs.params.span
 }
 
 /// The cycle through the given strongly connected node positions, starting at the smallest, ending where it began.

@@ -21,11 +21,18 @@ pub struct ParamError {
     pub path: Vec<String>,
     pub message: String,
     pub hint: Option<String>,
+    /// The problem is the key itself (an unknown name), not its value.
+    pub on_key: bool,
 }
 
 impl ParamError {
     pub fn new(path: &[&str], message: impl Into<String>) -> Self {
-        Self { path: path.iter().map(|s| (*s).to_owned()).collect(), message: message.into(), hint: None }
+        Self {
+            path: path.iter().map(|s| (*s).to_owned()).collect(),
+            message: message.into(),
+            hint: None,
+            on_key: false,
+        }
     }
 
     #[must_use]
@@ -169,7 +176,7 @@ pub fn decode_params<P: DeserializeOwned + schemars::JsonSchema>(
         .keys()
         .filter(|k| !known.contains(k))
         .map(|k| {
-            let err = ParamError::new(&[k.as_str()], format!("unknown param `{k}`"));
+            let err = ParamError { on_key: true, ..ParamError::new(&[k.as_str()], format!("unknown param `{k}`")) };
             match crate::diag::nearest(k, known.iter().map(String::as_str)) {
                 Some(near) => err.with_hint(format!("did you mean `{near}`?")),
                 None => err.with_hint(format!("known params: {}", known.join(", "))),
@@ -194,7 +201,7 @@ pub fn decode_params<P: DeserializeOwned + schemars::JsonSchema>(
             Some(last) => format!("param `{}`: {}", path.join("."), humanize(&inner, last)),
             None => humanize(&inner, ""),
         };
-        vec![ParamError { path, message, hint: None }]
+        vec![ParamError { path, message, hint: None, on_key: false }]
     })
 }
 
@@ -204,7 +211,17 @@ fn humanize(message: &str, _field: &str) -> String {
     if let Some(rest) = message.strip_prefix("missing field ") {
         return format!("missing param {rest}");
     }
-    message.to_owned()
+    let mut message = message.to_owned();
+    for (rust, person) in [
+        ("expected usize", "expected a non-negative integer"),
+        ("expected u64", "expected a non-negative integer"),
+        ("expected u32", "expected a non-negative integer"),
+        ("expected i64", "expected an integer"),
+        ("expected f64", "expected a number"),
+    ] {
+        message = message.replace(rust, person);
+    }
+    message
 }
 
 /// Serializes a checked params struct into canonical JSON.

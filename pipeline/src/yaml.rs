@@ -100,6 +100,22 @@ impl Node {
     }
 }
 
+impl Node {
+    /// The span of the key that ends a path (for "unknown key" errors); falls back to the deepest value.
+    pub fn key_span_at<'a>(&self, path: impl IntoIterator<Item = &'a str>) -> Span {
+        let path: Vec<&str> = path.into_iter().collect();
+        let Some((last, parents)) = path.split_last() else { return self.span };
+        let mut node = self;
+        for segment in parents {
+            match node.get(segment) {
+                Some(n) => node = n,
+                None => return node.span,
+            }
+        }
+        node.key(last).map_or_else(|| node.span_at([*last]), |k| k.span)
+    }
+}
+
 /// Parses one YAML document. A syntax error becomes one diagnostic at its place.
 pub fn parse(text: &str, source: u16) -> Result<Node, Diagnostic> {
     if text.trim().is_empty() {
@@ -112,7 +128,13 @@ pub fn parse(text: &str, source: u16) -> Result<Node, Diagnostic> {
         Err(err) => {
             let span =
                 err.location().map(|l| Span { source, line: l.line() as u32, column: l.column() as u32, len: 1 });
-            Err(Diagnostic::new(span, syntax_message(&err)))
+            let message = syntax_message(&err);
+            let d = Diagnostic::new(span, message.clone());
+            Err(if message.contains("duplicate mapping key") {
+                d.with_hint("each key may appear once in a map; stage ids must be unique")
+            } else {
+                d
+            })
         }
     }
 }

@@ -1,0 +1,7 @@
+stages:
+  demos:
+    kind: load_demos
+    params: { files: "a/*.csv" }
+  aligned:
+    kind: align
+    inputs: { demos: "demos", extra: demos/demos }

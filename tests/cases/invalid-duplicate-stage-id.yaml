@@ -1,0 +1,7 @@
+stages:
+  demos:
+    kind: load_demos
+    params: { files: "a/*.csv" }
+  demos:
+    kind: load_demos
+    params: { files: "b/*.csv" }

@@ -1,0 +1,4 @@
+stages:
+  aligned:
+    kind: align
+    params: { samples: 10 }

@@ -1,0 +1,6 @@
+name: unknown-keys
+sead: 3
+stages:
+  demos:
+    kind: load_demos
+    parms: { files: "a/*.csv" }

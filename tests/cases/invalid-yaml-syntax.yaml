@@ -1,0 +1,4 @@
+stages:
+  demos:
+    kind: load_demos
+    params: { files: [a, b }

@@ -1,0 +1,264 @@
+//! End-to-end tests of the `lfd` binary on temporary folders: stdout, stderr and exit codes, cache behaviour,
+//! crash safety under SIGKILL, and concurrent runs.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const EXPERIMENT: &str = "\
+name: demo
+seed: 5
+params:
+  samples: 60
+stages:
+  demos:
+    kind: load_demos
+    params: { files: data/*.csv }
+  aligned:
+    kind: align
+    inputs: { demos: demos/demos }
+    params: { samples: \"${params.samples}\", band: 20 }
+  resampled:
+    kind: align
+    inputs: { demos: demos/demos }
+    params: { samples: \"${params.samples}\", method: resample }
+";
+
+/// A temp folder with `exp.yaml`, `data/` (the shipped 3-demo mouse set) and room for `artifacts/`.
+fn project() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("exp.yaml"), EXPERIMENT).unwrap();
+    std::fs::create_dir(dir.path().join("data")).unwrap();
+    for entry in std::fs::read_dir("experiments/data/mouse-3").unwrap() {
+        let p = entry.unwrap().path();
+        std::fs::copy(&p, dir.path().join("data").join(p.file_name().unwrap())).unwrap();
+    }
+    dir
+}
+
+fn lfd(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_lfd")).args(args).current_dir(dir).env_remove("LFD_ARTIFACTS").output().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    normalize(&String::from_utf8_lossy(&o.stderr))
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Replaces timings like `(12.3 ms)` and `in 4.5 ms` with `TIME` so output can be snapshotted.
+fn normalize(text: &str) -> String {
+    let mut out = String::new();
+    for line in text.lines() {
+        let mut l = line.to_owned();
+        for unit in [" ms", " µs", " s"] {
+            let mut from = 0;
+            while let Some(found) = l[from..].find(unit) {
+                let end = from + found;
+                let after = l[end + unit.len()..].chars().next();
+                if after.is_some_and(char::is_alphanumeric) {
+                    from = end + unit.len();
+                    continue;
+                }
+                let start = l[..end].rfind(|c: char| !(c.is_ascii_digit() || c == '.')).map_or(0, |i| i + 1);
+                if start == end {
+                    from = end + unit.len();
+                    continue;
+                }
+                l.replace_range(start..end + unit.len(), "TIME");
+                from = start + 4;
+            }
+        }
+        out.push_str(&l);
+        out.push('\n');
+    }
+    out
+}
+
+/// Every browsable output file and its bytes, sorted.
+fn outputs(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut files = Vec::new();
+    let mut stack = vec![dir.join("artifacts/demo")];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                files.push((p.strip_prefix(dir).unwrap().to_path_buf(), std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    files.sort();
+    files
+}
+
+#[test]
+fn first_run_computes_second_is_all_hits_and_set_reruns_only_that_stage() {
+    let dir = project();
+    let first = lfd(dir.path(), &["run", "exp.yaml", "-j", "1"]);
+    assert_eq!(first.status.code(), Some(0), "{}", stderr(&first));
+    insta::assert_snapshot!("first_run", stderr(&first));
+    let second = lfd(dir.path(), &["run", "exp.yaml", "-j", "1"]);
+    insta::assert_snapshot!("second_run", stderr(&second));
+    let set = lfd(dir.path(), &["run", "exp.yaml", "-j", "1", "--set", "aligned.samples=80"]);
+    insta::assert_snapshot!("set_run", stderr(&set));
+    let status = lfd(dir.path(), &["status", "exp.yaml", "--set", "aligned.samples=90"]);
+    insta::assert_snapshot!("status_after_set", stdout(&status));
+    assert!(dir.path().join("artifacts/demo/aligned/demos.json").is_file());
+    assert!(dir.path().join("artifacts/runs/demo/latest.json").is_file());
+}
+
+#[test]
+fn early_cutoff_skips_downstream_when_an_output_is_byte_identical() {
+    let dir = project();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    // Rewrite one CSV with the same numbers spelled differently: the file changes, the parsed demos do not.
+    let path = dir.path().join("data/demo-01.csv");
+    let text = std::fs::read_to_string(&path).unwrap().replace("\n0,", "\n0.0,");
+    std::fs::write(&path, text).unwrap();
+    let status = lfd(dir.path(), &["status", "exp.yaml"]);
+    assert!(stdout(&status).contains("stale       demos: file `data/demo-01.csv` changed"), "{}", stdout(&status));
+    let rerun = lfd(dir.path(), &["run", "exp.yaml", "-j", "1"]);
+    let err = stderr(&rerun);
+    assert!(err.contains("ran     demos"), "{err}");
+    assert!(err.contains("cached  aligned") && err.contains("cached  resampled"), "{err}");
+}
+
+#[test]
+fn corrupted_cache_entries_are_reported_and_recomputed() {
+    let dir = project();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let reference = outputs(dir.path());
+    // Flip a byte in every blob.
+    let objects = dir.path().join("artifacts/.cache/objects");
+    for shard in std::fs::read_dir(&objects).unwrap() {
+        for f in std::fs::read_dir(shard.unwrap().path()).unwrap() {
+            let p = f.unwrap().path();
+            let mut b = std::fs::read(&p).unwrap();
+            b[0] ^= 1;
+            std::fs::write(&p, b).unwrap();
+        }
+    }
+    let rerun = lfd(dir.path(), &["run", "exp.yaml", "-j", "1"]);
+    assert_eq!(rerun.status.code(), Some(0));
+    let err = stderr(&rerun);
+    assert_eq!(err.matches("is corrupt").count(), 3, "{err}");
+    assert!(err.contains("does not match its hash"), "{err}");
+    assert_eq!(outputs(dir.path()), reference);
+    let clean = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert!(!stderr(&clean).contains("corrupt"));
+}
+
+#[test]
+fn killed_runs_never_leave_a_broken_cache() {
+    let dir = project();
+    let reference_dir = project();
+    assert_eq!(lfd(reference_dir.path(), &["run", "exp.yaml", "--set", "params.samples=400"]).status.code(), Some(0));
+    let reference = outputs(reference_dir.path());
+    // Deterministic pseudo-random kill delays (xorshift), spread over a run's length.
+    let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
+    for round in 0..25 {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        let delay_ms = state % 400;
+        if round % 5 == 0 {
+            let _ = std::fs::remove_dir_all(dir.path().join("artifacts"));
+        }
+        let mut child = Command::new(env!("CARGO_BIN_EXE_lfd"))
+            .args(["run", "exp.yaml", "--set", "params.samples=400"])
+            .current_dir(dir.path())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        let _ = child.kill(); // SIGKILL on Unix
+        let _ = child.wait();
+        let after = lfd(dir.path(), &["run", "exp.yaml", "--set", "params.samples=400"]);
+        let err = stderr(&after);
+        assert_eq!(after.status.code(), Some(0), "round {round} (killed after {delay_ms} ms): {err}");
+        assert!(!err.contains("corrupt"), "round {round}: {err}");
+        assert_eq!(outputs(dir.path()), reference, "round {round}");
+    }
+}
+
+#[test]
+fn concurrent_runs_agree() {
+    let dir = project();
+    let spawn = || {
+        Command::new(env!("CARGO_BIN_EXE_lfd"))
+            .args(["run", "exp.yaml", "--set", "params.samples=300"])
+            .current_dir(dir.path())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (spawn(), spawn());
+    let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+    assert_eq!(a.status.code(), Some(0), "{}", stderr(&a));
+    assert_eq!(b.status.code(), Some(0), "{}", stderr(&b));
+    let shared = outputs(dir.path());
+    let other = project();
+    assert_eq!(
+        lfd(other.path(), &["run", "exp.yaml", "--set", "params.samples=300", "-j", "1"]).status.code(),
+        Some(0)
+    );
+    assert_eq!(outputs(other.path()), shared);
+}
+
+#[test]
+fn thread_count_does_not_change_outputs() {
+    let (one, two) = (project(), project());
+    assert_eq!(lfd(one.path(), &["run", "exp.yaml", "-j", "1"]).status.code(), Some(0));
+    assert_eq!(lfd(two.path(), &["run", "exp.yaml", "-j", "2"]).status.code(), Some(0));
+    assert_eq!(outputs(one.path()), outputs(two.path()));
+}
+
+#[test]
+fn invalid_experiment_exits_2_with_every_problem() {
+    let dir = project();
+    std::fs::write(
+        dir.path().join("bad.yaml"),
+        "stages:\n  a:\n    kind: allign\n  b:\n    kind: load_demos\n    params: { file: x }\n",
+    )
+    .unwrap();
+    let out = lfd(dir.path(), &["run", "bad.yaml"]);
+    assert_eq!(out.status.code(), Some(2));
+    insta::assert_snapshot!("invalid_run", stderr(&out));
+    let missing = lfd(dir.path(), &["validate", "nope.yaml"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(stderr(&missing).contains("cannot read `nope.yaml`"));
+}
+
+#[test]
+fn failing_stage_exits_1_names_the_stage_and_stops_downstream() {
+    let dir = project();
+    std::fs::write(dir.path().join("data/demo-02.csv"), "t,x,y\n0,1,2\n1,NaN,3\n").unwrap();
+    let out = lfd(dir.path(), &["run", "exp.yaml", "-j", "1"]);
+    assert_eq!(out.status.code(), Some(1));
+    insta::assert_snapshot!("failed_run", stderr(&out));
+    assert!(!dir.path().join("artifacts/demo/aligned").exists());
+}
+
+#[test]
+fn dag_show_and_usage() {
+    let dir = project();
+    insta::assert_snapshot!("dag_text", stdout(&lfd(dir.path(), &["dag", "exp.yaml"])));
+    insta::assert_snapshot!("dag_mermaid", stdout(&lfd(dir.path(), &["dag", "exp.yaml", "--format", "mermaid"])));
+    let not_run = lfd(dir.path(), &["show", "exp.yaml", "aligned/report"]);
+    assert_eq!(not_run.status.code(), Some(1));
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let show = lfd(dir.path(), &["show", "exp.yaml", "aligned/report"]);
+    assert_eq!(show.status.code(), Some(0));
+    let report: serde_json::Value = serde_json::from_slice(&show.stdout).unwrap();
+    assert_eq!(report["method"], "dtw");
+    assert_eq!(report["samples"], 60);
+    let summary = lfd(dir.path(), &["show", "exp.yaml", "aligned", "--summary"]);
+    assert!(stdout(&summary).contains("demos[0].ee: numbers 60×2"), "{}", stdout(&summary));
+    assert_eq!(lfd(dir.path(), &["run"]).status.code(), Some(2));
+    assert_eq!(lfd(dir.path(), &["frobnicate"]).status.code(), Some(2));
+    let help = lfd(dir.path(), &["run", "--help"]);
+    assert!(stdout(&help).contains("Example:"));
+}
