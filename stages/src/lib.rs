@@ -6,7 +6,14 @@ mod typed;
 pub mod types;
 
 mod align;
+mod figures;
+mod gmm;
+mod gmr;
 mod load_demos;
+mod load_gmm;
+mod reproduce;
+mod synth_demos;
+mod task_constraints;
 
 pub use typed::TypedStage;
 
@@ -14,5 +21,15 @@ use pipeline::Registry;
 
 /// Every stage kind, one line each.
 pub fn registry() -> Registry {
-    Registry::new(vec![typed::boxed::<load_demos::LoadDemos>(), typed::boxed::<align::Align>()])
+    Registry::new(vec![
+        typed::boxed::<load_demos::LoadDemos>(),
+        typed::boxed::<synth_demos::SynthDemos>(),
+        typed::boxed::<align::Align>(),
+        typed::boxed::<task_constraints::TaskConstraints>(),
+        typed::boxed::<gmm::Gmm>(),
+        typed::boxed::<load_gmm::LoadGmm>(),
+        typed::boxed::<gmr::Gmr>(),
+        typed::boxed::<reproduce::Reproduce>(),
+        typed::boxed::<figures::Figures>(),
+    ])
 }

@@ -103,3 +103,119 @@ pub struct AlignedDemo {
     pub duration_secs: f64,
     pub dtw_cost: f64,
 }
+
+/// Port type name of [`Constraints`].
+pub const CONSTRAINTS: &str = "Constraints";
+/// Port type name of [`GmmSet`].
+pub const GMM_SET: &str = "GmmSet";
+/// Port type name of [`GmrSet`].
+pub const GMR_SET: &str = "GmrSet";
+/// Port type name of [`Reproduction`].
+pub const REPRODUCTION: &str = "Reproduction";
+/// Port type name of [`Metrics`].
+pub const METRICS: &str = "Metrics";
+/// Port type name of an SVG figure.
+pub const FIGURE_SVG: &str = "FigureSvg";
+
+/// Task-space constraints: the end effector relative to each frame (object), per aligned demo.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Constraints {
+    pub dims: usize,
+    /// Common time of every demo's samples, seconds.
+    pub time_secs: Vec<f64>,
+    pub frames: Vec<FrameConstraint>,
+    /// The demos' end-effector paths (world frame), for figures.
+    pub demos_ee: Vec<Vec<Vec<f64>>>,
+}
+
+/// One frame's constraint: y = Rᵀ(x − o), per demo and sample.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameConstraint {
+    /// Object name, or `start` for the demo's first end-effector position.
+    pub name: String,
+    /// Per demo, per sample: the end effector in this frame (`dims` numbers).
+    pub demos: Vec<Vec<Vec<f64>>>,
+    /// Per demo: the frame's origin (world) used for the constraint.
+    pub origins: Vec<Vec<f64>>,
+}
+
+/// One GMM per frame, over (time, constraint).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GmmSet {
+    /// Time range of the training data, seconds (used as the default GMR query range).
+    pub time_range: Option<[f64; 2]>,
+    pub frames: Vec<FrameModel>,
+}
+
+/// A frame's model and how it was chosen.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameModel {
+    pub name: String,
+    /// Dimension 0 is time; the rest is the constraint.
+    pub model: crate::algo::gmm::GmmModel,
+    /// The fit of the kept model (absent for loaded models).
+    pub fit: Option<crate::algo::gmm::FitReport>,
+    /// Every candidate number of components with its scores.
+    pub candidates: Vec<Candidate>,
+}
+
+/// Scores of one candidate number of components.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Candidate {
+    pub components: usize,
+    pub log_likelihood: f64,
+    pub bic: f64,
+    pub aic: f64,
+    /// Mean log-likelihood per sample of each left-out demo under a model fit on the others.
+    pub held_out_ll: Option<f64>,
+}
+
+/// GMR output per frame at common query times.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GmrSet {
+    pub time_secs: Vec<f64>,
+    /// `total` (law of total covariance) or `calinon2007` (Σ β² Σ̂).
+    pub convention: String,
+    pub frames: Vec<FrameGmr>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameGmr {
+    pub name: String,
+    /// Per query time: the expected constraint.
+    pub means: Vec<Vec<f64>>,
+    /// Per query time: its covariance (row-major `dims × dims`).
+    pub covariances: Vec<Vec<Vec<f64>>>,
+}
+
+/// A reproduced trajectory for new object positions.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Reproduction {
+    pub time_secs: Vec<f64>,
+    pub mean: Vec<Vec<f64>>,
+    pub covariance: Vec<Vec<Vec<f64>>>,
+    /// Per frame: its world origin at each time step (objects may move).
+    pub frames: Vec<FramePath>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FramePath {
+    pub name: String,
+    pub origin: Vec<Vec<f64>>,
+}
+
+/// Scalar results of a stage, compared by `lfd check` and `lfd diff`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Metrics {
+    pub values: std::collections::BTreeMap<String, f64>,
+}

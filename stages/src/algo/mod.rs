@@ -1,4 +1,8 @@
 //! Numerical algorithms as free functions over explicit inputs. Pure: no IO, no params parsing.
 
 pub mod dtw;
+pub mod gaussian;
+pub mod gmm;
+pub mod gmr;
+pub mod kmeans;
 pub mod synth;

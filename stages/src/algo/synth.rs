@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 /// One synthetic demonstration, sampled at a constant rate.
 ///
 /// All vectors have one entry per sample.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SynthDemo {
     /// Sample times in seconds, starting at 0 and spaced `1 / sample_rate_hz`.
     pub time_secs: Vec<f64>,
@@ -36,7 +36,7 @@ pub struct SynthDemo {
 }
 
 /// Axis-aligned rectangle used as a sampling region (workspace units).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Rect {
     /// Smallest x, workspace units.
@@ -61,7 +61,7 @@ impl Rect {
 /// A pointer starts in `start_region`, moves to the file (drawn in
 /// `file_region`), pauses to grasp it, then carries it to the bin (drawn in
 /// `bin_region`). Positions are in arbitrary workspace units (think metres).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct MouseParams {
     /// Number of demonstrations to generate (count, ≥ 1). Default 10.
@@ -127,7 +127,7 @@ impl Default for MouseParams {
 /// `height` and is rotated by `tilt` around its base, so its top is
 /// `(obstacle_x − height·sin tilt, height·cos tilt)`. Workspace units are
 /// arbitrary (think metres).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObstacleParams {
     /// Number of demonstrations to generate (count, ≥ 1). Default 10.

@@ -1,0 +1,377 @@
+//! `figures`: SVG figures like the report's: demos with objects, constraints over time, GMM ellipses, GMR ±2σ, and
+//! the reproduction with new (and moved) object positions over the faded demos. Pure: draws into strings.
+//!
+//! ```yaml
+//! figures:
+//!   kind: figures
+//!   inputs: { constraints: constraints/constraints, model: gmm/model, regression: gmr/regression, trajectory: reproduction/trajectory }
+//! ```
+
+use crate::typed::TypedStage;
+use crate::types::{
+    CONSTRAINTS, Constraints, FIGURE_SVG, GMM_SET, GMR_SET, GmmSet, GmrSet, REPRODUCTION, Reproduction,
+};
+use pipeline::{Port, StageContext, StageError};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+pub struct Figures;
+
+/// Params of `figures`.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Width of each panel in pixels (default 420).
+    #[serde(default = "default_width")]
+    pub panel_width: u32,
+    /// Height of each panel in pixels (default 260).
+    #[serde(default = "default_height")]
+    pub panel_height: u32,
+}
+
+fn default_width() -> u32 {
+    420
+}
+fn default_height() -> u32 {
+    260
+}
+
+const FIG: &str = "svg";
+
+impl TypedStage for Figures {
+    type Params = Params;
+    const KIND: &'static str = "figures";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str = "SVG figures of demos, constraints, GMM, GMR and the reproduction";
+    const INPUTS: &'static [Port] = &[
+        Port { name: "constraints", ty: CONSTRAINTS, ext: "json", doc: "task-space constraints (with the demos)" },
+        Port { name: "model", ty: GMM_SET, ext: "json", doc: "the GMMs" },
+        Port { name: "regression", ty: GMR_SET, ext: "json", doc: "the GMR output" },
+        Port { name: "trajectory", ty: REPRODUCTION, ext: "json", doc: "the reproduction" },
+    ];
+    const OUTPUTS: &'static [Port] = &[
+        Port { name: "demos", ty: FIGURE_SVG, ext: FIG, doc: "demonstrations and objects" },
+        Port { name: "constraints", ty: FIGURE_SVG, ext: FIG, doc: "constraints against time, per frame" },
+        Port { name: "gmm", ty: FIGURE_SVG, ext: FIG, doc: "GMM 2σ ellipses over the constraints" },
+        Port { name: "gmr", ty: FIGURE_SVG, ext: FIG, doc: "GMR mean with a ±2σ band" },
+        Port { name: "reproduction", ty: FIGURE_SVG, ext: FIG, doc: "reproduced trajectory for the new objects" },
+    ];
+
+    fn validate(p: &Params) -> Vec<pipeline::ParamError> {
+        let mut e = Vec::new();
+        if !(100..=4000).contains(&p.panel_width) {
+            e.push(pipeline::ParamError::new(
+                &["panel_width"],
+                format!("`panel_width` must be in 100..=4000, got {}", p.panel_width),
+            ));
+        }
+        if !(100..=4000).contains(&p.panel_height) {
+            e.push(pipeline::ParamError::new(
+                &["panel_height"],
+                format!("`panel_height` must be in 100..=4000, got {}", p.panel_height),
+            ));
+        }
+        e
+    }
+
+    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
+        let c: Constraints = ctx.input(0)?;
+        let m: GmmSet = ctx.input(1)?;
+        let g: GmrSet = ctx.input(2)?;
+        let r: Reproduction = ctx.input(3)?;
+        let size = (p.panel_width, p.panel_height);
+        Ok(vec![
+            demos_figure(&c, size)?.into_bytes(),
+            grid_figure(&c, None, None, size, "constraint")?.into_bytes(),
+            grid_figure(&c, Some(&m), None, size, "GMM")?.into_bytes(),
+            grid_figure(&c, None, Some(&g), size, "GMR")?.into_bytes(),
+            reproduction_figure(&c, &r, size)?.into_bytes(),
+        ])
+    }
+}
+
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+];
+
+fn draw_error<E: std::fmt::Debug>(e: E) -> StageError {
+    StageError::new(format!("drawing a figure failed: {e:?}"))
+}
+
+/// Bounds of 2-D points with a 5 % margin.
+fn bounds(points: impl Iterator<Item = (f64, f64)>) -> ((f64, f64), (f64, f64)) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for (x, y) in points {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !x0.is_finite() {
+        return ((0.0, 1.0), (0.0, 1.0));
+    }
+    let pad = |a: f64, b: f64| {
+        let m = ((b - a) * 0.05).max(1e-6);
+        (a - m, b + m)
+    };
+    (pad(x0, x1), pad(y0, y1))
+}
+
+/// The 2-D axis type of the world panels.
+type World = Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>;
+
+fn world_panel<'a, 'b>(
+    area: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    title: &str,
+    pts: impl Iterator<Item = (f64, f64)>,
+) -> Result<ChartContext<'a, SVGBackend<'b>, World>, StageError> {
+    let ((x0, x1), (y0, y1)) = bounds(pts);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(28)
+        .y_label_area_size(40)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(draw_error)?;
+    chart.configure_mesh().light_line_style(WHITE.mix(0.0)).x_desc("x").y_desc("y").draw().map_err(draw_error)?;
+    Ok(chart)
+}
+
+fn demos_figure(c: &Constraints, (w, h): (u32, u32)) -> Result<String, StageError> {
+    let mut svg = String::new();
+    {
+        let area = SVGBackend::with_string(&mut svg, (w * 2, h * 2)).into_drawing_area();
+        area.fill(&WHITE).map_err(draw_error)?;
+        let pts = c
+            .demos_ee
+            .iter()
+            .flatten()
+            .map(|p| (p[0], p[1]))
+            .chain(c.frames.iter().flat_map(|f| f.origins.iter().map(|o| (o[0], o[1]))));
+        let mut chart = world_panel(&area, "demonstrations and objects", pts)?;
+        for (i, d) in c.demos_ee.iter().enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(d.iter().map(|p| (p[0], p[1])), color.stroke_width(2)))
+                .map_err(draw_error)?
+                .label(format!("demo {}", i + 1))
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
+            for f in &c.frames {
+                let o = &f.origins[i];
+                chart.draw_series([Circle::new((o[0], o[1]), 5, color.filled())]).map_err(draw_error)?;
+                chart
+                    .draw_series([Text::new(f.name.clone(), (o[0], o[1]), ("sans-serif", 12).into_font())])
+                    .map_err(draw_error)?;
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_error)?;
+        area.present().map_err(draw_error)?;
+    }
+    Ok(svg)
+}
+
+/// One row per frame, one column per constraint dimension: the demos' constraint against time, with GMM ellipses
+/// or a GMR band on top.
+fn grid_figure(
+    c: &Constraints,
+    model: Option<&GmmSet>,
+    gmr: Option<&GmrSet>,
+    (w, h): (u32, u32),
+    what: &str,
+) -> Result<String, StageError> {
+    let mut svg = String::new();
+    let rows = c.frames.len().max(1);
+    let cols = c.dims.max(1);
+    {
+        let area = SVGBackend::with_string(&mut svg, (w * cols as u32, h * rows as u32)).into_drawing_area();
+        area.fill(&WHITE).map_err(draw_error)?;
+        let panels = area.split_evenly((rows, cols));
+        for (fi, frame) in c.frames.iter().enumerate() {
+            for d in 0..cols {
+                let panel = &panels[fi * cols + d];
+                let mut pts: Vec<(f64, f64)> = frame
+                    .demos
+                    .iter()
+                    .flat_map(|demo| c.time_secs.iter().zip(demo).map(move |(t, y)| (*t, y[d])))
+                    .collect();
+                if let Some(g) = gmr.and_then(|g| g.frames.iter().find(|f| f.name == frame.name)) {
+                    let gt = gmr.map(|g| g.time_secs.clone()).unwrap_or_default();
+                    for (i, t) in gt.iter().enumerate() {
+                        let s = 2.0 * g.covariances[i][d][d].max(0.0).sqrt();
+                        pts.push((*t, g.means[i][d] - s));
+                        pts.push((*t, g.means[i][d] + s));
+                    }
+                }
+                let ((x0, x1), (y0, y1)) = bounds(pts.iter().copied());
+                let axis = ["x", "y", "z"].get(d).copied().unwrap_or("?");
+                let mut chart = ChartBuilder::on(panel)
+                    .caption(format!("{what}: {} frame, {axis}", frame.name), ("sans-serif", 14))
+                    .margin(6)
+                    .x_label_area_size(26)
+                    .y_label_area_size(44)
+                    .build_cartesian_2d(x0..x1, y0..y1)
+                    .map_err(draw_error)?;
+                chart.configure_mesh().light_line_style(WHITE.mix(0.0)).x_desc("t (s)").draw().map_err(draw_error)?;
+                let faded = model.is_some() || gmr.is_some();
+                for (i, demo) in frame.demos.iter().enumerate() {
+                    let color = if faded { RGBColor(170, 170, 170) } else { PALETTE[i % PALETTE.len()] };
+                    chart
+                        .draw_series(LineSeries::new(
+                            c.time_secs.iter().zip(demo).map(|(t, y)| (*t, y[d])),
+                            color.stroke_width(1),
+                        ))
+                        .map_err(draw_error)?;
+                }
+                if let Some(fm) = model.and_then(|m| m.frames.iter().find(|f| f.name == frame.name)) {
+                    for k in 0..fm.model.priors.len() {
+                        let mu = (fm.model.means[k][0], fm.model.means[k][d + 1]);
+                        let cov = &fm.model.covariances[k];
+                        let e = ellipse(mu, [[cov[0][0], cov[0][d + 1]], [cov[d + 1][0], cov[d + 1][d + 1]]], 2.0);
+                        let color = PALETTE[k % PALETTE.len()];
+                        chart.draw_series([Polygon::new(e.clone(), color.mix(0.25).filled())]).map_err(draw_error)?;
+                        chart.draw_series([PathElement::new(e, color.stroke_width(2))]).map_err(draw_error)?;
+                    }
+                }
+                if let Some(g) = gmr.and_then(|g| g.frames.iter().find(|f| f.name == frame.name)) {
+                    let gt = &gmr.map(|g| g.time_secs.clone()).unwrap_or_default();
+                    let upper: Vec<(f64, f64)> = gt
+                        .iter()
+                        .enumerate()
+                        .map(|(i, t)| (*t, g.means[i][d] + 2.0 * g.covariances[i][d][d].max(0.0).sqrt()))
+                        .collect();
+                    let lower: Vec<(f64, f64)> = gt
+                        .iter()
+                        .enumerate()
+                        .rev()
+                        .map(|(i, t)| (*t, g.means[i][d] - 2.0 * g.covariances[i][d][d].max(0.0).sqrt()))
+                        .collect();
+                    let band: Vec<(f64, f64)> = upper.into_iter().chain(lower).collect();
+                    chart.draw_series([Polygon::new(band, PALETTE[0].mix(0.25).filled())]).map_err(draw_error)?;
+                    chart
+                        .draw_series(LineSeries::new(
+                            gt.iter().enumerate().map(|(i, t)| (*t, g.means[i][d])),
+                            PALETTE[0].stroke_width(2),
+                        ))
+                        .map_err(draw_error)?;
+                }
+            }
+        }
+        area.present().map_err(draw_error)?;
+    }
+    Ok(svg)
+}
+
+fn reproduction_figure(c: &Constraints, r: &Reproduction, (w, h): (u32, u32)) -> Result<String, StageError> {
+    let mut svg = String::new();
+    {
+        let area = SVGBackend::with_string(&mut svg, (w * 2, h * 2)).into_drawing_area();
+        area.fill(&WHITE).map_err(draw_error)?;
+        let pts = c
+            .demos_ee
+            .iter()
+            .flatten()
+            .map(|p| (p[0], p[1]))
+            .chain(r.mean.iter().map(|p| (p[0], p[1])))
+            .chain(r.frames.iter().flat_map(|f| f.origin.iter().map(|o| (o[0], o[1]))));
+        let mut chart = world_panel(&area, "reproduction for the new object positions", pts)?;
+        for d in &c.demos_ee {
+            chart
+                .draw_series(LineSeries::new(d.iter().map(|p| (p[0], p[1])), RGBColor(200, 200, 200).stroke_width(1)))
+                .map_err(draw_error)?;
+        }
+        let step = (r.mean.len() / 12).max(1);
+        for i in (0..r.mean.len()).step_by(step) {
+            let cov = &r.covariance[i];
+            let e = ellipse((r.mean[i][0], r.mean[i][1]), [[cov[0][0], cov[0][1]], [cov[1][0], cov[1][1]]], 2.0);
+            chart.draw_series([Polygon::new(e, PALETTE[0].mix(0.12).filled())]).map_err(draw_error)?;
+        }
+        chart
+            .draw_series(LineSeries::new(r.mean.iter().map(|p| (p[0], p[1])), PALETTE[0].stroke_width(3)))
+            .map_err(draw_error)?
+            .label("reproduction")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], PALETTE[0].stroke_width(3)));
+        for (h, f) in r.frames.iter().enumerate() {
+            let color = PALETTE[(h + 1) % PALETTE.len()];
+            let mut seen: Vec<&Vec<f64>> = Vec::new();
+            for o in &f.origin {
+                if !seen.contains(&o) {
+                    seen.push(o);
+                }
+            }
+            if seen.len() > 1 {
+                chart
+                    .draw_series(LineSeries::new(seen.iter().map(|o| (o[0], o[1])), color.stroke_width(1)))
+                    .map_err(draw_error)?;
+            }
+            for (k, o) in seen.iter().enumerate() {
+                let label = if k == 0 { f.name.clone() } else { format!("{} (moved)", f.name) };
+                let style = if k + 1 == seen.len() { color.filled() } else { color.stroke_width(2) };
+                chart.draw_series([Circle::new((o[0], o[1]), 6, style)]).map_err(draw_error)?;
+                chart
+                    .draw_series([Text::new(label, (o[0], o[1]), ("sans-serif", 12).into_font())])
+                    .map_err(draw_error)?;
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_error)?;
+        area.present().map_err(draw_error)?;
+    }
+    Ok(svg)
+}
+
+/// Points of the `scale`-σ ellipse of a 2×2 covariance around `mu`.
+fn ellipse(mu: (f64, f64), cov: [[f64; 2]; 2], scale: f64) -> Vec<(f64, f64)> {
+    let (a, b, d) = (cov[0][0], cov[0][1], cov[1][1]);
+    let tr = a + d;
+    let det = a * d - b * b;
+    let disc = ((tr * tr / 4.0) - det).max(0.0).sqrt();
+    let (l1, l2) = ((tr / 2.0 + disc).max(0.0), (tr / 2.0 - disc).max(0.0));
+    let angle = if b.abs() > 1e-300 {
+        (l1 - a).atan2(b)
+    } else if a >= d {
+        0.0
+    } else {
+        std::f64::consts::FRAC_PI_2
+    };
+    let (s, c) = angle.sin_cos();
+    (0..=48)
+        .map(|i| {
+            let th = std::f64::consts::TAU * f64::from(i) / 48.0;
+            let (x, y) = (scale * l1.sqrt() * th.cos(), scale * l2.sqrt() * th.sin());
+            (mu.0 + c * x - s * y, mu.1 + s * x + c * y)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ellipse_axes_follow_the_covariance() {
+        let e = ellipse((0.0, 0.0), [[4.0, 0.0], [0.0, 1.0]], 1.0);
+        let max_x = e.iter().map(|p| p.0.abs()).fold(0.0, f64::max);
+        let max_y = e.iter().map(|p| p.1.abs()).fold(0.0, f64::max);
+        assert!((max_x - 2.0).abs() < 1e-9 && (max_y - 1.0).abs() < 0.01, "{max_x} {max_y}");
+        // Correlated: the long axis lies along the diagonal.
+        let e = ellipse((0.0, 0.0), [[1.0, 0.9], [0.9, 1.0]], 1.0);
+        let far = e.iter().max_by(|a, b| (a.0 * a.0 + a.1 * a.1).total_cmp(&(b.0 * b.0 + b.1 * b.1))).unwrap();
+        assert!((far.0.abs() - far.1.abs()).abs() < 0.05, "{far:?}");
+    }
+}

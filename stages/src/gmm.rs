@@ -1,0 +1,315 @@
+//! `gmm`: one Gaussian mixture per frame over (time, constraint), fit by EM, with the number of components chosen
+//! from a list by held-out-demo likelihood or BIC. Pure.
+//!
+//! EM runs in log space with full covariances (Dempster, Laird & Rubin 1977; as used by Calinon, Guenter & Billard 2007).
+//! Initialization is by equal time bins (`time_bins`, default: the standard for trajectory data) or k-means++.
+//! Stopping: the mean log-likelihood per sample changes by less than `tol`, or `max_iter` iterations.
+//!
+//! Choosing K: on trajectory data samples are strongly correlated in time, so BIC over demos × steps samples keeps
+//! rewarding more components. The default, `select: held_out`, fits each K on all demos but one, scores the left-out
+//! demo, averages over demos, and keeps the K with the best mean held-out log-likelihood per sample; `select: bic`
+//! keeps the lowest BIC. The kept K is then refit on every demo.
+//!
+//! ```yaml
+//! gmm:
+//!   kind: gmm
+//!   inputs: { constraints: constraints/constraints }
+//!   params: { components: [2, 3, 4, 5], select: held_out }
+//! ```
+
+use crate::algo::gmm::{GmmFitParams, GmmInit, fit_gmm, log_likelihood};
+use crate::typed::{TypedStage, json};
+use crate::types::{CONSTRAINTS, Candidate, Constraints, FrameModel, GMM_SET, GmmSet};
+use nalgebra::DMatrix;
+use pipeline::{ParamError, Port, StageContext, StageError};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+pub struct Gmm;
+
+/// Params of `gmm`.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Number of components: one number, or a list of candidates (default 3).
+    #[serde(default = "default_components")]
+    pub components: Components,
+    /// How to choose among several candidates: `held_out` (default, leave one demo out) or `bic`.
+    #[serde(default)]
+    pub select: Select,
+    /// Initialization: `time_bins` (default) or `kmeans` (k-means++ seeding).
+    #[serde(default)]
+    pub init: Init,
+    /// Added to covariance diagonals, in squared data units (default 1e-6).
+    #[serde(default = "default_reg")]
+    pub reg_covar: f64,
+    /// Convergence tolerance on the mean log-likelihood per sample, nats (default 1e-4).
+    #[serde(default = "default_tol")]
+    pub tol: f64,
+    /// Most EM iterations per start (default 200).
+    #[serde(default = "default_max_iter")]
+    pub max_iter: usize,
+    /// Starts per fit with k-means init; the best final log-likelihood is kept (default 3).
+    #[serde(default = "default_restarts")]
+    pub restarts: usize,
+}
+
+/// A number of components or a list of candidates.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(untagged)]
+pub enum Components {
+    One(usize),
+    Candidates(Vec<usize>),
+}
+
+impl Components {
+    fn list(&self) -> Vec<usize> {
+        match self {
+            Self::One(k) => vec![*k],
+            Self::Candidates(ks) => ks.clone(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Select {
+    #[default]
+    HeldOut,
+    Bic,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Init {
+    #[default]
+    TimeBins,
+    Kmeans,
+}
+
+fn default_components() -> Components {
+    Components::One(3)
+}
+fn default_reg() -> f64 {
+    1e-6
+}
+fn default_tol() -> f64 {
+    1e-4
+}
+fn default_max_iter() -> usize {
+    200
+}
+fn default_restarts() -> usize {
+    3
+}
+
+impl TypedStage for Gmm {
+    type Params = Params;
+    const KIND: &'static str = "gmm";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str =
+        "Fits one GMM per frame over (time, constraint) by EM; K chosen by held-out demos or BIC";
+    const INPUTS: &'static [Port] =
+        &[Port { name: "constraints", ty: CONSTRAINTS, ext: "json", doc: "task-space constraints" }];
+    const OUTPUTS: &'static [Port] =
+        &[Port { name: "model", ty: GMM_SET, ext: "json", doc: "one GMM per frame, with scores of every candidate K" }];
+    const RANDOMIZED: bool = true;
+
+    fn validate(p: &Params) -> Vec<ParamError> {
+        let mut errors = Vec::new();
+        let ks = p.components.list();
+        if ks.is_empty() {
+            errors
+                .push(ParamError::new(&["components"], "`components` is an empty list").with_hint("e.g. `[2, 3, 4]`"));
+        }
+        if let Some(k) = ks.iter().find(|k| !(1..=100).contains(*k)) {
+            errors.push(ParamError::new(&["components"], format!("`components` must be in 1..=100, got {k}")));
+        }
+        if !(p.reg_covar.is_finite() && p.reg_covar >= 0.0) {
+            errors.push(ParamError::new(
+                &["reg_covar"],
+                format!("`reg_covar` must be finite and ≥ 0, got {}", p.reg_covar),
+            ));
+        }
+        if !(p.tol.is_finite() && p.tol > 0.0) {
+            errors.push(ParamError::new(&["tol"], format!("`tol` must be finite and > 0, got {}", p.tol)));
+        }
+        if p.max_iter == 0 {
+            errors.push(ParamError::new(&["max_iter"], "`max_iter` must be at least 1"));
+        }
+        if p.restarts == 0 {
+            errors.push(ParamError::new(&["restarts"], "`restarts` must be at least 1"));
+        }
+        errors
+    }
+
+    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
+        let c: Constraints = ctx.input(0)?;
+        let set = fit_all(&c, &p, ctx.rng_seed, &|f| ctx.report_progress(f))?;
+        Ok(vec![json(&set)?])
+    }
+}
+
+/// Fits every frame of the constraints.
+pub fn fit_all(c: &Constraints, p: &Params, seed: u64, progress: &dyn Fn(f64)) -> Result<GmmSet, StageError> {
+    let ks = p.components.list();
+    let demos = c.frames.first().map_or(0, |f| f.demos.len());
+    if ks.len() > 1 && p.select == Select::HeldOut && demos < 2 {
+        return Err(StageError::new(format!("`select: held_out` needs at least 2 demos, got {demos}"))
+            .with_hint("add demos, give one `components` value, or use `select: bic`"));
+    }
+    let mut frames = Vec::new();
+    let total = (c.frames.len() * ks.len()).max(1) as f64;
+    for (fi, frame) in c.frames.iter().enumerate() {
+        let all: Vec<usize> = (0..frame.demos.len()).collect();
+        let data = rows(&c.time_secs, &frame.demos, &all);
+        let mut candidates = Vec::new();
+        let mut best: Option<(f64, usize)> = None;
+        for (ki, &k) in ks.iter().enumerate() {
+            let fp = fit_params(p, k, c.time_secs.len() * frame.demos.len());
+            let frame_seed = seed ^ (fi as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+            let (_, report) = fit_gmm(&data, &fp, frame_seed).map_err(|e| fit_error(&frame.name, k, &e))?;
+            let held_out_ll = if ks.len() > 1 && p.select == Select::HeldOut {
+                let mut sum = 0.0;
+                for left in 0..frame.demos.len() {
+                    let train: Vec<usize> = all.iter().copied().filter(|&d| d != left).collect();
+                    let (m, _) = fit_gmm(&rows(&c.time_secs, &frame.demos, &train), &fp, frame_seed)
+                        .map_err(|e| fit_error(&frame.name, k, &e))?;
+                    let test = rows(&c.time_secs, &frame.demos, &[left]);
+                    let ll = log_likelihood(&m, &test).map_err(|e| fit_error(&frame.name, k, &e))?;
+                    sum += ll / test.nrows() as f64;
+                }
+                Some(sum / frame.demos.len() as f64)
+            } else {
+                None
+            };
+            let score = match (p.select, held_out_ll) {
+                (Select::HeldOut, Some(h)) => h,
+                _ => -report.bic,
+            };
+            if best.is_none_or(|(s, _)| score > s) {
+                best = Some((score, k));
+            }
+            candidates.push(Candidate {
+                components: k,
+                log_likelihood: report.log_likelihood,
+                bic: report.bic,
+                aic: report.aic,
+                held_out_ll,
+            });
+            progress((fi * ks.len() + ki + 1) as f64 / total);
+        }
+        let k = best.map_or(ks[0], |b| b.1);
+        let fp = fit_params(p, k, data.nrows());
+        let frame_seed = seed ^ (fi as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        let (model, fit) = fit_gmm(&data, &fp, frame_seed).map_err(|e| fit_error(&frame.name, k, &e))?;
+        frames.push(FrameModel { name: frame.name.clone(), model, fit: Some(fit), candidates });
+    }
+    let time_range = match (c.time_secs.first(), c.time_secs.last()) {
+        (Some(a), Some(b)) => Some([*a, *b]),
+        _ => None,
+    };
+    Ok(GmmSet { time_range, frames })
+}
+
+fn fit_params(p: &Params, k: usize, _n: usize) -> GmmFitParams {
+    GmmFitParams {
+        components: k,
+        init: match p.init {
+            Init::TimeBins => GmmInit::TimeBins { dim: 0 },
+            Init::Kmeans => GmmInit::KMeans,
+        },
+        reg_covar: p.reg_covar,
+        tol: p.tol,
+        max_iter: p.max_iter,
+        restarts: p.restarts,
+    }
+}
+
+fn fit_error(frame: &str, k: usize, e: &crate::algo::gmm::GmmError) -> StageError {
+    StageError::new(format!("frame `{frame}`, K = {k}: {e}"))
+        .with_hint("try fewer components, a larger `reg_covar`, or more demos")
+}
+
+/// Rows (t, y…) of the chosen demos, stacked.
+fn rows(time: &[f64], demos: &[Vec<Vec<f64>>], which: &[usize]) -> DMatrix<f64> {
+    let dims = demos.first().and_then(|d| d.first()).map_or(0, Vec::len);
+    let n = which.len() * time.len();
+    let mut m = DMatrix::zeros(n, dims + 1);
+    let mut r = 0;
+    for &d in which {
+        for (t, y) in time.iter().zip(&demos[d]) {
+            m[(r, 0)] = *t;
+            for (j, v) in y.iter().enumerate() {
+                m[(r, j + 1)] = *v;
+            }
+            r += 1;
+        }
+    }
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::FrameConstraint;
+
+    fn base() -> Params {
+        Params {
+            components: Components::One(2),
+            select: Select::HeldOut,
+            init: Init::TimeBins,
+            reg_covar: 1e-6,
+            tol: 1e-4,
+            max_iter: 200,
+            restarts: 1,
+        }
+    }
+
+    fn line_constraints(demos: usize) -> Constraints {
+        let time: Vec<f64> = (0..50).map(|i| f64::from(i) / 49.0).collect();
+        let frame = FrameConstraint {
+            name: "start".into(),
+            demos: (0..demos)
+                .map(|d| time.iter().map(|t| vec![t * (1.0 + 0.05 * d as f64), (3.0 * t).sin() * 0.1]).collect())
+                .collect(),
+            origins: vec![vec![0.0, 0.0]; demos],
+        };
+        Constraints { dims: 2, time_secs: time, frames: vec![frame], demos_ee: vec![] }
+    }
+
+    #[test]
+    fn fits_each_frame_and_scores_every_candidate() {
+        let p = Params { components: Components::Candidates(vec![1, 2, 3]), ..base() };
+        let set = fit_all(&line_constraints(3), &p, 7, &|_| {}).unwrap();
+        let f = &set.frames[0];
+        assert_eq!(f.candidates.len(), 3);
+        assert!(f.candidates.iter().all(|c| c.held_out_ll.is_some_and(f64::is_finite)));
+        let best = f.candidates.iter().max_by(|a, b| a.held_out_ll.partial_cmp(&b.held_out_ll).unwrap()).unwrap();
+        assert_eq!(f.model.priors.len(), best.components);
+        assert_eq!(set.time_range, Some([0.0, 1.0]));
+        let again = fit_all(&line_constraints(3), &p, 7, &|_| {}).unwrap();
+        assert_eq!(serde_json::to_vec(&set).unwrap(), serde_json::to_vec(&again).unwrap());
+    }
+
+    #[test]
+    fn held_out_with_one_demo_is_an_error() {
+        let p = Params { components: Components::Candidates(vec![1, 2]), ..base() };
+        let e = fit_all(&line_constraints(1), &p, 0, &|_| {}).unwrap_err();
+        assert_eq!(e.message, "`select: held_out` needs at least 2 demos, got 1");
+    }
+
+    #[test]
+    fn rejected_params() {
+        let paths = |p: Params| Gmm::validate(&p).into_iter().map(|e| e.path[0].clone()).collect::<Vec<_>>();
+        assert_eq!(paths(Params { components: Components::Candidates(vec![]), ..base() }), ["components"]);
+        assert_eq!(paths(Params { components: Components::One(0), ..base() }), ["components"]);
+        assert_eq!(paths(Params { components: Components::One(101), ..base() }), ["components"]);
+        assert_eq!(paths(Params { reg_covar: -1.0, ..base() }), ["reg_covar"]);
+        assert_eq!(paths(Params { reg_covar: f64::NAN, ..base() }), ["reg_covar"]);
+        assert_eq!(paths(Params { tol: 0.0, ..base() }), ["tol"]);
+        assert_eq!(paths(Params { max_iter: 0, ..base() }), ["max_iter"]);
+        assert_eq!(paths(Params { restarts: 0, ..base() }), ["restarts"]);
+        assert!(paths(base()).is_empty());
+    }
+}

@@ -1,0 +1,342 @@
+//! `reproduce`: a trajectory for a new start and new (possibly moving) object positions, by the product of the
+//! per-frame GMR Gaussians at every time step (Calinon, Guenter & Billard 2007). Pure.
+//!
+//! For frame h with new origin o_h(t) and rotation R_h(t) (2-D `angle`, identity otherwise), the frame's target is
+//! N(o_h + R_h ŷ_h(t), R_h Σ̂_h(t) R_hᵀ). The product Σ = (Σ_h Σ_h⁻¹)⁻¹, x̂ = Σ Σ_h Σ_h⁻¹ x̂_h makes the tighter constraint
+//! win at each time. An object given as a list of moves jumps to each new pose at `at_secs`, and the trajectory adapts
+//! from that step on (the file moved mid-motion, the bin moved at the last step).
+//!
+//! Metrics: for each frame, the time its constraint is tightest (smallest trace of Σ̂_h: when the demos agree the
+//! object is reached) and the distance from the reproduction to the object then; path length; mean squared jerk.
+//! With `reach_tolerance` the stage fails when any such distance is larger.
+//!
+//! ```yaml
+//! reproduction:
+//!   kind: reproduce
+//!   inputs: { regression: gmr/regression }
+//!   params:
+//!     start: [0.1, 0.5]
+//!     objects:
+//!       file: [0.5, 0.2]
+//!       bin: [{ at_secs: 0, position: [0.8, 0.8] }, { at_secs: 2.0, position: [0.9, 0.3] }]
+//!     reach_tolerance: 0.02
+//! ```
+
+use crate::algo::gaussian::product_of_gaussians;
+use crate::task_constraints::rotation_2d;
+use crate::typed::{TypedStage, json};
+use crate::types::{FramePath, GMR_SET, GmrSet, METRICS, Metrics, REPRODUCTION, Reproduction};
+use nalgebra::{DMatrix, DVector};
+use pipeline::{ParamError, Port, StageContext, StageError};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+pub struct Reproduce;
+
+/// Params of `reproduce`.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// New start position (required when the model has a `start` frame).
+    #[serde(default)]
+    pub start: Option<Vec<f64>>,
+    /// New pose of every object frame: a position `[x, y]`, or a list of moves `{ at_secs, position, angle }`.
+    pub objects: BTreeMap<String, ObjectSpec>,
+    /// Largest allowed distance to an object at its reach time (default: no check).
+    #[serde(default)]
+    pub reach_tolerance: Option<f64>,
+}
+
+/// Where an object is during reproduction.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(untagged)]
+pub enum ObjectSpec {
+    /// Fixed position.
+    Position(Vec<f64>),
+    /// Poses taking effect at given times (the first applies from the start).
+    Moves(Vec<Move>),
+}
+
+/// An object pose from `at_secs` on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Move {
+    /// Time the pose takes effect, seconds.
+    pub at_secs: f64,
+    pub position: Vec<f64>,
+    /// Rotation of the object in radians (2-D; default 0).
+    #[serde(default)]
+    pub angle: f64,
+}
+
+impl ObjectSpec {
+    fn moves(&self) -> Vec<Move> {
+        match self {
+            Self::Position(p) => vec![Move { at_secs: f64::NEG_INFINITY, position: p.clone(), angle: 0.0 }],
+            Self::Moves(m) => m.clone(),
+        }
+    }
+}
+
+impl TypedStage for Reproduce {
+    type Params = Params;
+    const KIND: &'static str = "reproduce";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str =
+        "Trajectory for new (and moving) object positions: product of the frames' GMR Gaussians";
+    const INPUTS: &'static [Port] =
+        &[Port { name: "regression", ty: GMR_SET, ext: "json", doc: "per frame GMR mean and covariance" }];
+    const OUTPUTS: &'static [Port] = &[
+        Port { name: "trajectory", ty: REPRODUCTION, ext: "json", doc: "mean and covariance per time step" },
+        Port { name: "metrics", ty: METRICS, ext: "json", doc: "reach distances, path length, smoothness" },
+    ];
+
+    fn validate(p: &Params) -> Vec<ParamError> {
+        let mut errors = Vec::new();
+        if let Some(s) = &p.start
+            && !s.iter().all(|v| v.is_finite())
+        {
+            errors.push(ParamError::new(&["start"], "`start` must be finite numbers"));
+        }
+        for (name, spec) in &p.objects {
+            let moves = spec.moves();
+            if moves.is_empty() {
+                errors.push(ParamError::new(&["objects", name], format!("object `{name}` has an empty list of moves")));
+            }
+            for m in &moves {
+                if !(m.position.iter().all(|v| v.is_finite()) && m.angle.is_finite() && !m.at_secs.is_nan()) {
+                    errors.push(ParamError::new(&["objects", name], format!("object `{name}`: values must be finite")));
+                }
+            }
+            if moves.windows(2).any(|w| !(w[1].at_secs > w[0].at_secs)) {
+                errors.push(ParamError::new(&["objects", name], format!("object `{name}`: `at_secs` must increase")));
+            }
+        }
+        if let Some(t) = p.reach_tolerance
+            && !(t.is_finite() && t > 0.0)
+        {
+            errors.push(ParamError::new(&["reach_tolerance"], format!("`reach_tolerance` must be > 0, got {t}")));
+        }
+        errors
+    }
+
+    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
+        let set: GmrSet = ctx.input(0)?;
+        let (traj, metrics) = reproduce(&set, &p)?;
+        Ok(vec![json(&traj)?, json(&metrics)?])
+    }
+}
+
+/// Combines the frames at every time step and measures the result.
+pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), StageError> {
+    let dims = set.frames.first().and_then(|f| f.means.first()).map_or(0, Vec::len);
+    for name in p.objects.keys() {
+        if !set.frames.iter().any(|f| &f.name == name) {
+            let known: Vec<&str> = set.frames.iter().map(|f| f.name.as_str()).collect();
+            return Err(StageError::new(format!(
+                "`objects.{name}`: the model has no frame `{name}` (frames: {})",
+                known.join(", ")
+            )));
+        }
+    }
+    let mut paths = Vec::new();
+    for f in &set.frames {
+        let moves = if f.name == "start" {
+            match &p.start {
+                Some(s) => vec![Move { at_secs: f64::NEG_INFINITY, position: s.clone(), angle: 0.0 }],
+                None => {
+                    return Err(StageError::new("the model has a `start` frame but `start` is not given")
+                        .with_hint("add `start: [x, y]`"));
+                }
+            }
+        } else {
+            match p.objects.get(&f.name) {
+                Some(spec) => spec.moves(),
+                None => {
+                    return Err(StageError::new(format!("no position for object `{}`", f.name))
+                        .with_hint(format!("add `objects: {{ {}: [x, y] }}`", f.name)));
+                }
+            }
+        };
+        if let Some(m) = moves.iter().find(|m| m.position.len() != dims) {
+            return Err(StageError::new(format!(
+                "frame `{}`: position has {} numbers, the model is {dims}-D",
+                f.name,
+                m.position.len()
+            )));
+        }
+        paths.push(moves);
+    }
+    let n = set.time_secs.len();
+    let mut mean = Vec::with_capacity(n);
+    let mut covariance = Vec::with_capacity(n);
+    let mut origins: Vec<Vec<Vec<f64>>> = vec![Vec::with_capacity(n); set.frames.len()];
+    for (i, &t) in set.time_secs.iter().enumerate() {
+        let mut factors = Vec::with_capacity(set.frames.len());
+        for (h, f) in set.frames.iter().enumerate() {
+            let m = pose_at(&paths[h], t);
+            let r = rotation(dims, m.angle);
+            let y = DVector::from_column_slice(&f.means[i]);
+            let s = DMatrix::from_fn(dims, dims, |a, b| f.covariances[i][a][b]);
+            let o = DVector::from_column_slice(&m.position);
+            factors.push((o + &r * y, &r * s * r.transpose()));
+            origins[h].push(m.position.clone());
+        }
+        let (mu, sigma) = product_of_gaussians(&factors).map_err(|e| {
+            StageError::new(format!("at t = {t:.3} s: {e}"))
+                .with_hint("a frame's covariance is singular; raise `reg_covar` in `gmm`")
+        })?;
+        mean.push(mu.as_slice().to_vec());
+        covariance.push((0..dims).map(|a| (0..dims).map(|b| sigma[(a, b)]).collect()).collect());
+    }
+    let traj = Reproduction {
+        time_secs: set.time_secs.clone(),
+        mean,
+        covariance,
+        frames: set.frames.iter().zip(origins).map(|(f, origin)| FramePath { name: f.name.clone(), origin }).collect(),
+    };
+    let metrics = measure(set, &traj);
+    if let Some(tol) = p.reach_tolerance {
+        for f in &set.frames {
+            let d = metrics.values[&format!("reach.{}.distance", f.name)];
+            if !(d <= tol) {
+                let at = metrics.values[&format!("reach.{}.at_secs", f.name)];
+                return Err(StageError::new(format!(
+                    "the reproduction misses `{}` by {d:.4} at t = {at:.2} s, more than `reach_tolerance` = {tol}",
+                    f.name
+                ))
+                .with_hint("the target may be outside what the demos cover; try fewer components or more demos"));
+            }
+        }
+    }
+    Ok((traj, metrics))
+}
+
+fn pose_at(moves: &[Move], t: f64) -> &Move {
+    moves.iter().rev().find(|m| m.at_secs <= t).unwrap_or(&moves[0])
+}
+
+fn rotation(dims: usize, angle: f64) -> DMatrix<f64> {
+    if dims == 2 && angle != 0.0 {
+        let r = rotation_2d(angle);
+        DMatrix::from_fn(2, 2, |a, b| r[(a, b)])
+    } else {
+        DMatrix::identity(dims, dims)
+    }
+}
+
+/// Reach distances, path length and mean squared jerk of a reproduction.
+pub fn measure(set: &GmrSet, traj: &Reproduction) -> Metrics {
+    let mut values = BTreeMap::new();
+    let dist = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
+    for (h, f) in set.frames.iter().enumerate() {
+        let trace = |i: usize| (0..f.covariances[i].len()).map(|a| f.covariances[i][a][a]).sum::<f64>();
+        let i = (0..set.time_secs.len()).min_by(|&a, &b| trace(a).total_cmp(&trace(b)).then(a.cmp(&b))).unwrap_or(0);
+        values.insert(format!("reach.{}.at_secs", f.name), set.time_secs[i]);
+        values.insert(format!("reach.{}.distance", f.name), dist(&traj.mean[i], &traj.frames[h].origin[i]));
+    }
+    let length: f64 = traj.mean.windows(2).map(|w| dist(&w[0], &w[1])).sum();
+    values.insert("path_length".into(), length);
+    let n = traj.mean.len();
+    if n >= 4 {
+        let dt = (traj.time_secs[n - 1] - traj.time_secs[0]) / (n - 1) as f64;
+        let jerk: f64 = (0..n - 3)
+            .map(|i| {
+                (0..traj.mean[i].len())
+                    .map(|d| {
+                        let j = (traj.mean[i + 3][d] - 3.0 * traj.mean[i + 2][d] + 3.0 * traj.mean[i + 1][d]
+                            - traj.mean[i][d])
+                            / dt.powi(3);
+                        j * j
+                    })
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+            / (n - 3) as f64;
+        values.insert("mean_squared_jerk".into(), jerk);
+    }
+    Metrics { values }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::FrameGmr;
+
+    fn set() -> GmrSet {
+        // Frame `a` is tight early, frame `b` tight late; both predict "at the object" (ŷ = 0).
+        let var_a = [0.01, 1.0, 100.0];
+        let var_b = [100.0, 1.0, 0.01];
+        let frame = |name: &str, v: [f64; 3]| FrameGmr {
+            name: name.into(),
+            means: vec![vec![0.0, 0.0]; 3],
+            covariances: v.iter().map(|s| vec![vec![*s, 0.0], vec![0.0, *s]]).collect(),
+        };
+        GmrSet {
+            time_secs: vec![0.0, 1.0, 2.0],
+            convention: "total".into(),
+            frames: vec![frame("a", var_a), frame("b", var_b)],
+        }
+    }
+
+    fn params(b: ObjectSpec) -> Params {
+        Params {
+            start: None,
+            objects: BTreeMap::from([("a".into(), ObjectSpec::Position(vec![0.0, 0.0])), ("b".into(), b)]),
+            reach_tolerance: None,
+        }
+    }
+
+    #[test]
+    fn product_weights_by_precision_at_each_step() {
+        let (traj, metrics) = reproduce(&set(), &params(ObjectSpec::Position(vec![1.0, 0.0]))).unwrap();
+        // Middle step: equal variances → halfway. First step: 0.01 vs 100 → 1/(1 + 1e4) of the way.
+        assert!((traj.mean[1][0] - 0.5).abs() < 1e-12);
+        assert!((traj.mean[0][0] - 0.01 / 100.01).abs() < 1e-12);
+        assert!((traj.covariance[1][0][0] - 0.5).abs() < 1e-12);
+        assert_eq!(metrics.values["reach.a.at_secs"], 0.0);
+        assert_eq!(metrics.values["reach.b.at_secs"], 2.0);
+        assert!(metrics.values["reach.b.distance"] < 1e-3);
+    }
+
+    #[test]
+    fn moving_object_changes_the_trajectory_from_that_step() {
+        let still = reproduce(&set(), &params(ObjectSpec::Position(vec![1.0, 0.0]))).unwrap().0;
+        let moved = ObjectSpec::Moves(vec![
+            Move { at_secs: 0.0, position: vec![1.0, 0.0], angle: 0.0 },
+            Move { at_secs: 2.0, position: vec![1.0, 1.0], angle: 0.0 },
+        ]);
+        let (traj, _) = reproduce(&set(), &params(moved)).unwrap();
+        assert_eq!(traj.mean[..2], still.mean[..2]);
+        assert!((traj.mean[2][1] - 100.0 / 100.01).abs() < 1e-12);
+    }
+
+    #[test]
+    fn missing_objects_and_tolerance() {
+        let mut p = params(ObjectSpec::Position(vec![1.0, 0.0]));
+        p.objects.remove("b");
+        assert_eq!(reproduce(&set(), &p).unwrap_err().message, "no position for object `b`");
+        let mut far = params(ObjectSpec::Position(vec![1.0, 0.0]));
+        far.reach_tolerance = Some(1e-9);
+        assert!(reproduce(&set(), &far).unwrap_err().message.starts_with("the reproduction misses"));
+    }
+
+    #[test]
+    fn rejected_params() {
+        let mut p = params(ObjectSpec::Moves(vec![]));
+        assert_eq!(Reproduce::validate(&p)[0].path, ["objects", "b"]);
+        p = params(ObjectSpec::Moves(vec![
+            Move { at_secs: 1.0, position: vec![0.0, 0.0], angle: 0.0 },
+            Move { at_secs: 0.5, position: vec![0.0, 0.0], angle: 0.0 },
+        ]));
+        assert_eq!(Reproduce::validate(&p)[0].path, ["objects", "b"]);
+        p = params(ObjectSpec::Position(vec![f64::NAN, 0.0]));
+        assert_eq!(Reproduce::validate(&p)[0].path, ["objects", "b"]);
+        p = params(ObjectSpec::Position(vec![0.0, 0.0]));
+        p.reach_tolerance = Some(0.0);
+        assert_eq!(Reproduce::validate(&p)[0].path, ["reach_tolerance"]);
+        p.start = Some(vec![f64::INFINITY]);
+        assert_eq!(Reproduce::validate(&p)[0].path, ["start"]);
+    }
+}

@@ -1,0 +1,257 @@
+//! `task_constraints`: the end effector relative to each object over time, per aligned demo (Calinon, Guenter & Billard 2007). Pure.
+//!
+//! For object h with position o and rotation R (2-D angle or 3-D quaternion; identity without orientation), the
+//! constraint is y_t = Rᵀ(x_t − o): the end effector expressed in the object's frame. By default the object's pose at the
+//! start of the demo is used (`object_pose: initial`), which is what a new situation specifies; `tracked` uses the pose
+//! at every sample instead. With `include_start` (default true) a frame `start` at the demo's first end-effector position
+//! is added, so that reproduction begins at a new start position.
+//!
+//! ```yaml
+//! constraints:
+//!   kind: task_constraints
+//!   inputs: { demos: aligned/demos }
+//!   params: { objects: [file, bin] }
+//! ```
+
+use crate::typed::{TypedStage, json};
+use crate::types::{CONSTRAINTS, Constraints, DEMOS, Demo, Demos, FrameConstraint, Orientation};
+use nalgebra::{DVector, Matrix2, Matrix3, Quaternion, UnitQuaternion};
+use pipeline::{ParamError, Port, StageContext, StageError};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+pub struct TaskConstraints;
+
+/// Params of `task_constraints`.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Objects to make frames of (default: every object of the demos, in column order).
+    #[serde(default)]
+    pub objects: Option<Vec<String>>,
+    /// Add a frame at the first end-effector position of each demo (default true).
+    #[serde(default = "yes")]
+    pub include_start: bool,
+    /// `initial` (default): the object's pose at the demo's first sample; `tracked`: its pose at every sample.
+    #[serde(default)]
+    pub object_pose: ObjectPose,
+}
+
+fn yes() -> bool {
+    true
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectPose {
+    #[default]
+    Initial,
+    Tracked,
+}
+
+impl TypedStage for TaskConstraints {
+    type Params = Params;
+    const KIND: &'static str = "task_constraints";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str = "End effector relative to each object (in its frame) over time, per aligned demo";
+    const INPUTS: &'static [Port] =
+        &[Port { name: "demos", ty: DEMOS, ext: "json", doc: "aligned demonstrations (equal lengths)" }];
+    const OUTPUTS: &'static [Port] =
+        &[Port { name: "constraints", ty: CONSTRAINTS, ext: "json", doc: "one constraint per frame and demo" }];
+
+    fn validate(p: &Params) -> Vec<ParamError> {
+        let mut errors = Vec::new();
+        if let Some(objects) = &p.objects {
+            if objects.is_empty() && !p.include_start {
+                errors.push(
+                    ParamError::new(&["objects"], "no frames: `objects` is empty and `include_start` is false")
+                        .with_hint("name at least one object"),
+                );
+            }
+            for (i, o) in objects.iter().enumerate() {
+                if objects[..i].contains(o) {
+                    errors.push(ParamError::new(&["objects"], format!("object `{o}` is listed twice")));
+                }
+                if o == "start" && p.include_start {
+                    errors.push(
+                        ParamError::new(&["objects"], "`start` is the name of the start frame")
+                            .with_hint("rename the object, or set `include_start: false`"),
+                    );
+                }
+            }
+        }
+        errors
+    }
+
+    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
+        let demos: Demos = ctx.input(0)?;
+        Ok(vec![json(&constraints(&demos, &p)?)?])
+    }
+}
+
+/// Builds every frame's constraint from aligned demos.
+pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError> {
+    let first = demos.demos.first().ok_or_else(|| StageError::new("no demos"))?;
+    if let Some(d) = demos.demos.iter().find(|d| d.len() != first.len()) {
+        return Err(StageError::new(format!(
+            "demo `{}` has {} samples but `{}` has {}",
+            d.name,
+            d.len(),
+            first.name,
+            first.len()
+        ))
+        .with_hint("wire `task_constraints` after `align` so that demos share one time base"));
+    }
+    let names: Vec<String> = match &p.objects {
+        Some(list) => {
+            for o in list {
+                if !demos.object_names.contains(o) {
+                    let known =
+                        if demos.object_names.is_empty() { "none".into() } else { demos.object_names.join(", ") };
+                    return Err(StageError::new(format!("object `{o}` is not in the demos (objects: {known})")));
+                }
+            }
+            list.clone()
+        }
+        None => demos.object_names.clone(),
+    };
+    let mut frames = Vec::new();
+    if p.include_start {
+        let demos_y = demos
+            .demos
+            .iter()
+            .map(|d| d.ee.iter().map(|x| x.iter().zip(&d.ee[0]).map(|(a, b)| a - b).collect()).collect())
+            .collect();
+        let origins = demos.demos.iter().map(|d| d.ee[0].clone()).collect();
+        frames.push(FrameConstraint { name: "start".into(), demos: demos_y, origins });
+    }
+    for name in names {
+        let h = demos.object_names.iter().position(|n| *n == name).unwrap_or(0);
+        let mut per_demo = Vec::new();
+        let mut origins = Vec::new();
+        for d in &demos.demos {
+            let mut ys = Vec::with_capacity(d.len());
+            for t in 0..d.len() {
+                let at = if p.object_pose == ObjectPose::Initial { 0 } else { t };
+                ys.push(in_frame(demos, d, h, at, &d.ee[t]));
+            }
+            per_demo.push(ys);
+            origins.push(d.objects[h][0].clone());
+        }
+        frames.push(FrameConstraint { name, demos: per_demo, origins });
+    }
+    Ok(Constraints {
+        dims: demos.dims,
+        time_secs: first.time_secs.clone(),
+        frames,
+        demos_ee: demos.demos.iter().map(|d| d.ee.clone()).collect(),
+    })
+}
+
+/// Rᵀ(x − o) for object `h` of demo `d` at sample `at`.
+fn in_frame(demos: &Demos, d: &Demo, h: usize, at: usize, x: &[f64]) -> Vec<f64> {
+    let o = &d.objects[h][at];
+    let diff = DVector::from_iterator(x.len(), x.iter().zip(o).map(|(a, b)| a - b));
+    match demos.orientation {
+        Orientation::Angle if !d.object_orientations.is_empty() => {
+            { rotation_2d(d.object_orientations[h][at][0]).transpose() * nalgebra::Vector2::new(diff[0], diff[1]) }
+                .as_slice()
+                .to_vec()
+        }
+        Orientation::Quaternion if !d.object_orientations.is_empty() => {
+            let q = &d.object_orientations[h][at];
+            let r = rotation_3d(q);
+            (r.transpose() * nalgebra::Vector3::new(diff[0], diff[1], diff[2])).as_slice().to_vec()
+        }
+        _ => diff.as_slice().to_vec(),
+    }
+}
+
+/// Rotation by `angle` radians (counter-clockwise).
+pub fn rotation_2d(angle: f64) -> Matrix2<f64> {
+    let (s, c) = angle.sin_cos();
+    Matrix2::new(c, -s, s, c)
+}
+
+/// Rotation of a unit quaternion (w, x, y, z).
+pub fn rotation_3d(q: &[f64]) -> Matrix3<f64> {
+    UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])).to_rotation_matrix().into_inner()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn demos(orientation: Orientation, angle: f64) -> Demos {
+        Demos {
+            dims: 2,
+            joint_names: vec![],
+            object_names: vec!["box".into()],
+            orientation,
+            demos: vec![Demo {
+                name: "d".into(),
+                time_secs: vec![0.0, 1.0],
+                ee: vec![vec![1.0, 1.0], vec![3.0, 1.0]],
+                ee_orientation: if orientation == Orientation::None { vec![] } else { vec![vec![0.0]; 2] },
+                joints: vec![vec![]; 2],
+                objects: vec![vec![vec![1.0, 0.0], vec![5.0, 5.0]]],
+                object_orientations: if orientation == Orientation::None { vec![] } else { vec![vec![vec![angle]; 2]] },
+            }],
+        }
+    }
+
+    fn params() -> Params {
+        Params { objects: None, include_start: true, object_pose: ObjectPose::Initial }
+    }
+
+    #[test]
+    fn relative_positions_by_hand() {
+        let c = constraints(&demos(Orientation::None, 0.0), &params()).unwrap();
+        assert_eq!(c.frames[0].name, "start");
+        assert_eq!(c.frames[0].demos[0], vec![vec![0.0, 0.0], vec![2.0, 0.0]]);
+        // Initial pose of the box (1, 0), even though it moves later.
+        assert_eq!(c.frames[1].demos[0], vec![vec![0.0, 1.0], vec![2.0, 1.0]]);
+        let tracked =
+            constraints(&demos(Orientation::None, 0.0), &Params { object_pose: ObjectPose::Tracked, ..params() })
+                .unwrap();
+        assert_eq!(tracked.frames[1].demos[0][1], vec![-2.0, -4.0]);
+    }
+
+    #[test]
+    fn rotated_object_frame() {
+        // Box turned by 90°: world +x is the box's −y, world +y is the box's +x.
+        let c = constraints(&demos(Orientation::Angle, std::f64::consts::FRAC_PI_2), &params()).unwrap();
+        let y = &c.frames[1].demos[0][1]; // world offset (2, 1)
+        assert!((y[0] - 1.0).abs() < 1e-12 && (y[1] + 2.0).abs() < 1e-12, "{y:?}");
+        let r = rotation_3d(&[std::f64::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2]);
+        let v = r.transpose() * nalgebra::Vector3::new(1.0, 0.0, 0.0);
+        assert!((v - nalgebra::Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn unknown_object_and_unequal_lengths_are_errors() {
+        let e = constraints(&demos(Orientation::None, 0.0), &Params { objects: Some(vec!["cup".into()]), ..params() });
+        assert_eq!(e.unwrap_err().message, "object `cup` is not in the demos (objects: box)");
+        let mut d = demos(Orientation::None, 0.0);
+        let mut other = d.demos[0].clone();
+        other.time_secs.push(2.0);
+        other.name = "e".into();
+        d.demos.push(other);
+        assert!(constraints(&d, &params()).unwrap_err().message.starts_with("demo `e` has 3 samples"));
+    }
+
+    #[test]
+    fn rejected_params() {
+        let v = |objects: Option<Vec<&str>>, include_start| {
+            TaskConstraints::validate(&Params {
+                objects: objects.map(|o| o.into_iter().map(String::from).collect()),
+                include_start,
+                object_pose: ObjectPose::Initial,
+            })
+        };
+        assert_eq!(v(Some(vec![]), false).len(), 1);
+        assert_eq!(v(Some(vec!["a", "a"]), true).len(), 1);
+        assert_eq!(v(Some(vec!["start"]), true).len(), 1);
+        assert!(v(Some(vec!["a"]), false).is_empty());
+    }
+}
