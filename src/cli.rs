@@ -92,6 +92,12 @@ pub enum Command {
         #[arg(long)]
         summary: bool,
     },
+    /// Write the HTML report of the latest run (`artifacts/<experiment>/report.html`; `run` writes it too).
+    #[command(after_help = "Example:\n  lfd report experiments/mouse-3.yaml")]
+    Report {
+        #[command(flatten)]
+        exp: ExpArgs,
+    },
     /// Delete an experiment's outputs and run records (the cache stays; see `gc`).
     #[command(after_help = "Example:\n  lfd clean experiments/mouse-3.yaml")]
     Clean {
@@ -155,6 +161,7 @@ pub fn run() -> anyhow::Result<Code> {
         Command::Show { target, artifact, variant, summary } => {
             crate::commands::show::run(&registry, &ws, &target, artifact.as_deref(), variant.as_deref(), summary)
         }
+        Command::Report { exp } => crate::commands::report::run(&registry, &ws, &exp),
         Command::Clean { experiment } => crate::commands::clean::run(&registry, &ws, &experiment),
         Command::Gc { dry_run } => crate::commands::gc::run(&ws, dry_run),
         Command::Stages { kind } => crate::commands::stages::run(&registry, kind.as_deref()),

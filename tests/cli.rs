@@ -76,7 +76,7 @@ fn normalize(text: &str) -> String {
     out
 }
 
-/// Every browsable output file and its bytes, sorted.
+/// Every browsable stage output and its bytes, sorted (the per-run `report.html`, which shows timings, is left out).
 fn outputs(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     let mut files = Vec::new();
     let mut stack = vec![dir.join("artifacts/demo")];
@@ -85,7 +85,7 @@ fn outputs(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
             let p = e.path();
             if p.is_dir() {
                 stack.push(p);
-            } else {
+            } else if p.file_name().is_some_and(|n| n != "report.html") {
                 files.push((p.strip_prefix(dir).unwrap().to_path_buf(), std::fs::read(&p).unwrap()));
             }
         }

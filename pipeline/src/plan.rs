@@ -5,7 +5,8 @@ use crate::diag::{Diagnostic, Diagnostics, Sources, Span, nearest};
 use crate::spec::{ExperimentSpec, StageSpec, ToleranceSpec, known_keys};
 use crate::stage::{Registry, Stage};
 use crate::yaml::{self, Key, Node, Value};
-use petgraph::graph::{DiGraph, NodeIndex};
+use petgraph::graph::DiGraph;
+pub use petgraph::graph::NodeIndex;
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -26,6 +27,7 @@ pub struct Plan<'r> {
     pub tolerances: BTreeMap<String, ToleranceSpec>,
     /// Experiment params after overrides (for reports).
     pub params: serde_json::Value,
+    pub description: Option<String>,
 }
 
 /// One combination of matrix values (the only one when there is no matrix).
@@ -301,6 +303,7 @@ impl<'r> Loader<'r> {
             graph: DiGraph::new(),
             tolerances,
             params: serde_json::Value::Null,
+            description: root.get("description").and_then(Node::as_str).map(str::to_owned),
         };
         let mut interned: BTreeMap<Identity, NodeIndex> = BTreeMap::new();
         for (vi, values) in combinations(&matrix).into_iter().enumerate() {

@@ -6,6 +6,7 @@ pub mod clean;
 pub mod dag;
 pub mod gc;
 pub mod generate;
+pub mod report;
 pub mod run;
 pub mod schema;
 pub mod show;

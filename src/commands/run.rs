@@ -56,6 +56,11 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
         format_duration(report.wall),
         ws.outputs_dir(&plan.name).display()
     );
+    let page = if saved.is_ok() { super::report::write(ws, &plan, &rec).map(Some) } else { Ok(None) };
+    if let Err(e) = &page {
+        eprintln!("error: cannot write the report: {e}");
+        return Ok(Code::Io);
+    }
     if let Err(e) = saved {
         eprintln!("error: cannot write the run record under `{}`: {e}", ws.runs_dir(&plan.name).display());
         return Ok(Code::Io);

@@ -9,7 +9,7 @@
 
 use crate::typed::TypedStage;
 use crate::types::{
-    CONSTRAINTS, Constraints, FIGURE_SVG, GMM_SET, GMR_SET, GmmSet, GmrSet, REPRODUCTION, Reproduction,
+    CONSTRAINTS, Constraints, FIGURE_PNG, FIGURE_SVG, GMM_SET, GMR_SET, GmmSet, GmrSet, REPRODUCTION, Reproduction,
 };
 use pipeline::{Port, StageContext, StageError};
 use plotters::coord::Shift;
@@ -57,6 +57,11 @@ impl TypedStage for Figures {
         Port { name: "gmm", ty: FIGURE_SVG, ext: FIG, doc: "GMM 2σ ellipses over the constraints" },
         Port { name: "gmr", ty: FIGURE_SVG, ext: FIG, doc: "GMR mean with a ±2σ band" },
         Port { name: "reproduction", ty: FIGURE_SVG, ext: FIG, doc: "reproduced trajectory for the new objects" },
+        Port { name: "demos_png", ty: FIGURE_PNG, ext: "png", doc: "demonstrations and objects (PNG)" },
+        Port { name: "constraints_png", ty: FIGURE_PNG, ext: "png", doc: "constraints against time (PNG)" },
+        Port { name: "gmm_png", ty: FIGURE_PNG, ext: "png", doc: "GMM ellipses (PNG)" },
+        Port { name: "gmr_png", ty: FIGURE_PNG, ext: "png", doc: "GMR ±2σ (PNG)" },
+        Port { name: "reproduction_png", ty: FIGURE_PNG, ext: "png", doc: "reproduction (PNG)" },
     ];
 
     fn validate(p: &Params) -> Vec<pipeline::ParamError> {
@@ -82,13 +87,21 @@ impl TypedStage for Figures {
         let g: GmrSet = ctx.input(2)?;
         let r: Reproduction = ctx.input(3)?;
         let size = (p.panel_width, p.panel_height);
-        Ok(vec![
-            demos_figure(&c, size)?.into_bytes(),
-            grid_figure(&c, None, None, size, "constraint")?.into_bytes(),
-            grid_figure(&c, Some(&m), None, size, "GMM")?.into_bytes(),
-            grid_figure(&c, None, Some(&g), size, "GMR")?.into_bytes(),
-            reproduction_figure(&c, &r, size)?.into_bytes(),
-        ])
+        let figures: [&dyn Figure; 5] = [
+            &DemosFigure { c: &c, size },
+            &GridFigure { c: &c, model: None, gmr: None, size, what: "constraint" },
+            &GridFigure { c: &c, model: Some(&m), gmr: None, size, what: "GMM" },
+            &GridFigure { c: &c, model: None, gmr: Some(&g), size, what: "GMR" },
+            &ReproductionFigure { c: &c, r: &r, size },
+        ];
+        let mut svgs = Vec::new();
+        let mut pngs = Vec::new();
+        for f in figures {
+            svgs.push(f.svg()?.into_bytes());
+            pngs.push(f.png()?);
+        }
+        svgs.extend(pngs);
+        Ok(svgs)
     }
 }
 
@@ -127,11 +140,11 @@ fn bounds(points: impl Iterator<Item = (f64, f64)>) -> ((f64, f64), (f64, f64)) 
 /// The 2-D axis type of the world panels.
 type World = Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>;
 
-fn world_panel<'a, 'b>(
-    area: &'a DrawingArea<SVGBackend<'b>, Shift>,
+fn world_panel<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
     title: &str,
     pts: impl Iterator<Item = (f64, f64)>,
-) -> Result<ChartContext<'a, SVGBackend<'b>, World>, StageError> {
+) -> Result<ChartContext<'a, DB, World>, StageError> {
     let ((x0, x1), (y0, y1)) = bounds(pts);
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 16))
@@ -144,18 +157,85 @@ fn world_panel<'a, 'b>(
     Ok(chart)
 }
 
-fn demos_figure(c: &Constraints, (w, h): (u32, u32)) -> Result<String, StageError> {
-    let mut svg = String::new();
-    {
-        let area = SVGBackend::with_string(&mut svg, (w * 2, h * 2)).into_drawing_area();
-        area.fill(&WHITE).map_err(draw_error)?;
+/// A figure that can be drawn on any plotters backend.
+trait Figure {
+    /// Width and height in pixels.
+    fn pixels(&self) -> (u32, u32);
+    fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<(), StageError>
+    where
+        Self: Sized;
+    fn svg(&self) -> Result<String, StageError>;
+    fn png(&self) -> Result<Vec<u8>, StageError>;
+}
+
+/// Implements the two renderings of a figure type by drawing it on an SVG and a bitmap backend.
+macro_rules! renderings {
+    () => {
+        fn svg(&self) -> Result<String, StageError> {
+            register_font();
+            let mut svg = String::new();
+            {
+                let area = SVGBackend::with_string(&mut svg, self.pixels()).into_drawing_area();
+                area.fill(&WHITE).map_err(draw_error)?;
+                self.draw(&area)?;
+                area.present().map_err(draw_error)?;
+            }
+            Ok(svg)
+        }
+        fn png(&self) -> Result<Vec<u8>, StageError> {
+            register_font();
+            let (w, h) = self.pixels();
+            let mut rgb = vec![0u8; (w * h * 3) as usize];
+            {
+                let area = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+                area.fill(&WHITE).map_err(draw_error)?;
+                self.draw(&area)?;
+                area.present().map_err(draw_error)?;
+            }
+            encode_png(&rgb, w, h)
+        }
+    };
+}
+
+/// The bundled DejaVu Sans (Bitstream Vera license, see `assets/`), so PNG text needs no system font.
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ =
+            plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("../assets/DejaVuSans.ttf"));
+    });
+}
+
+fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>, StageError> {
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, w, h);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(draw_error)?;
+    writer.write_image_data(rgb).map_err(draw_error)?;
+    writer.finish().map_err(draw_error)?;
+    Ok(out)
+}
+
+struct DemosFigure<'a> {
+    c: &'a Constraints,
+    size: (u32, u32),
+}
+
+impl Figure for DemosFigure<'_> {
+    fn pixels(&self) -> (u32, u32) {
+        (self.size.0 * 2, self.size.1 * 2)
+    }
+    renderings!();
+    fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<(), StageError> {
+        let c = self.c;
         let pts = c
             .demos_ee
             .iter()
             .flatten()
             .map(|p| (p[0], p[1]))
             .chain(c.frames.iter().flat_map(|f| f.origins.iter().map(|o| (o[0], o[1]))));
-        let mut chart = world_panel(&area, "demonstrations and objects", pts)?;
+        let mut chart = world_panel(area, "demonstrations and objects", pts)?;
         for (i, d) in c.demos_ee.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
             chart
@@ -177,26 +257,29 @@ fn demos_figure(c: &Constraints, (w, h): (u32, u32)) -> Result<String, StageErro
             .border_style(BLACK)
             .draw()
             .map_err(draw_error)?;
-        area.present().map_err(draw_error)?;
+        Ok(())
     }
-    Ok(svg)
 }
 
 /// One row per frame, one column per constraint dimension: the demos' constraint against time, with GMM ellipses
 /// or a GMR band on top.
-fn grid_figure(
-    c: &Constraints,
-    model: Option<&GmmSet>,
-    gmr: Option<&GmrSet>,
-    (w, h): (u32, u32),
-    what: &str,
-) -> Result<String, StageError> {
-    let mut svg = String::new();
-    let rows = c.frames.len().max(1);
-    let cols = c.dims.max(1);
-    {
-        let area = SVGBackend::with_string(&mut svg, (w * cols as u32, h * rows as u32)).into_drawing_area();
-        area.fill(&WHITE).map_err(draw_error)?;
+struct GridFigure<'a> {
+    c: &'a Constraints,
+    model: Option<&'a GmmSet>,
+    gmr: Option<&'a GmrSet>,
+    size: (u32, u32),
+    what: &'a str,
+}
+
+impl Figure for GridFigure<'_> {
+    fn pixels(&self) -> (u32, u32) {
+        (self.size.0 * self.c.dims.max(1) as u32, self.size.1 * self.c.frames.len().max(1) as u32)
+    }
+    renderings!();
+    fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<(), StageError> {
+        let (c, model, gmr, what) = (self.c, self.model, self.gmr, self.what);
+        let rows = c.frames.len().max(1);
+        let cols = c.dims.max(1);
         let panels = area.split_evenly((rows, cols));
         for (fi, frame) in c.frames.iter().enumerate() {
             for d in 0..cols {
@@ -268,16 +351,23 @@ fn grid_figure(
                 }
             }
         }
-        area.present().map_err(draw_error)?;
+        Ok(())
     }
-    Ok(svg)
 }
 
-fn reproduction_figure(c: &Constraints, r: &Reproduction, (w, h): (u32, u32)) -> Result<String, StageError> {
-    let mut svg = String::new();
-    {
-        let area = SVGBackend::with_string(&mut svg, (w * 2, h * 2)).into_drawing_area();
-        area.fill(&WHITE).map_err(draw_error)?;
+struct ReproductionFigure<'a> {
+    c: &'a Constraints,
+    r: &'a Reproduction,
+    size: (u32, u32),
+}
+
+impl Figure for ReproductionFigure<'_> {
+    fn pixels(&self) -> (u32, u32) {
+        (self.size.0 * 2, self.size.1 * 2)
+    }
+    renderings!();
+    fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<(), StageError> {
+        let (c, r) = (self.c, self.r);
         let pts = c
             .demos_ee
             .iter()
@@ -285,7 +375,7 @@ fn reproduction_figure(c: &Constraints, r: &Reproduction, (w, h): (u32, u32)) ->
             .map(|p| (p[0], p[1]))
             .chain(r.mean.iter().map(|p| (p[0], p[1])))
             .chain(r.frames.iter().flat_map(|f| f.origin.iter().map(|o| (o[0], o[1]))));
-        let mut chart = world_panel(&area, "reproduction for the new object positions", pts)?;
+        let mut chart = world_panel(area, "reproduction for the new object positions", pts)?;
         for d in &c.demos_ee {
             chart
                 .draw_series(LineSeries::new(d.iter().map(|p| (p[0], p[1])), RGBColor(200, 200, 200).stroke_width(1)))
@@ -330,9 +420,8 @@ fn reproduction_figure(c: &Constraints, r: &Reproduction, (w, h): (u32, u32)) ->
             .border_style(BLACK)
             .draw()
             .map_err(draw_error)?;
-        area.present().map_err(draw_error)?;
+        Ok(())
     }
-    Ok(svg)
 }
 
 /// Points of the `scale`-σ ellipse of a 2×2 covariance around `mu`.

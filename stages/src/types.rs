@@ -116,6 +116,8 @@ pub const REPRODUCTION: &str = "Reproduction";
 pub const METRICS: &str = "Metrics";
 /// Port type name of an SVG figure.
 pub const FIGURE_SVG: &str = "FigureSvg";
+/// Port type name of a PNG figure.
+pub const FIGURE_PNG: &str = "FigurePng";
 
 /// Task-space constraints: the end effector relative to each frame (object), per aligned demo.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

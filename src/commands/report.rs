@@ -1,0 +1,146 @@
+//! `lfd report`: one self-contained HTML page per run: figures (inline SVG), metrics, stage results, params and the experiment file.
+
+use crate::cli::{Code, ExpArgs};
+use pipeline::exec::Workspace;
+use pipeline::record::{self, RunRecord};
+use pipeline::{Plan, Registry};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs) -> anyhow::Result<Code> {
+    let plan = match super::load(registry, exp) {
+        Ok(p) => p,
+        Err(code) => return Ok(code),
+    };
+    let rec = match record::latest(ws, &plan.name) {
+        Ok(Some(r)) => r,
+        Ok(None) => {
+            eprintln!("error: `{}` has not been run yet; run `lfd run {}` first", plan.name, exp.experiment.display());
+            return Ok(Code::Failed);
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            return Ok(Code::Io);
+        }
+    };
+    match write(ws, &plan, &rec) {
+        Ok(path) => {
+            println!("{}", path.display());
+            Ok(Code::Ok)
+        }
+        Err(e) => {
+            eprintln!("error: cannot write the report: {e}");
+            Ok(Code::Io)
+        }
+    }
+}
+
+/// Writes `artifacts/<experiment>/report.html` for a run record.
+pub fn write(ws: &Workspace, plan: &Plan<'_>, rec: &RunRecord) -> std::io::Result<PathBuf> {
+    let html = render(ws, plan, rec);
+    let path = ws.outputs_dir(&plan.name).join("report.html");
+    pipeline::fsutil::write_atomic(&path, html.as_bytes())?;
+    Ok(path)
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+fn render(ws: &Workspace, plan: &Plan<'_>, rec: &RunRecord) -> String {
+    let mut h = String::new();
+    let title = format!("lfd report: {}", plan.name);
+    let _ = write!(
+        h,
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>{}</title><style>\
+body{{font-family:sans-serif;margin:2em auto;max-width:1100px;color:#222}}\
+table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:90%}}\
+th{{background:#f3f3f3}}pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:85%}}\
+figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #eee}}figcaption{{color:#555}}\
+.fail{{color:#b00}}</style></head><body>",
+        esc(&title)
+    );
+    let _ = write!(h, "<h1>{}</h1>", esc(&title));
+    if let Some(d) = &plan.description {
+        let _ = write!(h, "<p>{}</p>", esc(d));
+    }
+    let _ = write!(
+        h,
+        "<p>status <b>{}</b> · seed {} · lfd {} · {} stage instances · wall {:.1} ms · overrides: {}</p>",
+        esc(&rec.status),
+        rec.seed,
+        esc(&rec.lfd_version),
+        rec.stages.len(),
+        rec.wall_ms,
+        if rec.overrides.is_empty() { "none".into() } else { esc(&rec.overrides.join(" ")) }
+    );
+    // Metrics.
+    let metrics: Vec<_> =
+        rec.stages.iter().flat_map(|s| s.outputs.iter().filter(|o| o.ty == "Metrics").map(move |o| (s, o))).collect();
+    if !metrics.is_empty() {
+        h.push_str("<h2>Metrics</h2>");
+        for (s, o) in metrics {
+            let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
+            let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes) else { continue };
+            let _ = write!(h, "<h3>{}</h3><table><tr><th>metric</th><th>value</th></tr>", esc(&label(s)));
+            if let Some(values) = v.get("values").and_then(|x| x.as_object()) {
+                for (k, x) in values {
+                    let _ = write!(h, "<tr><td>{}</td><td>{}</td></tr>", esc(k), x);
+                }
+            }
+            h.push_str("</table>");
+        }
+    }
+    // Figures.
+    let figures: Vec<_> =
+        rec.stages.iter().flat_map(|s| s.outputs.iter().filter(|o| o.ty == "FigureSvg").map(move |o| (s, o))).collect();
+    if !figures.is_empty() {
+        h.push_str("<h2>Figures</h2>");
+        for (s, o) in figures {
+            let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
+            let svg = String::from_utf8_lossy(&bytes);
+            let svg = svg.trim_start_matches(|c| c != '<');
+            let _ = write!(h, "<figure>{svg}<figcaption>{} · {}</figcaption></figure>", esc(&label(s)), esc(&o.name));
+        }
+    }
+    // Stages.
+    h.push_str(
+        "<h2>Stages</h2><table><tr><th>stage</th><th>kind</th><th>result</th><th>ms</th><th>cache key</th></tr>",
+    );
+    for s in &rec.stages {
+        let class = if s.result.starts_with("done") { "" } else { " class=\"fail\"" };
+        let _ = write!(
+            h,
+            "<tr><td>{}</td><td>{}</td><td{class}>{}{}</td><td>{:.1}</td><td><code>{}</code></td></tr>",
+            esc(&label(s)),
+            esc(&s.kind),
+            esc(&s.result),
+            s.error.as_ref().map(|e| format!(": {}", esc(e))).unwrap_or_default(),
+            s.duration_ms,
+            s.key.map(|k| k.short()).unwrap_or_default()
+        );
+    }
+    h.push_str("</table>");
+    let _ =
+        write!(h, "<h2>Params</h2><pre>{}</pre>", esc(&serde_json::to_string_pretty(&plan.params).unwrap_or_default()));
+    for s in &rec.stages {
+        let _ = write!(
+            h,
+            "<details><summary>{} params</summary><pre>{}</pre></details>",
+            esc(&label(s)),
+            esc(&serde_json::to_string_pretty(&s.params).unwrap_or_default())
+        );
+    }
+    let text = std::fs::read_to_string(&plan.file).unwrap_or_default();
+    let _ = writeln!(h, "<h2>Experiment file</h2><pre>{}</pre></body></html>", esc(&text));
+    h
+}
+
+fn label(s: &pipeline::record::StageRecord) -> String {
+    let named: Vec<&str> = s.variants.iter().map(String::as_str).filter(|v| !v.is_empty()).collect();
+    if named.is_empty() || named.len() > 1 && s.output_dirs.len() == 1 {
+        s.stage.clone()
+    } else {
+        format!("{} [{}]", s.stage, named.join("; "))
+    }
+}

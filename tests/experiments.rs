@@ -1,0 +1,88 @@
+//! The shipped experiments run end to end, and their reproductions reach the new objects within stated distances.
+
+use pipeline::exec::{Outcome, RunOptions, Workspace, execute};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+/// Runs an experiment into a temp workspace and returns every `reproduce` metrics map by variant name.
+fn metrics(file: &str) -> BTreeMap<String, BTreeMap<String, f64>> {
+    runs(file).into_iter().map(|(k, (m, _))| (k, m)).collect()
+}
+
+/// Metrics and trajectory of every `reproduce` instance, by variant name.
+fn runs(file: &str) -> BTreeMap<String, (BTreeMap<String, f64>, serde_json::Value)> {
+    let registry = stages::registry();
+    let plan = pipeline::load(Path::new(file), &[], &registry).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let ws = Workspace::new(dir.path());
+    let report =
+        execute(&plan, &ws, &RunOptions { jobs: 2, cancel: Arc::new(AtomicBool::new(false)) }, &pipeline::exec::Quiet);
+    for (i, o) in report.outcomes.iter().enumerate() {
+        if let Outcome::Failed(e) = o {
+            panic!("{file}: stage {} failed: {}", plan.label(petgraph_index(i)), e.message);
+        }
+    }
+    let mut out = BTreeMap::new();
+    for node in plan.order() {
+        let n = &plan.graph[node];
+        if n.stage.kind() != "reproduce" {
+            continue;
+        }
+        let Outcome::Done(d) = &report.outcomes[node.index()] else { panic!("not done") };
+        let m: serde_json::Value = serde_json::from_slice(&d.blobs[1]).unwrap();
+        let values: BTreeMap<String, f64> = serde_json::from_value(m["values"].clone()).unwrap();
+        let traj: serde_json::Value = serde_json::from_slice(&d.blobs[0]).unwrap();
+        for &v in &n.variants {
+            out.insert(plan.variants[v].name.clone(), (values.clone(), traj.clone()));
+        }
+    }
+    out
+}
+
+fn petgraph_index(i: usize) -> pipeline::plan::NodeIndex {
+    pipeline::plan::NodeIndex::new(i)
+}
+
+#[test]
+fn mouse_reproductions_pass_the_new_file_and_bin() {
+    for file in ["experiments/mouse-3.yaml", "experiments/mouse-4.yaml"] {
+        let m = &metrics(file)[""];
+        for object in ["start", "file", "bin"] {
+            let d = m[&format!("reach.{object}.distance")];
+            assert!(d < 0.02, "{file}: {object} missed by {d}");
+        }
+    }
+}
+
+#[test]
+fn moved_objects_are_followed() {
+    // The file moves to (0.45, 0.25) at 0.5 s; at its reach time the trajectory is there, not at the old place.
+    let m = &metrics("experiments/mouse-file-moved.yaml")[""];
+    assert!(m["reach.file.distance"] < 0.02, "{m:?}");
+    let bin = &metrics("experiments/mouse-bin-moved.yaml")[""];
+    assert!(bin["reach.bin.distance"] < 0.05, "{bin:?}");
+}
+
+#[test]
+fn more_components_reach_better_on_the_mouse_task() {
+    let sweep = metrics("experiments/mouse-k-sweep.yaml");
+    assert_eq!(sweep.len(), 3);
+    let worst =
+        |k: &str| ["start", "file", "bin"].iter().map(|o| sweep[k][&format!("reach.{o}.distance")]).fold(0.0, f64::max);
+    assert!(worst("gmm.components=8") < worst("gmm.components=3"));
+    assert!(worst("gmm.components=3") < worst("gmm.components=2"));
+}
+
+#[test]
+fn obstacle_reproduction_reaches_the_goal_and_clears_the_new_obstacle() {
+    let (m, traj) = &runs("experiments/obstacle.yaml")[""];
+    assert!(m["reach.goal.distance"] < 0.02, "{m:?}");
+    assert!(m["reach.start.distance"] < 0.02, "{m:?}");
+    // The new obstacle's top is at (0.4305, 0.3430): where the path crosses that x it must be above the top.
+    let mean: Vec<Vec<f64>> = serde_json::from_value(traj["mean"].clone()).unwrap();
+    let crossing =
+        mean.windows(2).find(|w| w[0][0] <= 0.4305 && w[1][0] > 0.4305).expect("the path passes the obstacle");
+    assert!(crossing[0][1] > 0.3430, "passes at height {} under the top 0.343", crossing[0][1]);
+}
