@@ -310,7 +310,11 @@ pub fn restart_seed(seed: u64, restart: usize) -> u64 {
 }
 
 /// Fits a GMM to the rows of `data` (`N × D`) by EM, keeping the best of
-/// `params.restarts` runs. The same `seed` gives a bit-identical result.
+/// `params.restarts` runs.
+///
+/// `seed` is the base seed of the k-means++ initialisations (restart `r` uses
+/// [`restart_seed`]`(seed, r)`; unused by [`GmmInit::TimeBins`]). The same inputs and
+/// seed give a bit-identical model and report.
 pub fn fit_gmm(data: &DMatrix<f64>, params: &GmmFitParams, seed: u64) -> Result<(GmmModel, FitReport), GmmError> {
     validate_params(params)?;
     let (n, d) = data.shape();

@@ -1,0 +1,63 @@
+//! Benchmarks of the learning core against the Python peers' workloads: a GMM fit on 1,400 samples of (t, x, y)
+//! with K = 5, and GMR at 200 query times. Run with `cargo bench --bench learn`; `benches/peers.py` times
+//! scikit-learn and gmr on the same data (written to `target/lfd-bench-gmm.csv`).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{DMatrix, DVector};
+use stages::algo::dtw::resample;
+use stages::algo::gmm::{GmmFitParams, GmmInit, fit_gmm};
+use stages::algo::gmr::{CovarianceConvention, GmrRegressor};
+use stages::algo::synth::{MouseParams, mouse_demos};
+use std::fmt::Write as _;
+use std::hint::black_box;
+
+/// 7 mouse demos resampled to 200 samples each: 1,400 rows of (t, x, y), t normalized to [0, 1].
+fn data() -> DMatrix<f64> {
+    let demos = mouse_demos(&MouseParams { demos: 7, ..MouseParams::default() }, 42);
+    let mut rows = Vec::new();
+    for d in &demos {
+        let ee: Vec<Vec<f64>> = d.ee.iter().map(|p| p.to_vec()).collect();
+        for (k, p) in resample(&d.time_secs, &ee, 200).into_iter().enumerate() {
+            rows.push([k as f64 / 199.0, p[0], p[1]]);
+        }
+    }
+    let m = DMatrix::from_fn(rows.len(), 3, |r, c| rows[r][c]);
+    let mut csv = String::from("t,x,y\n");
+    for r in &rows {
+        let _ = writeln!(csv, "{},{},{}", r[0], r[1], r[2]);
+    }
+    let _ = std::fs::create_dir_all("target");
+    let _ = std::fs::write("target/lfd-bench-gmm.csv", csv);
+    m
+}
+
+fn benches(c: &mut Criterion) {
+    let x = data();
+    // scikit-learn's defaults: k-means init, one start, tol 1e-3 on the mean log-likelihood, 100 iterations, reg 1e-6.
+    let sk_like =
+        GmmFitParams { components: 5, init: GmmInit::KMeans, reg_covar: 1e-6, tol: 1e-3, max_iter: 100, restarts: 1 };
+    c.bench_function("gmm fit 1400x3 K=5 (kmeans, 1 start, tol 1e-3)", |b| {
+        b.iter(|| fit_gmm(black_box(&x), &sk_like, 7).expect("fit"));
+    });
+    let bins = GmmFitParams { init: GmmInit::TimeBins { dim: 0 }, ..sk_like.clone() };
+    c.bench_function("gmm fit 1400x3 K=5 (time bins)", |b| b.iter(|| fit_gmm(black_box(&x), &bins, 7).expect("fit")));
+    let (model, _) = fit_gmm(&x, &sk_like, 7).expect("fit");
+    let queries = DMatrix::from_fn(200, 1, |r, _| r as f64 / 199.0);
+    c.bench_function("gmr 200 queries K=5 (build + predict)", |b| {
+        b.iter(|| {
+            let reg = GmrRegressor::new(black_box(&model), &[0], &[1, 2]).expect("regressor");
+            reg.predict_batch(&queries, CovarianceConvention::TotalCovariance).expect("predict")
+        });
+    });
+    let reg = GmrRegressor::new(&model, &[0], &[1, 2]).expect("regressor");
+    c.bench_function("gmr 200 queries K=5 (predict only)", |b| {
+        b.iter(|| reg.predict_batch(black_box(&queries), CovarianceConvention::TotalCovariance).expect("predict"));
+    });
+    c.bench_function("gmr 1 query K=5", |b| {
+        let q = DVector::from_element(1, 0.5);
+        b.iter(|| reg.predict(black_box(&q), CovarianceConvention::TotalCovariance).expect("predict"));
+    });
+}
+
+criterion_group!(learn, benches);
+criterion_main!(learn);
