@@ -98,6 +98,38 @@ pub enum Command {
         #[command(flatten)]
         exp: ExpArgs,
     },
+    /// Re-derive an experiment from scratch (empty temporary cache) and compare every artifact with its lock file.
+    #[command(
+        after_help = "Exit 0 when everything matches (bit for bit, or within declared tolerances), 1 otherwise, 2 when the lock file is missing or invalid.\n\nExample:\n  lfd check experiments/mouse-3.yaml -j 1\n  lfd check experiments/mouse-3.yaml --keep /tmp/recheck"
+    )]
+    Check {
+        #[command(flatten)]
+        exp: ExpArgs,
+        /// Worker threads (default: number of cores).
+        #[arg(short = 'j', long)]
+        jobs: Option<usize>,
+        /// Keep the recomputed outputs in this folder.
+        #[arg(long)]
+        keep: Option<PathBuf>,
+    },
+    /// Compare two snapshots (lock files, run records, or experiments' latest runs), or a lock at a git revision with the working tree.
+    #[command(
+        after_help = "Exit 0 when no artifact differs beyond tolerance, 1 otherwise.\n\nExample:\n  lfd diff --rev main experiments/mouse-3.yaml --format markdown\n  lfd diff experiments/mouse-3.lock experiments/mouse-4.lock\n  lfd diff experiments/mouse-3.yaml experiments/mouse-4.yaml --html /tmp/side-by-side.html"
+    )]
+    Diff {
+        /// Old snapshot: `.lock`, run record `.json`, or experiment `.yaml` (its latest run; with `--rev`, its lock).
+        a: PathBuf,
+        /// New snapshot (not with `--rev`).
+        b: Option<PathBuf>,
+        /// Compare the lock file at this git revision with the working tree's.
+        #[arg(long)]
+        rev: Option<String>,
+        #[arg(long, value_enum, default_value = "table")]
+        format: crate::commands::diff::Format,
+        /// Also write an HTML page with each figure of A next to B.
+        #[arg(long)]
+        html: Option<PathBuf>,
+    },
     /// Delete an experiment's outputs and run records (the cache stays; see `gc`).
     #[command(after_help = "Example:\n  lfd clean experiments/mouse-3.yaml")]
     Clean {
@@ -162,6 +194,23 @@ pub fn run() -> anyhow::Result<Code> {
             crate::commands::show::run(&registry, &ws, &target, artifact.as_deref(), variant.as_deref(), summary)
         }
         Command::Report { exp } => crate::commands::report::run(&registry, &ws, &exp),
+        Command::Check { exp, jobs, keep } => crate::commands::check::run(
+            &registry,
+            &ws,
+            &exp,
+            &crate::commands::check::Options { jobs, keep: keep.as_deref() },
+        ),
+        Command::Diff { a, b, rev, format, html } => crate::commands::diff::run(
+            &registry,
+            &ws,
+            &crate::commands::diff::Options {
+                a: &a,
+                b: b.as_deref(),
+                rev: rev.as_deref(),
+                format,
+                html: html.as_deref(),
+            },
+        ),
         Command::Clean { experiment } => crate::commands::clean::run(&registry, &ws, &experiment),
         Command::Gc { dry_run } => crate::commands::gc::run(&ws, dry_run),
         Command::Stages { kind } => crate::commands::stages::run(&registry, kind.as_deref()),

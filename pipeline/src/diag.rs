@@ -99,6 +99,13 @@ impl fmt::Display for Diagnostics {
 
 impl std::error::Error for Diagnostics {}
 
+impl Diagnostics {
+    /// The problems alone, without the closing "experiment is invalid" line (for files other than experiments).
+    pub fn render_items(&self) -> String {
+        self.items.iter().map(|i| i.render(&self.sources)).collect::<String>().trim_end().to_owned()
+    }
+}
+
 /// The closest candidate to `word` by edit distance, if it is close enough to be a likely typo.
 pub fn nearest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
     let limit = (word.chars().count() / 3).max(2);

@@ -1,10 +1,12 @@
 //! The lfd engine: experiment YAML → checked plan → cached, parallel, crash-safe execution. Knows no algorithm.
 
 pub mod cache;
+pub mod compare;
 pub mod diag;
 pub mod exec;
 pub mod fsutil;
 pub mod hash;
+pub mod lock;
 pub mod plan;
 pub mod record;
 pub mod spec;

@@ -138,13 +138,44 @@ pub trait Stage: Send + Sync {
 /// The set of stage kinds an engine knows, in one list.
 pub struct Registry {
     stages: Vec<Box<dyn Stage>>,
+    canonical: Vec<(&'static str, Canonicalize)>,
+    inline: Vec<&'static str>,
 }
+
+/// Puts an artifact of one type into a canonical form for comparison (e.g. mixture components sorted).
+pub type Canonicalize = fn(&mut serde_json::Value);
 
 impl Registry {
     pub fn new(stages: Vec<Box<dyn Stage>>) -> Self {
         let mut stages = stages;
         stages.sort_by_key(|s| s.kind());
-        Self { stages }
+        Self { stages, canonical: Vec::new(), inline: Vec::new() }
+    }
+
+    /// Registers the canonical form of an artifact type, used by `check` and `diff`.
+    #[must_use]
+    pub fn with_canonical(mut self, ty: &'static str, f: Canonicalize) -> Self {
+        self.canonical.push((ty, f));
+        self
+    }
+
+    /// Artifact types small enough to keep in lock files (metrics).
+    #[must_use]
+    pub fn with_inline(mut self, ty: &'static str) -> Self {
+        self.inline.push(ty);
+        self
+    }
+
+    pub fn canonicalize(&self, ty: &str, value: &mut serde_json::Value) {
+        for (t, f) in &self.canonical {
+            if *t == ty {
+                f(value);
+            }
+        }
+    }
+
+    pub fn inline_in_lock(&self, ty: &str) -> bool {
+        self.inline.contains(&ty)
     }
 
     pub fn get(&self, kind: &str) -> Option<&dyn Stage> {

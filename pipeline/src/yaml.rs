@@ -251,6 +251,19 @@ impl<'de> Visitor<'de> for RawVisitor {
     }
 }
 
+/// Writes a value as YAML (lock files).
+pub fn to_string<T: serde::Serialize>(value: &T) -> Result<String, String> {
+    serde_saphyr::to_string(value).map_err(|e| e.to_string())
+}
+
+/// Reads a typed value from YAML; an error carries its place (line, column) and the message.
+pub fn from_str<T: serde::de::DeserializeOwned>(text: &str, source: u16) -> Result<T, Diagnostic> {
+    serde_saphyr::from_str::<T>(text).map_err(|err| {
+        let span = err.location().map(|l| Span { source, line: l.line() as u32, column: l.column() as u32, len: 1 });
+        Diagnostic::new(span, syntax_message(&err).replacen("invalid YAML: ", "", 1))
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,8 +2,10 @@
 // Every command returns `anyhow::Result<Code>` so that the dispatcher in `cli.rs` is uniform.
 #![allow(clippy::unnecessary_wraps)]
 
+pub mod check;
 pub mod clean;
 pub mod dag;
+pub mod diff;
 pub mod gc;
 pub mod generate;
 pub mod report;

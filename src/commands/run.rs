@@ -56,6 +56,18 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
         format_duration(report.wall),
         ws.outputs_dir(&plan.name).display()
     );
+    if report.succeeded() && exp.set.is_empty() {
+        let lock_path = pipeline::lock::lock_path(&exp.experiment);
+        let text = pipeline::lock::to_text(&pipeline::lock::from_report(&plan, &report, registry));
+        let old = std::fs::read_to_string(&lock_path).ok();
+        if old.as_deref() != Some(text.as_str()) {
+            if let Err(e) = pipeline::fsutil::write_atomic(&lock_path, text.as_bytes()) {
+                eprintln!("error: cannot write the lock file `{}`: {e}", lock_path.display());
+                return Ok(Code::Io);
+            }
+            eprintln!("lock file {} {}", lock_path.display(), if old.is_some() { "updated" } else { "written" });
+        }
+    }
     let page = if saved.is_ok() { super::report::write(ws, &plan, &rec).map(Some) } else { Ok(None) };
     if let Err(e) = &page {
         eprintln!("error: cannot write the report: {e}");

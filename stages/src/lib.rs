@@ -32,4 +32,6 @@ pub fn registry() -> Registry {
         typed::boxed::<reproduce::Reproduce>(),
         typed::boxed::<figures::Figures>(),
     ])
+    .with_canonical(types::GMM_SET, types::canonical_gmm_set)
+    .with_inline(types::METRICS)
 }

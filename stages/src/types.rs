@@ -221,3 +221,69 @@ pub struct FramePath {
 pub struct Metrics {
     pub values: std::collections::BTreeMap<String, f64>,
 }
+
+/// Canonical form of a `GmmSet` for comparison: each frame's components sorted by mean (then prior), so a model whose
+/// components come out in another order compares equal. Candidates and fit reports are left as they are.
+pub fn canonical_gmm_set(value: &mut serde_json::Value) {
+    let Some(frames) = value.get_mut("frames").and_then(|f| f.as_array_mut()) else { return };
+    for frame in frames {
+        let Some(model) = frame.get_mut("model").and_then(|m| m.as_object_mut()) else { continue };
+        let take = |m: &mut serde_json::Map<String, serde_json::Value>, k: &str| match m.get_mut(k) {
+            Some(serde_json::Value::Array(a)) => std::mem::take(a),
+            _ => Vec::new(),
+        };
+        let priors = take(model, "priors");
+        let means = take(model, "means");
+        let covs = take(model, "covariances");
+        if priors.len() != means.len() || means.len() != covs.len() {
+            model.insert("priors".into(), priors.into());
+            model.insert("means".into(), means.into());
+            model.insert("covariances".into(), covs.into());
+            continue;
+        }
+        let key = |v: &serde_json::Value| -> Vec<f64> {
+            v.as_array().map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()).unwrap_or_default()
+        };
+        let mut order: Vec<usize> = (0..priors.len()).collect();
+        order.sort_by(|&a, &b| {
+            let (ka, kb) = (key(&means[a]), key(&means[b]));
+            ka.iter()
+                .zip(&kb)
+                .map(|(x, y)| x.total_cmp(y))
+                .find(|o| o.is_ne())
+                .unwrap_or(std::cmp::Ordering::Equal)
+                .then_with(|| priors[a].as_f64().unwrap_or(0.0).total_cmp(&priors[b].as_f64().unwrap_or(0.0)))
+        });
+        let pick = |v: &[serde_json::Value]| serde_json::Value::Array(order.iter().map(|&i| v[i].clone()).collect());
+        model.insert("priors".into(), pick(&priors));
+        model.insert("means".into(), pick(&means));
+        model.insert("covariances".into(), pick(&covs));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pipeline::compare::compare;
+    use pipeline::spec::ToleranceSpec;
+    use serde_json::json;
+
+    #[test]
+    fn permuted_gmm_compares_equal_after_canonical_ordering() {
+        let a = json!({"time_range": [0.0, 1.0], "frames": [{"name": "f", "fit": null, "candidates": [], "model": {
+            "priors": [0.3, 0.7], "means": [[0.8, 1.0], [0.2, 2.0]],
+            "covariances": [[[1.0, 0.0], [0.0, 1.0]], [[2.0, 0.1], [0.1, 2.0]]]}}]});
+        let mut b = json!({"time_range": [0.0, 1.0], "frames": [{"name": "f", "fit": null, "candidates": [], "model": {
+            "priors": [0.7, 0.3], "means": [[0.2, 2.0], [0.8, 1.0]],
+            "covariances": [[[2.0, 0.1], [0.1, 2.0]], [[1.0, 0.0], [0.0, 1.0]]]}}]});
+        let mut a2 = a.clone();
+        assert!(!compare(&a, &b, ToleranceSpec::default()).within());
+        canonical_gmm_set(&mut a2);
+        canonical_gmm_set(&mut b);
+        assert!(compare(&a2, &b, ToleranceSpec::default()).within());
+        assert_eq!(a2["frames"][0]["model"]["priors"], json!([0.7, 0.3]));
+        // A real difference survives canonical ordering.
+        b["frames"][0]["model"]["priors"] = json!([0.6, 0.4]);
+        assert!(!compare(&a2, &b, ToleranceSpec::default()).within());
+    }
+}

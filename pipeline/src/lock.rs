@@ -1,0 +1,342 @@
+//! Lock files (`<experiment>.lock` beside the experiment): per stage instance its cache key, params, file and input
+//! hashes, and output hashes (plus values of small or tolerance-compared outputs). Comparison of two snapshots.
+
+use crate::cache::Cache;
+use crate::compare::{Difference, compare, tolerance_for};
+use crate::diag::{Diagnostics, Sources};
+use crate::exec::{Outcome, Report};
+use crate::hash::ContentHash;
+use crate::plan::Plan;
+use crate::record::RunRecord;
+use crate::spec::ToleranceSpec;
+use crate::stage::Registry;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Format version written in every lock file.
+pub const LOCK_VERSION: u32 = 1;
+
+/// A pinned result of an experiment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lock {
+    /// Format version (1).
+    pub lfd_lock: u32,
+    pub experiment: String,
+    pub seed: u64,
+    /// Stage instances by label (`gmm`, or `gmm [gmm.components=2]` in a sweep), sorted.
+    pub stages: BTreeMap<String, LockStage>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LockStage {
+    pub kind: String,
+    pub version: u32,
+    pub key: ContentHash,
+    pub params: serde_json::Value,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub files: BTreeMap<String, ContentHash>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub inputs: BTreeMap<String, ContentHash>,
+    pub outputs: BTreeMap<String, LockOutput>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LockOutput {
+    #[serde(rename = "type")]
+    pub ty: String,
+    pub hash: ContentHash,
+    /// The artifact itself, for metrics and for outputs compared with a tolerance.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value: Option<serde_json::Value>,
+}
+
+/// The lock file of an experiment file: same folder, extension `.lock`.
+pub fn lock_path(experiment: &Path) -> PathBuf {
+    experiment.with_extension("lock")
+}
+
+/// Builds the lock of a successful run.
+pub fn from_report(plan: &Plan<'_>, report: &Report, registry: &Registry) -> Lock {
+    let mut stages = BTreeMap::new();
+    for node in plan.order() {
+        let n = &plan.graph[node];
+        let Outcome::Done(d) = &report.outcomes[node.index()] else { continue };
+        let mut outputs = BTreeMap::new();
+        for ((port, out), blob) in n.stage.outputs().iter().zip(&d.outputs).zip(&d.blobs) {
+            let keep =
+                registry.inline_in_lock(port.ty) || tolerance_for(&plan.tolerances, &n.stage_id, port.name).is_some();
+            let value = if keep { serde_json::from_slice(blob).ok() } else { None };
+            outputs.insert(port.name.to_owned(), LockOutput { ty: port.ty.to_owned(), hash: out.hash, value });
+        }
+        let inputs = n.stage.inputs().iter().zip(&d.inputs).map(|(p, h)| (p.name.to_owned(), *h)).collect();
+        stages.insert(
+            plan.label(node),
+            LockStage {
+                kind: n.stage.kind().to_owned(),
+                version: n.stage.version(),
+                key: d.key,
+                params: n.params.clone(),
+                files: d.files.iter().cloned().collect(),
+                inputs,
+                outputs,
+            },
+        );
+    }
+    Lock { lfd_lock: LOCK_VERSION, experiment: plan.name.clone(), seed: plan.seed, stages }
+}
+
+/// A run record as a lock (values of inline types read from the cache), so runs and locks compare alike.
+pub fn from_record(rec: &RunRecord, cache: &Cache, registry: &Registry) -> Lock {
+    let mut stages = BTreeMap::new();
+    for s in &rec.stages {
+        let Some(key) = s.key else { continue };
+        let named: Vec<&str> = s.variants.iter().map(String::as_str).filter(|v| !v.is_empty()).collect();
+        let label = if named.is_empty() || s.output_dirs.len() == 1 && !s.output_dirs[0].contains('/') {
+            s.stage.clone()
+        } else {
+            format!("{} [{}]", s.stage, named.join("; "))
+        };
+        let outputs = s
+            .outputs
+            .iter()
+            .map(|o| {
+                let value = if registry.inline_in_lock(&o.ty) {
+                    cache.object(&o.hash).ok().flatten().and_then(|b| serde_json::from_slice(&b).ok())
+                } else {
+                    None
+                };
+                (o.name.clone(), LockOutput { ty: o.ty.clone(), hash: o.hash, value })
+            })
+            .collect();
+        stages.insert(
+            label,
+            LockStage {
+                kind: s.kind.clone(),
+                version: s.version,
+                key,
+                params: s.params.clone(),
+                files: s.files.iter().cloned().collect(),
+                inputs: s.inputs.iter().map(|i| (i.port.clone(), i.hash)).collect(),
+                outputs,
+            },
+        );
+    }
+    Lock { lfd_lock: LOCK_VERSION, experiment: rec.experiment.clone(), seed: rec.seed, stages }
+}
+
+/// The lock as text: a header comment, then YAML with one block per stage.
+pub fn to_text(lock: &Lock) -> String {
+    let body = crate::yaml::to_string(lock).unwrap_or_default();
+    format!("# lfd lock file: written by `lfd run`, verified by `lfd check`. Commit it to pin these results.\n{body}")
+}
+
+/// Reads a lock file; a malformed or hand-broken file is a diagnostic with its place.
+pub fn read(path: &Path) -> Result<Lock, Diagnostics> {
+    let mut sources = Sources::default();
+    let display = path.display().to_string();
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) => {
+            sources.add(&display, "");
+            let d = crate::diag::Diagnostic::new(None, format!("cannot read lock file `{display}`: {e}"))
+                .with_hint("run the experiment once with `lfd run` to write it");
+            return Err(Diagnostics { sources, items: vec![d] });
+        }
+    };
+    let source = sources.add(&display, text.clone());
+    match crate::yaml::from_str::<Lock>(&text, source) {
+        Ok(lock) if lock.lfd_lock == LOCK_VERSION => Ok(lock),
+        Ok(lock) => {
+            let d = crate::diag::Diagnostic::new(
+                None,
+                format!("`{display}` has lock format {}, this lfd reads {LOCK_VERSION}", lock.lfd_lock),
+            );
+            Err(Diagnostics { sources, items: vec![d] })
+        }
+        Err(d) => {
+            let d = crate::diag::Diagnostic { message: format!("lock file is invalid: {}", d.message), ..d }
+                .with_hint("lock files are written by `lfd run`; rerun it instead of editing the file");
+            Err(Diagnostics { sources, items: vec![d] })
+        }
+    }
+}
+
+/// How one stage instance compares between an old and a new snapshot.
+#[derive(Clone, Debug, Serialize)]
+pub struct StageDiff {
+    pub label: String,
+    /// `same`, `differs`, `added`, `removed`.
+    pub status: String,
+    pub key_changed: bool,
+    /// `name: old → new` for each changed param.
+    pub params: Vec<String>,
+    pub outputs: Vec<OutputDiff>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct OutputDiff {
+    pub output: String,
+    pub ty: String,
+    /// `None` when the old bytes are not available for a numeric comparison.
+    pub difference: Option<Difference>,
+    pub within_tolerance: bool,
+    pub note: String,
+}
+
+/// Fetches an artifact's bytes by hash (from a cache), when available.
+pub type Blobs<'a> = &'a dyn Fn(&ContentHash) -> Option<Vec<u8>>;
+
+/// Compares every stage instance of `old` and `new`. `order` lists labels upstream first (for "first divergence").
+pub fn diff(
+    old: &Lock,
+    new: &Lock,
+    order: &[String],
+    tolerances: &BTreeMap<String, ToleranceSpec>,
+    registry: &Registry,
+    blobs: Blobs<'_>,
+) -> Vec<StageDiff> {
+    let mut labels: Vec<String> =
+        order.iter().filter(|l| old.stages.contains_key(*l) || new.stages.contains_key(*l)).cloned().collect();
+    for l in old.stages.keys().chain(new.stages.keys()) {
+        if !labels.contains(l) {
+            labels.push(l.clone());
+        }
+    }
+    let mut out = Vec::new();
+    for label in labels {
+        let stage_id = label.split(" [").next().unwrap_or(&label).to_owned();
+        match (old.stages.get(&label), new.stages.get(&label)) {
+            (Some(a), Some(b)) => {
+                let params = param_changes(&a.params, &b.params);
+                let mut outputs = Vec::new();
+                for (name, ob) in &b.outputs {
+                    let Some(oa) = a.outputs.get(name) else {
+                        outputs.push(OutputDiff {
+                            output: name.clone(),
+                            ty: ob.ty.clone(),
+                            difference: None,
+                            within_tolerance: false,
+                            note: "new output".into(),
+                        });
+                        continue;
+                    };
+                    if oa.hash == ob.hash {
+                        continue;
+                    }
+                    let tol = tolerance_for(tolerances, &stage_id, name);
+                    let value = |o: &LockOutput| {
+                        o.value.clone().or_else(|| blobs(&o.hash).and_then(|b| serde_json::from_slice(&b).ok()))
+                    };
+                    let opaque =
+                        blobs(&oa.hash).is_some_and(|b| serde_json::from_slice::<serde_json::Value>(&b).is_err());
+                    let od = match (value(oa), value(ob)) {
+                        _ if opaque => OutputDiff {
+                            output: name.clone(),
+                            ty: ob.ty.clone(),
+                            difference: None,
+                            within_tolerance: false,
+                            note: format!("bytes differ ({} → {})", oa.hash.short(), ob.hash.short()),
+                        },
+                        (Some(mut va), Some(mut vb)) => {
+                            registry.canonicalize(&ob.ty, &mut va);
+                            registry.canonicalize(&ob.ty, &mut vb);
+                            let d = compare(&va, &vb, tol.unwrap_or_default());
+                            let within = d.within();
+                            let note = if d.max_abs == 0.0 && d.structural == 0 {
+                                "equal after canonical ordering".into()
+                            } else if within {
+                                "within the declared tolerance".into()
+                            } else if tol.is_none() {
+                                "differs (no tolerance declared: exact)".into()
+                            } else {
+                                "differs beyond the declared tolerance".into()
+                            };
+                            OutputDiff {
+                                output: name.clone(),
+                                ty: ob.ty.clone(),
+                                difference: Some(d),
+                                within_tolerance: within,
+                                note,
+                            }
+                        }
+                        _ => OutputDiff {
+                            output: name.clone(),
+                            ty: ob.ty.clone(),
+                            difference: None,
+                            within_tolerance: false,
+                            note: format!(
+                                "hash {} → {} (the old bytes are not available to compare numbers)",
+                                oa.hash.short(),
+                                ob.hash.short()
+                            ),
+                        },
+                    };
+                    outputs.push(od);
+                }
+                let differs = outputs.iter().any(|o| !o.within_tolerance);
+                out.push(StageDiff {
+                    label,
+                    status: if differs { "differs" } else { "same" }.into(),
+                    key_changed: a.key != b.key,
+                    params,
+                    outputs,
+                });
+            }
+            (Some(_), None) => out.push(StageDiff {
+                label,
+                status: "removed".into(),
+                key_changed: true,
+                params: vec![],
+                outputs: vec![],
+            }),
+            (None, Some(_)) => out.push(StageDiff {
+                label,
+                status: "added".into(),
+                key_changed: true,
+                params: vec![],
+                outputs: vec![],
+            }),
+            (None, None) => {}
+        }
+    }
+    out
+}
+
+fn param_changes(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
+    let mut out = Vec::new();
+    let (Some(a), Some(b)) = (a.as_object(), b.as_object()) else {
+        if a != b {
+            out.push(format!("params: {a} → {b}"));
+        }
+        return out;
+    };
+    for k in a.keys().chain(b.keys().filter(|k| !a.contains_key(*k))) {
+        if a.get(k) != b.get(k) {
+            let show = |v: Option<&serde_json::Value>| v.map_or_else(|| "(unset)".into(), ToString::to_string);
+            out.push(format!("{k}: {} → {}", show(a.get(k)), show(b.get(k))));
+        }
+    }
+    out
+}
+
+/// Every metric value of a snapshot: `stage/output.name` → number (from inline values of type `Metrics`-like maps).
+pub fn metrics(lock: &Lock) -> BTreeMap<String, f64> {
+    let mut out = BTreeMap::new();
+    for (label, s) in &lock.stages {
+        for (name, o) in &s.outputs {
+            let Some(values) = o.value.as_ref().and_then(|v| v.get("values")).and_then(|v| v.as_object()) else {
+                continue;
+            };
+            for (k, v) in values {
+                if let Some(x) = v.as_f64() {
+                    out.insert(format!("{label}/{name}.{k}"), x);
+                }
+            }
+        }
+    }
+    out
+}

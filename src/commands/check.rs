@@ -1,0 +1,103 @@
+//! `lfd check`: re-derives an experiment from scratch (empty temporary cache) and compares every artifact with its lock file.
+
+use crate::cli::{Code, ExpArgs};
+use crate::ui::Progress;
+use pipeline::exec::{RunOptions, Workspace, execute};
+use pipeline::lock::{self, StageDiff};
+use pipeline::{Plan, Registry};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+pub struct Options<'a> {
+    pub jobs: Option<usize>,
+    /// Keep the temporary outputs here instead of deleting them.
+    pub keep: Option<&'a Path>,
+}
+
+pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) -> anyhow::Result<Code> {
+    let plan = match super::load(registry, exp) {
+        Ok(p) => p,
+        Err(code) => return Ok(code),
+    };
+    let lock_file = lock::lock_path(&exp.experiment);
+    let old = match lock::read(&lock_file) {
+        Ok(l) => l,
+        Err(d) => {
+            eprintln!("{}", d.render_items());
+            return Ok(Code::Invalid);
+        }
+    };
+    let jobs = o.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, std::num::NonZero::get)).max(1);
+    let temp = match o.keep {
+        Some(dir) => dir.to_path_buf(),
+        None => scratch_dir(),
+    };
+    let _ = std::fs::remove_dir_all(&temp);
+    let scratch = Workspace::new(&temp);
+    eprintln!("checking `{}` against {} from scratch (-j {jobs})", plan.name, lock_file.display());
+    let report =
+        execute(&plan, &scratch, &RunOptions { jobs, cancel: Arc::new(AtomicBool::new(false)) }, &Progress::new());
+    if !report.succeeded() {
+        for node in plan.order() {
+            if let pipeline::exec::Outcome::Failed(e) = &report.outcomes[node.index()] {
+                eprintln!("error: stage `{}` failed: {}", plan.label(node), e.message);
+            }
+        }
+        cleanup(o.keep, &temp);
+        return Ok(Code::Failed);
+    }
+    let new = lock::from_report(&plan, &report, registry);
+    let order: Vec<String> = plan.order().into_iter().map(|n| plan.label(n)).collect();
+    let blobs = |h: &pipeline::hash::ContentHash| {
+        scratch.cache.object(h).ok().flatten().or_else(|| ws.cache.object(h).ok().flatten())
+    };
+    let diffs = lock::diff(&old, &new, &order, &plan.tolerances, registry, &blobs);
+    let code = print(&plan, &diffs);
+    if let Some(dir) = o.keep {
+        eprintln!("outputs kept in {}", dir.display());
+    } else {
+        cleanup(None, &temp);
+    }
+    Ok(code)
+}
+
+fn print(plan: &Plan<'_>, diffs: &[StageDiff]) -> Code {
+    let failing: Vec<&StageDiff> = diffs.iter().filter(|d| d.status != "same").collect();
+    for d in diffs.iter().filter(|d| d.status == "same" && d.outputs.iter().any(|o| o.difference.is_some())) {
+        for o in &d.outputs {
+            println!("ok       {}/{}: {}", d.label, o.output, o.note);
+        }
+    }
+    if failing.is_empty() {
+        println!("`{}`: all {} stages match the lock file", plan.name, diffs.len());
+        return Code::Ok;
+    }
+    println!("`{}`: first divergence at stage `{}`", plan.name, failing[0].label);
+    for d in failing {
+        if d.status == "differs" {
+            println!("differs  {}", d.label);
+        } else {
+            println!("{:8} {}", d.status, d.label);
+        }
+        for p in &d.params {
+            println!("           param {p}");
+        }
+        for o in d.outputs.iter().filter(|o| !o.within_tolerance) {
+            let how = o.difference.as_ref().map_or_else(|| o.note.clone(), |x| format!("{}: {}", o.note, x.describe()));
+            println!("           {} ({}): {how}", o.output, o.ty);
+        }
+    }
+    Code::Failed
+}
+
+fn scratch_dir() -> PathBuf {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+    std::env::temp_dir().join(format!("lfd-check-{}-{nanos}", std::process::id()))
+}
+
+fn cleanup(keep: Option<&Path>, dir: &Path) {
+    if keep.is_none() {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}

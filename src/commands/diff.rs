@@ -1,0 +1,288 @@
+//! `lfd diff`: compares two runs, two lock files, or the lock at a git revision with the working tree:
+//! metrics with deltas, changed params, artifacts that differ beyond tolerance; as a table, Markdown or JSON.
+
+use crate::cli::Code;
+use pipeline::Registry;
+use pipeline::exec::Workspace;
+use pipeline::lock::{self, Lock, StageDiff};
+use pipeline::spec::ToleranceSpec;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Format {
+    Table,
+    Markdown,
+    Json,
+}
+
+pub struct Options<'a> {
+    pub a: &'a Path,
+    pub b: Option<&'a Path>,
+    pub rev: Option<&'a str>,
+    pub format: Format,
+    pub html: Option<&'a Path>,
+}
+
+/// What `diff` found, in every format.
+#[derive(Serialize)]
+pub struct DiffReport {
+    pub old: String,
+    pub new: String,
+    pub metrics: Vec<MetricRow>,
+    pub params: Vec<(String, String)>,
+    pub artifacts: Vec<ArtifactRow>,
+    pub differs: bool,
+}
+
+#[derive(Serialize)]
+pub struct MetricRow {
+    pub metric: String,
+    pub old: Option<f64>,
+    pub new: Option<f64>,
+    pub delta: Option<f64>,
+}
+
+#[derive(Serialize)]
+pub struct ArtifactRow {
+    pub stage: String,
+    pub output: String,
+    pub status: String,
+    pub detail: String,
+}
+
+pub fn run(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> anyhow::Result<Code> {
+    let resolved = match resolve(registry, ws, o) {
+        Ok(r) => r,
+        Err(message) => {
+            let message = message.trim_end();
+            if message.starts_with("error:") {
+                eprintln!("{message}");
+            } else {
+                eprintln!("error: {message}");
+            }
+            return Ok(Code::Invalid);
+        }
+    };
+    let (old_name, old, new_name, new, tolerances, order) = resolved;
+    let blobs = |h: &pipeline::hash::ContentHash| ws.cache.object(h).ok().flatten();
+    let diffs = lock::diff(&old, &new, &order, &tolerances, registry, &blobs);
+    let report = build(old_name, &old, new_name, &new, &diffs);
+    match o.format {
+        Format::Table => print!("{}", table(&report)),
+        Format::Markdown => print!("{}", markdown(&report)),
+        Format::Json => println!("{}", serde_json::to_string_pretty(&report)?),
+    }
+    if let Some(path) = o.html {
+        let page = side_by_side(&report, &old, &new, ws);
+        pipeline::fsutil::write_atomic(path, page.as_bytes())?;
+        eprintln!("figures side by side: {}", path.display());
+    }
+    Ok(if report.differs { Code::Failed } else { Code::Ok })
+}
+
+type Resolved = (String, Lock, String, Lock, BTreeMap<String, ToleranceSpec>, Vec<String>);
+
+fn resolve(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> Result<Resolved, String> {
+    let is_yaml = |p: &Path| p.extension().is_some_and(|e| e == "yaml" || e == "yml");
+    // Tolerances and stage order come from the experiment file when one is named.
+    let (tolerances, order) = match pipeline::load(o.a, &[], registry) {
+        Ok(plan) if is_yaml(o.a) => {
+            (plan.tolerances.clone(), plan.order().into_iter().map(|n| plan.label(n)).collect())
+        }
+        _ => (BTreeMap::new(), Vec::new()),
+    };
+    if let Some(rev) = o.rev {
+        if o.b.is_some() {
+            return Err("give either `--rev REV EXP` or two snapshots `A B`, not both".into());
+        }
+        let lock_file = if is_yaml(o.a) { lock::lock_path(o.a) } else { o.a.to_path_buf() };
+        let shown = std::process::Command::new("git")
+            .arg("show")
+            .arg(format!("{rev}:./{}", lock_file.display()))
+            .output()
+            .map_err(|e| format!("cannot run git: {e}"))?;
+        if !shown.status.success() {
+            return Err(format!(
+                "`{}` is not in revision `{rev}`: {}",
+                lock_file.display(),
+                String::from_utf8_lossy(&shown.stderr).trim()
+            ));
+        }
+        let temp = std::env::temp_dir().join(format!("lfd-diff-{}.lock", std::process::id()));
+        std::fs::write(&temp, &shown.stdout).map_err(|e| e.to_string())?;
+        let old = lock::read(&temp).map_err(|d| d.render_items());
+        let _ = std::fs::remove_file(&temp);
+        let new = lock::read(&lock_file).map_err(|d| d.render_items())?;
+        return Ok((
+            format!("{rev}:{}", lock_file.display()),
+            old?,
+            format!("{}", lock_file.display()),
+            new,
+            tolerances,
+            order,
+        ));
+    }
+    let Some(b) = o.b else {
+        return Err("name two snapshots (`lfd diff A B`) or a revision (`lfd diff --rev main EXP`)".into());
+    };
+    let snapshot = |p: &Path| -> Result<Lock, String> {
+        match p.extension().and_then(|e| e.to_str()) {
+            Some("lock") => lock::read(p).map_err(|d| d.render_items()),
+            Some("json") => {
+                let bytes = std::fs::read(p).map_err(|e| format!("cannot read `{}`: {e}", p.display()))?;
+                let rec: pipeline::record::RunRecord = serde_json::from_slice(&bytes)
+                    .map_err(|e| format!("`{}` is not a run record: {e}", p.display()))?;
+                Ok(lock::from_record(&rec, &ws.cache, registry))
+            }
+            Some("yaml" | "yml") => {
+                let plan = pipeline::load(p, &[], registry).map_err(|d| d.to_string())?;
+                let rec = pipeline::record::latest(ws, &plan.name)?
+                    .ok_or_else(|| format!("`{}` has not been run yet", plan.name))?;
+                Ok(lock::from_record(&rec, &ws.cache, registry))
+            }
+            _ => Err(format!(
+                "`{}`: expected a lock file (.lock), a run record (.json) or an experiment (.yaml)",
+                p.display()
+            )),
+        }
+    };
+    Ok((o.a.display().to_string(), snapshot(o.a)?, b.display().to_string(), snapshot(b)?, tolerances, order))
+}
+
+fn build(old_name: String, old: &Lock, new_name: String, new: &Lock, diffs: &[StageDiff]) -> DiffReport {
+    let (ma, mb) = (lock::metrics(old), lock::metrics(new));
+    let mut names: Vec<&String> = ma.keys().chain(mb.keys()).collect();
+    names.sort();
+    names.dedup();
+    let metrics = names
+        .into_iter()
+        .map(|k| {
+            let (a, b) = (ma.get(k).copied(), mb.get(k).copied());
+            MetricRow { metric: k.clone(), old: a, new: b, delta: a.zip(b).map(|(a, b)| b - a) }
+        })
+        .collect();
+    let params = diffs.iter().flat_map(|d| d.params.iter().map(move |p| (d.label.clone(), p.clone()))).collect();
+    let mut artifacts = Vec::new();
+    for d in diffs {
+        if d.status == "added" || d.status == "removed" {
+            artifacts.push(ArtifactRow {
+                stage: d.label.clone(),
+                output: String::new(),
+                status: d.status.clone(),
+                detail: String::new(),
+            });
+        }
+        for o in &d.outputs {
+            let detail =
+                o.difference.as_ref().map_or_else(|| o.note.clone(), |x| format!("{}: {}", o.note, x.describe()));
+            let status = if o.within_tolerance { "within" } else { "differs" };
+            artifacts.push(ArtifactRow {
+                stage: d.label.clone(),
+                output: o.output.clone(),
+                status: status.into(),
+                detail,
+            });
+        }
+    }
+    let differs = artifacts.iter().any(|a| a.status != "within");
+    DiffReport { old: old_name, new: new_name, metrics, params, artifacts, differs }
+}
+
+fn num(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".into(), |x| format!("{x:.6}"))
+}
+
+fn delta(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".into(), |x| if x == 0.0 { "0".into() } else { format!("{x:+.3e}") })
+}
+
+/// A terminal table.
+pub fn table(r: &DiffReport) -> String {
+    let mut s = format!("old: {}\nnew: {}\n", r.old, r.new);
+    if !r.metrics.is_empty() {
+        let w = r.metrics.iter().map(|m| m.metric.len()).max().unwrap_or(6).max(6);
+        let _ = writeln!(s, "\n{:w$}  {:>14}  {:>14}  {:>11}", "metric", "old", "new", "delta");
+        for m in &r.metrics {
+            let _ = writeln!(s, "{:w$}  {:>14}  {:>14}  {:>11}", m.metric, num(m.old), num(m.new), delta(m.delta));
+        }
+    }
+    if !r.params.is_empty() {
+        s.push_str("\nparams changed:\n");
+        for (stage, p) in &r.params {
+            let _ = writeln!(s, "  {stage}: {p}");
+        }
+    }
+    if r.artifacts.is_empty() {
+        s.push_str("\nevery artifact is identical\n");
+    } else {
+        s.push_str("\nartifacts:\n");
+        for a in &r.artifacts {
+            let _ = writeln!(s, "  {:8} {}/{}: {}", a.status, a.stage, a.output, a.detail);
+        }
+    }
+    s
+}
+
+/// Markdown for a pull-request comment.
+pub fn markdown(r: &DiffReport) -> String {
+    let mut s = format!(
+        "### lfd diff\n\n`{}` → `{}`: {}\n",
+        r.old,
+        r.new,
+        if r.differs { "**results changed**" } else { "results unchanged" }
+    );
+    if !r.metrics.is_empty() {
+        s.push_str("\n| metric | old | new | Δ |\n|---|---:|---:|---:|\n");
+        for m in &r.metrics {
+            let _ = writeln!(s, "| `{}` | {} | {} | {} |", m.metric, num(m.old), num(m.new), delta(m.delta));
+        }
+    }
+    if !r.params.is_empty() {
+        s.push_str("\n| stage | param change |\n|---|---|\n");
+        for (stage, p) in &r.params {
+            let _ = writeln!(s, "| `{stage}` | `{p}` |");
+        }
+    }
+    if !r.artifacts.is_empty() {
+        s.push_str("\n| stage | output | status | detail |\n|---|---|---|---|\n");
+        for a in &r.artifacts {
+            let _ = writeln!(s, "| `{}` | `{}` | {} | {} |", a.stage, a.output, a.status, a.detail.replace('|', "\\|"));
+        }
+    }
+    s
+}
+
+fn side_by_side(r: &DiffReport, old: &Lock, new: &Lock, ws: &Workspace) -> String {
+    let mut h = String::from(
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>lfd diff</title><style>body{font-family:sans-serif;margin:2em}\
+.row{display:flex;gap:1em}.row div{flex:1}svg{max-width:100%;height:auto;border:1px solid #ddd}</style></head><body>",
+    );
+    let esc = |s: &str| s.replace('&', "&amp;").replace('<', "&lt;");
+    let _ = write!(h, "<h1>lfd diff</h1><p>left: {} · right: {}</p>", esc(&r.old), esc(&r.new));
+    for (label, s) in &new.stages {
+        for (name, o) in s.outputs.iter().filter(|(_, o)| o.ty == "FigureSvg") {
+            let left = old.stages.get(label).and_then(|x| x.outputs.get(name));
+            let fetch = |h: &pipeline::hash::ContentHash| {
+                ws.cache.object(h).ok().flatten().map_or_else(
+                    || "<p>(not in the local cache)</p>".to_owned(),
+                    |b| String::from_utf8_lossy(&b).into_owned(),
+                )
+            };
+            let same = left.is_some_and(|l| l.hash == o.hash);
+            let _ = write!(
+                h,
+                "<h2>{} · {}{}</h2><div class=\"row\"><div>{}</div><div>{}</div></div>",
+                esc(label),
+                esc(name),
+                if same { " (identical)" } else { "" },
+                left.map_or_else(|| "<p>(absent)</p>".to_owned(), |l| fetch(&l.hash)),
+                fetch(&o.hash)
+            );
+        }
+    }
+    h.push_str("</body></html>\n");
+    h
+}
