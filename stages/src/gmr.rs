@@ -1,5 +1,8 @@
 //! `gmr`: Gaussian Mixture Regression of each frame's constraint on time, at evenly spaced query times. Pure.
 //!
+//! By default the input is dimension 0 (time) and the query times are evenly spaced; `inputs: [1]` with explicit
+//! `queries: [[0.2], [0.4]]` conditions on any other dimensions instead (outputs are the remaining dimensions).
+//!
 //! Per component k: μ̂_k = μ_k^O + Σ_k^{OI}(Σ_k^{II})⁻¹(t − μ_k^I), Σ̂_k = Σ_k^{OO} − Σ_k^{OI}(Σ_k^{II})⁻¹Σ_k^{IO},
 //! weights β_k ∝ π_k N(t | μ_k^I, Σ_k^{II}) (log space), mean μ̂ = Σ β_k μ̂_k (Calinon, Guenter & Billard 2007).
 //! Covariance: `total` (default; law of total covariance, Σ β_k(Σ̂_k + μ̂_kμ̂_kᵀ) − μ̂μ̂ᵀ, which keeps the spread between
@@ -38,6 +41,16 @@ pub struct Params {
     /// `total` (default) or `calinon2007`.
     #[serde(default)]
     pub covariance: Convention,
+    /// Model dimensions to condition on (default `[0]`, time); the others are predicted.
+    #[serde(default = "time_only")]
+    pub inputs: Vec<usize>,
+    /// Explicit query points, one value per input dimension (required unless `inputs` is `[0]`).
+    #[serde(default)]
+    pub queries: Option<Vec<Vec<f64>>>,
+}
+
+fn time_only() -> Vec<usize> {
+    vec![0]
 }
 
 fn default_samples() -> usize {
@@ -55,7 +68,7 @@ pub enum Convention {
 impl TypedStage for Gmr {
     type Params = Params;
     const KIND: &'static str = "gmr";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str = "Gaussian Mixture Regression on time: mean and covariance of each frame's constraint";
     const INPUTS: &'static [Port] = &[Port { name: "model", ty: GMM_SET, ext: "json", doc: "one GMM per frame" }];
     const OUTPUTS: &'static [Port] =
@@ -71,6 +84,34 @@ impl TypedStage for Gmr {
                 && !v.is_finite()
             {
                 errors.push(ParamError::new(&[name], format!("`{name}` must be finite, got {v}")));
+            }
+        }
+        let mut sorted = p.inputs.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        if p.inputs.is_empty() || sorted.len() != p.inputs.len() {
+            errors.push(
+                ParamError::new(&["inputs"], "`inputs` must list distinct model dimensions")
+                    .with_hint("e.g. `[0]` for time"),
+            );
+        }
+        if p.inputs != [0] && p.queries.is_none() {
+            errors.push(
+                ParamError::new(&["queries"], "`queries` is required when `inputs` is not `[0]`")
+                    .with_hint("e.g. `queries: [[0.1], [0.2]]`"),
+            );
+        }
+        if let Some(q) = &p.queries {
+            if q.is_empty() {
+                errors.push(ParamError::new(&["queries"], "`queries` is empty"));
+            }
+            if let Some((i, _)) =
+                q.iter().enumerate().find(|(_, x)| x.len() != p.inputs.len() || !x.iter().all(|v| v.is_finite()))
+            {
+                errors.push(ParamError::new(
+                    &["queries", &i.to_string()],
+                    format!("query {i} must have {} finite numbers", p.inputs.len()),
+                ));
             }
         }
         if let (Some(a), Some(b)) = (p.start_secs, p.end_secs)
@@ -89,18 +130,25 @@ impl TypedStage for Gmr {
 
 /// Regresses every frame on the query times.
 pub fn regress(set: &GmmSet, p: &Params) -> Result<GmrSet, StageError> {
-    let range = set.time_range;
-    let start = p.start_secs.or(range.map(|r| r[0]));
-    let end = p.end_secs.or(range.map(|r| r[1]));
-    let (Some(start), Some(end)) = (start, end) else {
-        return Err(StageError::new("the model has no time range").with_hint("set `start_secs` and `end_secs`"));
+    let queries: Vec<Vec<f64>> = match &p.queries {
+        Some(q) => q.clone(),
+        None => {
+            let range = set.time_range;
+            let start = p.start_secs.or(range.map(|r| r[0]));
+            let end = p.end_secs.or(range.map(|r| r[1]));
+            let (Some(start), Some(end)) = (start, end) else {
+                return Err(StageError::new("the model has no time range").with_hint("set `start_secs` and `end_secs`"));
+            };
+            if !(end > start) {
+                return Err(StageError::new(format!("query range [{start}, {end}] is empty")));
+            }
+            let n = p.samples;
+            (0..n).map(|i| vec![start + (end - start) * i as f64 / (n - 1) as f64]).collect()
+        }
     };
-    if !(end > start) {
-        return Err(StageError::new(format!("query range [{start}, {end}] is empty")));
-    }
-    let n = p.samples;
-    let time: Vec<f64> = (0..n).map(|i| start + (end - start) * i as f64 / (n - 1) as f64).collect();
-    let queries = DMatrix::from_column_slice(n, 1, &time);
+    let n = queries.len();
+    let time: Vec<f64> = queries.iter().map(|q| q[0]).collect();
+    let queries_m = DMatrix::from_fn(n, p.inputs.len(), |r, c| queries[r][c]);
     let convention = match p.covariance {
         Convention::Total => CovarianceConvention::TotalCovariance,
         Convention::Calinon2007 => CovarianceConvention::Calinon2007,
@@ -108,18 +156,23 @@ pub fn regress(set: &GmmSet, p: &Params) -> Result<GmrSet, StageError> {
     let mut frames = Vec::new();
     for f in &set.frames {
         let d = f.model.means.first().map_or(0, Vec::len);
-        if d < 2 {
+        if let Some(bad) = p.inputs.iter().find(|&&i| i >= d) {
             return Err(StageError::new(format!(
-                "frame `{}`: the model has {d} dimensions; need time plus at least one",
+                "frame `{}`: input dimension {bad} does not exist (the model has {d})",
                 f.name
             )));
         }
-        let outputs: Vec<usize> = (1..d).collect();
-        let reg = GmrRegressor::new(&f.model, &[0], &outputs)
+        let outputs: Vec<usize> = (0..d).filter(|i| !p.inputs.contains(i)).collect();
+        if outputs.is_empty() {
+            return Err(StageError::new(format!("frame `{}`: nothing left to predict", f.name))
+                .with_hint("leave at least one dimension out of `inputs`"));
+        }
+        let reg = GmrRegressor::new(&f.model, &p.inputs, &outputs)
             .map_err(|e| StageError::new(format!("frame `{}`: {e}", f.name)))?;
-        let batch =
-            reg.predict_batch(&queries, convention).map_err(|e| StageError::new(format!("frame `{}`: {e}", f.name)))?;
-        let m = d - 1;
+        let batch = reg
+            .predict_batch(&queries_m, convention)
+            .map_err(|e| StageError::new(format!("frame `{}`: {e}", f.name)))?;
+        let m = outputs.len();
         let means = (0..n).map(|i| batch.mean_slice(i).to_vec()).collect();
         let covariances = (0..n)
             .map(|i| {
@@ -133,7 +186,7 @@ pub fn regress(set: &GmmSet, p: &Params) -> Result<GmrSet, StageError> {
         Convention::Total => "total",
         Convention::Calinon2007 => "calinon2007",
     };
-    Ok(GmrSet { time_secs: time, convention: convention.into(), frames })
+    Ok(GmrSet { time_secs: time, inputs: p.inputs.clone(), queries, convention: convention.into(), frames })
 }
 
 #[cfg(test)]
@@ -156,7 +209,14 @@ mod tests {
 
     #[test]
     fn one_component_is_gaussian_conditioning() {
-        let p = Params { samples: 3, start_secs: None, end_secs: None, covariance: Convention::Total };
+        let p = Params {
+            samples: 3,
+            start_secs: None,
+            end_secs: None,
+            covariance: Convention::Total,
+            inputs: vec![0],
+            queries: None,
+        };
         let out = regress(&one_component(), &p).unwrap();
         assert_eq!(out.time_secs, vec![0.0, 1.0, 2.0]);
         // μ = 2 + (1/2)(t − 1); σ² = 3 − 1·1/2 = 2.5, for every t.
@@ -167,13 +227,45 @@ mod tests {
     }
 
     #[test]
+    fn conditioning_on_another_dimension() {
+        // Condition on dimension 1 (value 3): μ = 1 + (1/3)(3 − 2) = 4/3; σ² = 2 − 1/3.
+        let p = Params {
+            samples: 2,
+            start_secs: None,
+            end_secs: None,
+            covariance: Convention::Total,
+            inputs: vec![1],
+            queries: Some(vec![vec![3.0]]),
+        };
+        let out = regress(&one_component(), &p).unwrap();
+        assert!((out.frames[0].means[0][0] - 4.0 / 3.0).abs() < 1e-12, "{:?}", out.frames[0]);
+        assert!((out.frames[0].covariances[0][0][0] - (2.0 - 1.0 / 3.0)).abs() < 1e-12);
+        assert_eq!(out.inputs, vec![1]);
+    }
+
+    #[test]
     fn rejected_params() {
-        let base = Params { samples: 10, start_secs: None, end_secs: None, covariance: Convention::Total };
+        let base = Params {
+            samples: 10,
+            start_secs: None,
+            end_secs: None,
+            covariance: Convention::Total,
+            inputs: vec![0],
+            queries: None,
+        };
         assert_eq!(Gmr::validate(&Params { samples: 1, ..base.clone() })[0].path, ["samples"]);
         assert_eq!(Gmr::validate(&Params { start_secs: Some(f64::NAN), ..base.clone() })[0].path, ["start_secs"]);
         assert_eq!(
             Gmr::validate(&Params { start_secs: Some(2.0), end_secs: Some(1.0), ..base.clone() })[0].path,
             ["end_secs"]
+        );
+        assert_eq!(Gmr::validate(&Params { inputs: vec![], ..base.clone() })[0].path, ["inputs"]);
+        assert_eq!(Gmr::validate(&Params { inputs: vec![0, 0], ..base.clone() })[0].path, ["inputs"]);
+        assert_eq!(Gmr::validate(&Params { inputs: vec![1], ..base.clone() })[0].path, ["queries"]);
+        assert_eq!(Gmr::validate(&Params { queries: Some(vec![]), ..base.clone() })[0].path, ["queries"]);
+        assert_eq!(
+            Gmr::validate(&Params { queries: Some(vec![vec![1.0, 2.0]]), ..base.clone() })[0].path,
+            ["queries", "0"]
         );
         assert!(Gmr::validate(&base).is_empty());
     }

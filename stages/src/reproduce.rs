@@ -68,12 +68,17 @@ pub struct Move {
     /// Rotation of the object in radians (2-D; default 0).
     #[serde(default)]
     pub angle: f64,
+    /// Rotation of the object as a unit quaternion `[w, x, y, z]` (3-D; default none).
+    #[serde(default)]
+    pub quaternion: Option<[f64; 4]>,
 }
 
 impl ObjectSpec {
     fn moves(&self) -> Vec<Move> {
         match self {
-            Self::Position(p) => vec![Move { at_secs: f64::NEG_INFINITY, position: p.clone(), angle: 0.0 }],
+            Self::Position(p) => {
+                vec![Move { at_secs: f64::NEG_INFINITY, position: p.clone(), angle: 0.0, quaternion: None }]
+            }
             Self::Moves(m) => m.clone(),
         }
     }
@@ -109,6 +114,17 @@ impl TypedStage for Reproduce {
                     errors.push(ParamError::new(&["objects", name], format!("object `{name}`: values must be finite")));
                 }
             }
+            for m in &moves {
+                if let Some(q) = m.quaternion {
+                    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    if !((norm - 1.0).abs() < 1e-6) {
+                        errors.push(ParamError::new(
+                            &["objects", name],
+                            format!("object `{name}`: `quaternion` must have norm 1, got {norm}"),
+                        ));
+                    }
+                }
+            }
             if moves.windows(2).any(|w| !(w[1].at_secs > w[0].at_secs)) {
                 errors.push(ParamError::new(&["objects", name], format!("object `{name}`: `at_secs` must increase")));
             }
@@ -130,6 +146,10 @@ impl TypedStage for Reproduce {
 
 /// Combines the frames at every time step and measures the result.
 pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), StageError> {
+    if set.inputs != [0] {
+        return Err(StageError::new(format!("the regression conditions on dimensions {:?}, not on time", set.inputs))
+            .with_hint("wire a `gmr` with the default `inputs: [0]`"));
+    }
     let dims = set.frames.first().and_then(|f| f.means.first()).map_or(0, Vec::len);
     for name in p.objects.keys() {
         if !set.frames.iter().any(|f| &f.name == name) {
@@ -144,7 +164,7 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
     for f in &set.frames {
         let moves = if f.name == "start" {
             match &p.start {
-                Some(s) => vec![Move { at_secs: f64::NEG_INFINITY, position: s.clone(), angle: 0.0 }],
+                Some(s) => vec![Move { at_secs: f64::NEG_INFINITY, position: s.clone(), angle: 0.0, quaternion: None }],
                 None => {
                     return Err(StageError::new("the model has a `start` frame but `start` is not given")
                         .with_hint("add `start: [x, y]`"));
@@ -159,6 +179,14 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
                 }
             }
         };
+        if moves.iter().any(|m| m.quaternion.is_some()) && dims != 3
+            || moves.iter().any(|m| m.angle != 0.0) && dims != 2
+        {
+            return Err(StageError::new(format!(
+                "frame `{}`: `angle` is for 2-D models and `quaternion` for 3-D; the model is {dims}-D",
+                f.name
+            )));
+        }
         if let Some(m) = moves.iter().find(|m| m.position.len() != dims) {
             return Err(StageError::new(format!(
                 "frame `{}`: position has {} numbers, the model is {dims}-D",
@@ -176,7 +204,7 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
         let mut factors = Vec::with_capacity(set.frames.len());
         for (h, f) in set.frames.iter().enumerate() {
             let m = pose_at(&paths[h], t);
-            let r = rotation(dims, m.angle);
+            let r = rotation(dims, m);
             let y = DVector::from_column_slice(&f.means[i]);
             let s = DMatrix::from_fn(dims, dims, |a, b| f.covariances[i][a][b]);
             let o = DVector::from_column_slice(&m.position);
@@ -217,12 +245,18 @@ fn pose_at(moves: &[Move], t: f64) -> &Move {
     moves.iter().rev().find(|m| m.at_secs <= t).unwrap_or(&moves[0])
 }
 
-fn rotation(dims: usize, angle: f64) -> DMatrix<f64> {
-    if dims == 2 && angle != 0.0 {
-        let r = rotation_2d(angle);
-        DMatrix::from_fn(2, 2, |a, b| r[(a, b)])
-    } else {
-        DMatrix::identity(dims, dims)
+/// The object's rotation: a 2-D angle, or a 3-D unit quaternion; identity otherwise.
+fn rotation(dims: usize, m: &Move) -> DMatrix<f64> {
+    match (dims, m.quaternion) {
+        (3, Some(q)) => {
+            let r = crate::task_constraints::rotation_3d(&q);
+            DMatrix::from_fn(3, 3, |a, b| r[(a, b)])
+        }
+        (2, _) if m.angle != 0.0 => {
+            let r = rotation_2d(m.angle);
+            DMatrix::from_fn(2, 2, |a, b| r[(a, b)])
+        }
+        _ => DMatrix::identity(dims, dims),
     }
 }
 
@@ -275,6 +309,8 @@ mod tests {
         };
         GmrSet {
             time_secs: vec![0.0, 1.0, 2.0],
+            inputs: vec![0],
+            queries: vec![vec![0.0], vec![1.0], vec![2.0]],
             convention: "total".into(),
             frames: vec![frame("a", var_a), frame("b", var_b)],
         }
@@ -304,8 +340,8 @@ mod tests {
     fn moving_object_changes_the_trajectory_from_that_step() {
         let still = reproduce(&set(), &params(ObjectSpec::Position(vec![1.0, 0.0]))).unwrap().0;
         let moved = ObjectSpec::Moves(vec![
-            Move { at_secs: 0.0, position: vec![1.0, 0.0], angle: 0.0 },
-            Move { at_secs: 2.0, position: vec![1.0, 1.0], angle: 0.0 },
+            Move { at_secs: 0.0, position: vec![1.0, 0.0], angle: 0.0, quaternion: None },
+            Move { at_secs: 2.0, position: vec![1.0, 1.0], angle: 0.0, quaternion: None },
         ]);
         let (traj, _) = reproduce(&set(), &params(moved)).unwrap();
         assert_eq!(traj.mean[..2], still.mean[..2]);
@@ -323,12 +359,41 @@ mod tests {
     }
 
     #[test]
+    fn rotated_object_frames_map_constraints_back_to_the_world() {
+        // One 3-D frame whose constraint says "1 along the object's x"; the object is turned 90° about z.
+        let set = GmrSet {
+            time_secs: vec![0.0],
+            inputs: vec![0],
+            queries: vec![vec![0.0]],
+            convention: "total".into(),
+            frames: vec![FrameGmr {
+                name: "cup".into(),
+                means: vec![vec![1.0, 0.0, 0.0]],
+                covariances: vec![vec![vec![1.0, 0.0, 0.0], vec![0.0, 2.0, 0.0], vec![0.0, 0.0, 3.0]]],
+            }],
+        };
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let spec = ObjectSpec::Moves(vec![Move {
+            at_secs: 0.0,
+            position: vec![1.0, 1.0, 1.0],
+            angle: 0.0,
+            quaternion: Some([h, 0.0, 0.0, h]),
+        }]);
+        let p = Params { start: None, objects: BTreeMap::from([("cup".into(), spec)]), reach_tolerance: None };
+        let (traj, _) = reproduce(&set, &p).unwrap();
+        let expect = [1.0, 2.0, 1.0];
+        assert!(traj.mean[0].iter().zip(expect).all(|(a, b)| (a - b).abs() < 1e-12), "{:?}", traj.mean[0]);
+        // Variances along the object's x and y swap in the world.
+        assert!((traj.covariance[0][0][0] - 2.0).abs() < 1e-12 && (traj.covariance[0][1][1] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
     fn rejected_params() {
         let mut p = params(ObjectSpec::Moves(vec![]));
         assert_eq!(Reproduce::validate(&p)[0].path, ["objects", "b"]);
         p = params(ObjectSpec::Moves(vec![
-            Move { at_secs: 1.0, position: vec![0.0, 0.0], angle: 0.0 },
-            Move { at_secs: 0.5, position: vec![0.0, 0.0], angle: 0.0 },
+            Move { at_secs: 1.0, position: vec![0.0, 0.0], angle: 0.0, quaternion: None },
+            Move { at_secs: 0.5, position: vec![0.0, 0.0], angle: 0.0, quaternion: None },
         ]));
         assert_eq!(Reproduce::validate(&p)[0].path, ["objects", "b"]);
         p = params(ObjectSpec::Position(vec![f64::NAN, 0.0]));

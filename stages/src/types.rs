@@ -181,7 +181,12 @@ pub struct Candidate {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GmrSet {
+    /// First coordinate of each query (the time, when conditioning on time).
     pub time_secs: Vec<f64>,
+    /// Model dimensions conditioned on (`[0]`: time).
+    pub inputs: Vec<usize>,
+    /// The query points, one value per input dimension.
+    pub queries: Vec<Vec<f64>>,
     /// `total` (law of total covariance) or `calinon2007` (Σ β² Σ̂).
     pub convention: String,
     pub frames: Vec<FrameGmr>,
