@@ -262,3 +262,41 @@ fn dag_show_and_usage() {
     let help = lfd(dir.path(), &["run", "--help"]);
     assert!(stdout(&help).contains("Example:"));
 }
+
+#[test]
+fn ctrl_c_stops_cleanly_and_the_next_run_completes() {
+    let dir = project();
+    let reference = project();
+    assert_eq!(lfd(reference.path(), &["run", "exp.yaml", "--set", "params.samples=500"]).status.code(), Some(0));
+    let child = Command::new(env!("CARGO_BIN_EXE_lfd"))
+        .args(["run", "exp.yaml", "--set", "params.samples=500", "-j", "1"])
+        .current_dir(dir.path())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(60));
+    let _ = Command::new("kill").args(["-INT", &child.id().to_string()]).status();
+    let out = child.wait_with_output().unwrap();
+    // Stopped (130) when the signal arrived mid-run, or finished (0) when it came too late; never a crash.
+    assert!(matches!(out.status.code(), Some(0 | 130)), "{:?}: {}", out.status, stderr(&out));
+    let after = lfd(dir.path(), &["run", "exp.yaml", "--set", "params.samples=500"]);
+    assert_eq!(after.status.code(), Some(0), "{}", stderr(&after));
+    assert_eq!(outputs(dir.path()), outputs(reference.path()));
+}
+
+#[test]
+fn gc_keeps_what_the_latest_run_uses_and_clean_removes_outputs() {
+    let dir = project();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml", "--set", "aligned.samples=70"]).status.code(), Some(0));
+    let dry = lfd(dir.path(), &["gc", "--dry-run"]);
+    assert_eq!(stdout(&dry).lines().count(), 3, "the 60-sample `aligned` entry and its two blobs: {}", stdout(&dry));
+    assert_eq!(lfd(dir.path(), &["gc"]).status.code(), Some(0));
+    let rerun = lfd(dir.path(), &["run", "exp.yaml", "--set", "aligned.samples=70", "-j", "1"]);
+    assert!(!stderr(&rerun).contains("ran "), "everything the latest run used survives gc: {}", stderr(&rerun));
+    let back = lfd(dir.path(), &["run", "exp.yaml", "-j", "1"]);
+    assert!(stderr(&back).contains("ran     aligned"), "{}", stderr(&back));
+    assert_eq!(lfd(dir.path(), &["clean", "exp.yaml"]).status.code(), Some(0));
+    assert!(!dir.path().join("artifacts/demo").exists() && !dir.path().join("artifacts/runs/demo").exists());
+    assert!(dir.path().join("artifacts/.cache").exists(), "clean leaves the shared cache");
+}

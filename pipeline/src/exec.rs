@@ -327,9 +327,7 @@ fn run_one(
             );
         }
     };
-    if options.cancel.load(std::sync::atomic::Ordering::Relaxed) {
-        return Outcome::Cancelled;
-    }
+    // A stage that finished after Ctrl-C is kept: its result is complete and valid.
     if blobs.len() != n.stage.outputs().len() {
         return Outcome::Failed(StageError::new(format!(
             "internal error: `{}` gave {} outputs, declares {}",
