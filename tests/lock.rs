@@ -119,8 +119,21 @@ fn broken_lock_files_give_clear_errors() {
 #[test]
 fn diff_markdown_of_two_committed_locks() {
     let here = Path::new(".");
-    let out =
-        lfd(here, &["diff", "experiments/mouse-3.lock", "experiments/mouse-file-moved.lock", "--format", "markdown"]);
+    // An empty artifacts folder, so the output depends on the lock files alone (no cached bytes to compare numbers).
+    let empty = tempfile::tempdir().unwrap();
+    let artifacts = empty.path().to_str().unwrap();
+    let out = lfd(
+        here,
+        &[
+            "--artifacts",
+            artifacts,
+            "diff",
+            "experiments/mouse-3.lock",
+            "experiments/mouse-file-moved.lock",
+            "--format",
+            "markdown",
+        ],
+    );
     assert_eq!(out.status.code(), Some(1));
     insta::assert_snapshot!("diff_markdown", text(&out.stdout));
     let same = lfd(here, &["diff", "experiments/mouse-3.lock", "experiments/mouse-3.lock"]);
