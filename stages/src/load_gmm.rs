@@ -119,3 +119,26 @@ mod tests {
         assert_eq!(LoadGmm::validate(&Params { file: " ".into() })[0].path, ["file"]);
     }
 }
+
+#[cfg(test)]
+mod round_trip {
+    use crate::types::{Constraints, FrameConstraint};
+
+    #[test]
+    fn what_gmm_writes_load_gmm_reads() {
+        let time: Vec<f64> = (0..40).map(|i| f64::from(i) / 39.0).collect();
+        let demos = (0..2).map(|d| time.iter().map(|t| vec![t + 0.01 * f64::from(d), 0.5 * t]).collect()).collect();
+        let c = Constraints {
+            dims: 2,
+            time_secs: time,
+            frames: vec![FrameConstraint { name: "goal".into(), demos, origins: vec![vec![0.0, 0.0]; 2] }],
+            demos_ee: vec![],
+        };
+        let p: crate::gmm::Params = serde_json::from_value(serde_json::json!({"components": 2})).unwrap();
+        let set = crate::gmm::fit_all(&c, &p, 1, &|_| {}).unwrap();
+        let bytes = serde_json::to_vec_pretty(&set).unwrap();
+        let back = super::parse("model.json", &bytes).unwrap();
+        assert_eq!(back.frames[0].model, set.frames[0].model);
+        assert_eq!(back.time_range, set.time_range);
+    }
+}
