@@ -94,12 +94,7 @@ pub fn from_record(rec: &RunRecord, cache: &Cache, registry: &Registry) -> Lock 
     let mut stages = BTreeMap::new();
     for s in &rec.stages {
         let Some(key) = s.key else { continue };
-        let named: Vec<&str> = s.variants.iter().map(String::as_str).filter(|v| !v.is_empty()).collect();
-        let label = if named.is_empty() || s.output_dirs.len() == 1 && !s.output_dirs[0].contains('/') {
-            s.stage.clone()
-        } else {
-            format!("{} [{}]", s.stage, named.join("; "))
-        };
+        let label = s.label.clone();
         let outputs = s
             .outputs
             .iter()

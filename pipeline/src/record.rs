@@ -31,6 +31,8 @@ pub struct RunRecord {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct StageRecord {
     pub stage: String,
+    /// The instance's name in messages and lock files: the stage id, with its variants when it is not shared by all.
+    pub label: String,
     pub kind: String,
     pub version: u32,
     /// Variant names that use this instance (empty name without a matrix).
@@ -64,6 +66,7 @@ pub fn build(plan: &Plan<'_>, report: &Report, jobs: usize, started_unix_ms: u12
             let n = &plan.graph[node];
             let mut rec = StageRecord {
                 stage: n.stage_id.clone(),
+                label: plan.label(node),
                 kind: n.stage.kind().to_owned(),
                 version: n.stage.version(),
                 variants: n.variants.iter().map(|&v| plan.variants[v].name.clone()).collect(),

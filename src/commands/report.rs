@@ -82,7 +82,7 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         for (s, o) in metrics {
             let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
             let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes) else { continue };
-            let _ = write!(h, "<h3>{}</h3><table><tr><th>metric</th><th>value</th></tr>", esc(&label(s)));
+            let _ = write!(h, "<h3>{}</h3><table><tr><th>metric</th><th>value</th></tr>", esc(&s.label));
             if let Some(values) = v.get("values").and_then(|x| x.as_object()) {
                 for (k, x) in values {
                     let _ = write!(h, "<tr><td>{}</td><td>{}</td></tr>", esc(k), x);
@@ -100,7 +100,7 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
             let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
             let svg = String::from_utf8_lossy(&bytes);
             let svg = svg.trim_start_matches(|c| c != '<');
-            let _ = write!(h, "<figure>{svg}<figcaption>{} · {}</figcaption></figure>", esc(&label(s)), esc(&o.name));
+            let _ = write!(h, "<figure>{svg}<figcaption>{} · {}</figcaption></figure>", esc(&s.label), esc(&o.name));
         }
     }
     // Stages.
@@ -112,7 +112,7 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         let _ = write!(
             h,
             "<tr><td>{}</td><td>{}</td><td{class}>{}{}</td><td>{:.1}</td><td><code>{}</code></td></tr>",
-            esc(&label(s)),
+            esc(&s.label),
             esc(&s.kind),
             esc(&s.result),
             s.error.as_ref().map(|e| format!(": {}", esc(e))).unwrap_or_default(),
@@ -127,20 +127,11 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         let _ = write!(
             h,
             "<details><summary>{} params</summary><pre>{}</pre></details>",
-            esc(&label(s)),
+            esc(&s.label),
             esc(&serde_json::to_string_pretty(&s.params).unwrap_or_default())
         );
     }
     let text = std::fs::read_to_string(&plan.file).unwrap_or_default();
     let _ = writeln!(h, "<h2>Experiment file</h2><pre>{}</pre></body></html>", esc(&text));
     h
-}
-
-fn label(s: &pipeline::record::StageRecord) -> String {
-    let named: Vec<&str> = s.variants.iter().map(String::as_str).filter(|v| !v.is_empty()).collect();
-    if named.is_empty() || named.len() > 1 && s.output_dirs.len() == 1 {
-        s.stage.clone()
-    } else {
-        format!("{} [{}]", s.stage, named.join("; "))
-    }
 }
