@@ -32,6 +32,7 @@ pub struct RunRecord {
 pub struct StageRecord {
     pub stage: String,
     /// The instance's name in messages and lock files: the stage id, with its variants when it is not shared by all.
+    #[serde(default)]
     pub label: String,
     pub kind: String,
     pub version: u32,
