@@ -80,7 +80,7 @@ impl Observer for Progress {
             }
             Outcome::Done(d) => format!("  ran     {label}  ({})", format_duration(d.duration)),
             Outcome::Failed(_) => format!("  FAILED  {label}"),
-            Outcome::Skipped(up) => format!("  skipped {label} (upstream `{up}` failed)"),
+            Outcome::Skipped(up) => format!("  skipped {label} (upstream `{up}` did not finish)"),
             Outcome::Cancelled => format!("  stopped {label}"),
         };
         self.line(&text);

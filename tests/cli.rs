@@ -300,3 +300,25 @@ fn gc_keeps_what_the_latest_run_uses_and_clean_removes_outputs() {
     assert!(!dir.path().join("artifacts/demo").exists() && !dir.path().join("artifacts/runs/demo").exists());
     assert!(dir.path().join("artifacts/.cache").exists(), "clean leaves the shared cache");
 }
+
+#[test]
+fn unwritable_artifacts_exit_3() {
+    let dir = project();
+    std::fs::write(dir.path().join("blocked"), "a file where the artifacts folder should be").unwrap();
+    let out = lfd(dir.path(), &["--artifacts", "blocked", "run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(stderr(&out).contains("cannot write"), "{}", stderr(&out));
+}
+
+#[test]
+fn check_refuses_to_reuse_a_non_empty_keep_folder() {
+    let dir = project();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let out = lfd(dir.path(), &["check", "exp.yaml", "--keep", "data"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("`--keep data` is not empty"), "{}", stderr(&out));
+    assert!(dir.path().join("data/demo-01.csv").exists());
+    let kept = lfd(dir.path(), &["check", "exp.yaml", "--keep", "recheck", "-j", "1"]);
+    assert_eq!(kept.status.code(), Some(0), "{}", stdout(&kept));
+    assert!(dir.path().join("recheck/demo/aligned/demos.json").exists());
+}

@@ -119,7 +119,7 @@ fn walk(a: &serde_json::Value, b: &serde_json::Value, path: &mut String, tol: To
 
 fn short(v: &serde_json::Value) -> String {
     let s = v.to_string();
-    if s.len() > 40 { format!("{}…", &s[..40]) } else { s }
+    if s.chars().count() > 40 { format!("{}…", s.chars().take(40).collect::<String>()) } else { s }
 }
 
 /// The tolerance for an output: `STAGE/OUTPUT`, then `STAGE`, then `*`, else exact.
@@ -160,6 +160,15 @@ mod tests {
         assert_eq!(d.structural, 2);
         let d = compare(&json!("dtw"), &json!("resample"), ToleranceSpec::default());
         assert_eq!(d.first, "\"dtw\" vs \"resample\"");
+    }
+
+    #[test]
+    fn long_non_ascii_strings_are_shortened_on_character_boundaries() {
+        let a = json!("données/démonstration-numéro-un-très-longue/é.csv");
+        let b = json!("données/démonstration-numéro-deux-très-longue/é.csv");
+        let d = compare(&a, &b, ToleranceSpec::default());
+        assert_eq!(d.structural, 1);
+        assert!(d.first.contains('…'));
     }
 
     #[test]

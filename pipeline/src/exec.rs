@@ -132,8 +132,9 @@ pub fn read_files(plan: &Plan<'_>, node: NodeIndex) -> Result<Vec<FileInput>, St
     let n = &plan.graph[node];
     let mut files = Vec::new();
     for pattern in n.stage.file_patterns(&n.params) {
-        let full = plan.base_dir.join(&pattern);
-        let full_text = full.to_string_lossy().into_owned();
+        // The folder is literal text; only the pattern written in the experiment is a glob.
+        let base = glob::Pattern::escape(&plan.base_dir.to_string_lossy());
+        let full_text = if base.is_empty() { pattern.clone() } else { format!("{base}/{pattern}") };
         let paths =
             glob::glob(&full_text).map_err(|e| StageError::new(format!("bad file pattern `{pattern}`: {e}")))?;
         let mut matched: Vec<PathBuf> = paths.filter_map(Result::ok).filter(|p| p.is_file()).collect();
@@ -147,7 +148,7 @@ pub fn read_files(plan: &Plan<'_>, node: NodeIndex) -> Result<Vec<FileInput>, St
         }
         for path in matched {
             let bytes =
-                std::fs::read(&path).map_err(|e| StageError::new(format!("cannot read `{}`: {e}", path.display())))?;
+                std::fs::read(&path).map_err(|e| StageError::io(format!("cannot read `{}`: {e}", path.display())))?;
             let rel = path.strip_prefix(&plan.base_dir).unwrap_or(&path).to_string_lossy().replace('\\', "/");
             files.push(FileInput { path: rel, bytes });
         }
@@ -227,8 +228,15 @@ fn worker(
         drop(guard);
         let label = plan.label(node);
         let outcome = match upstream_failed {
-            Some(up) => Outcome::Skipped(up),
-            None if options.cancel.load(std::sync::atomic::Ordering::Relaxed) => Outcome::Cancelled,
+            Some(up) => {
+                let o = Outcome::Skipped(up);
+                observer.finished(&label, &o);
+                o
+            }
+            None if options.cancel.load(std::sync::atomic::Ordering::Relaxed) => {
+                observer.finished(&label, &Outcome::Cancelled);
+                Outcome::Cancelled
+            }
             None => {
                 observer.started(&label);
                 let outcome = run_one(plan, ws, node, &inputs, options, observer, &label);
@@ -391,7 +399,7 @@ fn publish(plan: &Plan<'_>, ws: &Workspace, node: NodeIndex, done: Done) -> Outc
                 continue;
             }
             if let Err(e) = write_atomic(&path, blob) {
-                return Outcome::Failed(StageError::new(format!("cannot write `{}`: {e}", path.display())));
+                return Outcome::Failed(StageError::io(format!("cannot write `{}`: {e}", path.display())));
             }
         }
     }

@@ -131,17 +131,24 @@ pub fn to_text(lock: &Lock) -> String {
 
 /// Reads a lock file; a malformed or hand-broken file is a diagnostic with its place.
 pub fn read(path: &Path) -> Result<Lock, Diagnostics> {
-    let mut sources = Sources::default();
     let display = path.display().to_string();
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
+    match std::fs::read_to_string(path) {
+        Ok(text) => parse(&text, &display),
         Err(e) => {
+            let mut sources = Sources::default();
             sources.add(&display, "");
             let d = crate::diag::Diagnostic::new(None, format!("cannot read lock file `{display}`: {e}"))
                 .with_hint("run the experiment once with `lfd run` to write it");
-            return Err(Diagnostics { sources, items: vec![d] });
+            Err(Diagnostics { sources, items: vec![d] })
         }
-    };
+    }
+}
+
+/// Parses lock-file text; `display` names it in messages (a path, or `REV:path`).
+pub fn parse(text: &str, display: &str) -> Result<Lock, Diagnostics> {
+    let mut sources = Sources::default();
+    let text = text.to_owned();
+    let display = display.to_owned();
     let source = sources.add(&display, text.clone());
     match crate::yaml::from_str::<Lock>(&text, source) {
         Ok(lock) if lock.lfd_lock == LOCK_VERSION => Ok(lock),
@@ -272,6 +279,15 @@ pub fn diff(
                     };
                     outputs.push(od);
                 }
+                for (name, oa) in a.outputs.iter().filter(|(n, _)| !b.outputs.contains_key(*n)) {
+                    outputs.push(OutputDiff {
+                        output: name.clone(),
+                        ty: oa.ty.clone(),
+                        difference: None,
+                        within_tolerance: false,
+                        note: "output removed".into(),
+                    });
+                }
                 let differs = outputs.iter().any(|o| !o.within_tolerance);
                 out.push(StageDiff {
                     label,
@@ -318,20 +334,44 @@ fn param_changes(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
     out
 }
 
-/// Every metric value of a snapshot: `stage/output.name` → number (from inline values of type `Metrics`-like maps).
+/// Every number kept inline in a snapshot (metrics), keyed `LABEL/OUTPUT.path`, for tables of deltas.
+/// Type-agnostic: numeric leaves of inline values, with the path inside the value.
 pub fn metrics(lock: &Lock) -> BTreeMap<String, f64> {
     let mut out = BTreeMap::new();
     for (label, s) in &lock.stages {
         for (name, o) in &s.outputs {
-            let Some(values) = o.value.as_ref().and_then(|v| v.get("values")).and_then(|v| v.as_object()) else {
-                continue;
-            };
-            for (k, v) in values {
-                if let Some(x) = v.as_f64() {
-                    out.insert(format!("{label}/{name}.{k}"), x);
-                }
+            if let Some(v) = &o.value {
+                flatten(v, &format!("{label}/{name}"), &mut out);
             }
         }
     }
     out
+}
+
+fn flatten(v: &serde_json::Value, path: &str, out: &mut BTreeMap<String, f64>) {
+    match v {
+        serde_json::Value::Number(n) => {
+            if let Some(x) = n.as_f64() {
+                out.insert(path.to_owned(), x);
+            }
+        }
+        serde_json::Value::Object(m) => {
+            // A lone wrapper map (`{ "values": { … } }`) adds nothing to the names.
+            if m.len() == 1
+                && let Some((_, inner)) = m.iter().next()
+                && inner.is_object()
+            {
+                return flatten(inner, path, out);
+            }
+            for (k, x) in m {
+                flatten(x, &format!("{path}.{k}"), out);
+            }
+        }
+        serde_json::Value::Array(items) => {
+            for (i, x) in items.iter().enumerate() {
+                flatten(x, &format!("{path}[{i}]"), out);
+            }
+        }
+        _ => {}
+    }
 }

@@ -66,7 +66,7 @@ impl Plan<'_> {
         if self.variants.len() == 1 || n.variants.len() == self.variants.len() {
             vec![PathBuf::from(&n.stage_id)]
         } else {
-            n.variants.iter().map(|&v| Path::new(&self.variants[v].name).join(&n.stage_id)).collect()
+            n.variants.iter().map(|&v| Path::new(&folder_name(&self.variants[v].name)).join(&n.stage_id)).collect()
         }
     }
 
@@ -198,8 +198,25 @@ impl<'r> Loader<'r> {
                     String::new()
                 }
             },
-            None => file.file_stem().map(|s| s.to_string_lossy().replace('.', "-")).unwrap_or_default(),
+            None => {
+                let stem = file.file_stem().map(|s| s.to_string_lossy().replace('.', "-")).unwrap_or_default();
+                if !valid_id(&stem) {
+                    self.error(
+                        Some(root.span),
+                        format!("the file name `{stem}` is not an id, so it cannot name the experiment"),
+                        Some("add `name: …` (letters, digits, `_`, `-`)".into()),
+                    );
+                }
+                stem
+            }
         };
+        if name == "runs" {
+            self.error(
+                root.get("name").map_or(Some(root.span), |n| Some(n.span)),
+                "`runs` is reserved for run records",
+                Some("choose another `name`".into()),
+            );
+        }
         let seed = match root.get("seed") {
             Some(Node { value: Value::Int(i), .. }) if *i >= 0 => *i as u64,
             Some(n) => {
@@ -255,6 +272,7 @@ impl<'r> Loader<'r> {
                 return None;
             }
         };
+        self.check_tolerance_keys(root.get("tolerances"), &raw);
         let Some(order) = self.wiring(&raw) else {
             // Still check params of every stage whose kind is known, so all problems show at once.
             for rs in &raw {
@@ -446,6 +464,43 @@ impl<'r> Loader<'r> {
             }
         }
         out
+    }
+
+    /// Tolerance keys must be `*`, a stage id, or `STAGE/OUTPUT` naming an output of that stage's kind.
+    fn check_tolerance_keys(&mut self, node: Option<&Node>, raw: &[RawStage]) {
+        let Some(Node { value: Value::Map(entries), .. }) = node else { return };
+        for (k, _) in entries {
+            if k.name == "*" {
+                continue;
+            }
+            let (stage, output) = match k.name.split_once('/') {
+                Some((s, o)) => (s, Some(o)),
+                None => (k.name.as_str(), None),
+            };
+            let Some(rs) = raw.iter().find(|r| r.id.name == stage) else {
+                let hint = match nearest(stage, raw.iter().map(|r| r.id.name.as_str())) {
+                    Some(n) => format!("did you mean `{n}`?"),
+                    None => "keys are `*`, a stage id, or `STAGE/OUTPUT`".into(),
+                };
+                self.error(Some(k.span), format!("tolerance `{}`: no stage `{stage}`", k.name), Some(hint));
+                continue;
+            };
+            if let (Some(output), Some((kind, _))) = (output, rs.kind) {
+                let outs: Vec<&str> =
+                    self.registry.get(kind).map(|s| s.outputs().iter().map(|o| o.name).collect()).unwrap_or_default();
+                if !outs.contains(&output) {
+                    let hint = match nearest(output, outs.iter().copied()) {
+                        Some(n) => format!("did you mean `{stage}/{n}`?"),
+                        None => format!("`{kind}` outputs are: {}", outs.join(", ")),
+                    };
+                    self.error(
+                        Some(k.span),
+                        format!("tolerance `{}`: `{kind}` has no output `{output}`", k.name),
+                        Some(hint),
+                    );
+                }
+            }
+        }
     }
 
     fn raw_stages(&mut self, entries: &[(Key, Node)]) -> Vec<RawStage> {
@@ -974,6 +1029,16 @@ fn shift(node: &mut Node, offset: u32) {
     }
 }
 
+/// A variant name made safe as one folder name: path separators, wildcards and other characters that are not
+/// portable in file names become `_`, and a name of dots only cannot climb out of the experiment's folder.
+pub fn folder_name(name: &str) -> String {
+    let safe: String = name
+        .chars()
+        .map(|c| if c.is_alphanumeric() || matches!(c, '.' | '=' | ',' | '-' | '_' | '+') { c } else { '_' })
+        .collect();
+    if safe.chars().all(|c| c == '.') { safe.replace('.', "_") } else { safe.replace("..", "_.") }
+}
+
 /// A JSON value written compactly for variant names (`2`, `kmeans`, `[1,2]`).
 fn compact(v: &serde_json::Value) -> String {
     match v {
@@ -992,4 +1057,26 @@ pub fn rng_seed(seed: u64, stage_id: &str) -> u64 {
     let mut first = [0u8; 8];
     first.copy_from_slice(&bytes.as_bytes()[..8]);
     u64::from_le_bytes(first)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn variant_folder_names_are_single_safe_folders() {
+        assert_eq!(folder_name("gmm.components=2,align.method=dtw"), "gmm.components=2,align.method=dtw");
+        assert_eq!(folder_name("demos.files=data/mouse-3/*.csv"), "demos.files=data_mouse-3__.csv");
+        assert_eq!(folder_name(".."), "__");
+        assert!(!folder_name("x=../../etc").contains(".."));
+    }
+
+    #[test]
+    fn wires_round_trip() {
+        let r: InputRef = "gmm/model".parse().unwrap();
+        assert_eq!(r.to_string(), "gmm/model");
+        assert!("gmm".parse::<InputRef>().is_err());
+        assert!("gmm/a/b".parse::<InputRef>().is_err());
+        assert!(valid_id("gmm-2_b") && !valid_id("2gmm") && !valid_id("a.b") && !valid_id(""));
+    }
 }

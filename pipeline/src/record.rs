@@ -96,7 +96,7 @@ pub fn build(plan: &Plan<'_>, report: &Report, jobs: usize, started_unix_ms: u12
                 }
                 Outcome::Skipped(up) => {
                     rec.result = "skipped".into();
-                    rec.error = Some(format!("upstream `{up}` failed"));
+                    rec.error = Some(format!("upstream `{up}` failed or was stopped"));
                 }
                 Outcome::Cancelled => rec.result = "cancelled".into(),
             }

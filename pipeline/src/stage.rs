@@ -48,11 +48,18 @@ impl ParamError {
 pub struct StageError {
     pub message: String,
     pub hint: Option<String>,
+    /// Reading or writing files failed (exit code 3), rather than the stage's computation.
+    pub io: bool,
 }
 
 impl StageError {
     pub fn new(message: impl Into<String>) -> Self {
-        Self { message: message.into(), hint: None }
+        Self { message: message.into(), hint: None, io: false }
+    }
+
+    /// A failure to read or write files.
+    pub fn io(message: impl Into<String>) -> Self {
+        Self { io: true, ..Self::new(message) }
     }
 
     #[must_use]

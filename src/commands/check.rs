@@ -28,12 +28,28 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
             return Ok(Code::Invalid);
         }
     };
-    let jobs = o.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, std::num::NonZero::get)).max(1);
+    if !exp.set.is_empty() {
+        eprintln!("error: `check` compares with the lock file, which `run` writes without `--set`; drop the overrides");
+        return Ok(Code::Invalid);
+    }
+    let jobs = match o.jobs {
+        Some(0) => {
+            eprintln!("error: `-j` must be at least 1");
+            return Ok(Code::Invalid);
+        }
+        Some(j) => j,
+        None => std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
+    };
     let temp = match o.keep {
-        Some(dir) => dir.to_path_buf(),
+        Some(dir) => {
+            if std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some()) {
+                eprintln!("error: `--keep {}` is not empty; name a new or empty folder", dir.display());
+                return Ok(Code::Invalid);
+            }
+            dir.to_path_buf()
+        }
         None => scratch_dir(),
     };
-    let _ = std::fs::remove_dir_all(&temp);
     let scratch = Workspace::new(&temp);
     eprintln!("checking `{}` against {} from scratch (-j {jobs})", plan.name, lock_file.display());
     let report =

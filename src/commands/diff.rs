@@ -99,6 +99,13 @@ fn resolve(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> Result<Resol
             return Err("give either `--rev REV EXP` or two snapshots `A B`, not both".into());
         }
         let lock_file = if is_yaml(o.a) { lock::lock_path(o.a) } else { o.a.to_path_buf() };
+        // `git show REV:./PATH` wants a path relative to the current folder.
+        let lock_file = match std::env::current_dir() {
+            Ok(cwd) if lock_file.is_absolute() => {
+                lock_file.strip_prefix(&cwd).map(Path::to_path_buf).unwrap_or(lock_file)
+            }
+            _ => lock_file,
+        };
         let shown = std::process::Command::new("git")
             .arg("show")
             .arg(format!("{rev}:./{}", lock_file.display()))
@@ -111,10 +118,8 @@ fn resolve(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> Result<Resol
                 String::from_utf8_lossy(&shown.stderr).trim()
             ));
         }
-        let temp = std::env::temp_dir().join(format!("lfd-diff-{}.lock", std::process::id()));
-        std::fs::write(&temp, &shown.stdout).map_err(|e| e.to_string())?;
-        let old = lock::read(&temp).map_err(|d| d.render_items());
-        let _ = std::fs::remove_file(&temp);
+        let old_name = format!("{rev}:{}", lock_file.display());
+        let old = lock::parse(&String::from_utf8_lossy(&shown.stdout), &old_name).map_err(|d| d.render_items());
         let new = lock::read(&lock_file).map_err(|d| d.render_items())?;
         return Ok((
             format!("{rev}:{}", lock_file.display()),

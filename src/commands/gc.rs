@@ -27,13 +27,49 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
         }
     }
     let (entries, objects) = ws.cache.list();
+    // Temp files of killed runs anywhere else under the artifacts folder (outputs, run records).
+    let mut temps = Vec::new();
+    let mut stack = vec![ws.root.clone()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.starts_with(ws.cache.root()) {
+                continue;
+            }
+            if p.is_dir() {
+                stack.push(p);
+            } else if e.file_name().to_string_lossy().starts_with(TEMP_PREFIX) {
+                temps.push(p);
+            }
+        }
+    }
+    temps.sort();
     let mut removed = 0u64;
     let mut bytes = 0u64;
+    for path in temps
+        .iter()
+        .filter(|p| stale_temp(&p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()))
+    {
+        removed += 1;
+        bytes += std::fs::metadata(path).map_or(0, |m| m.len());
+        if dry_run {
+            println!("would remove {}", path.display());
+        } else if let Err(e) = std::fs::remove_file(path) {
+            eprintln!("error: cannot remove `{}`: {e}", path.display());
+            return Ok(Code::Io);
+        }
+    }
     for path in entries.iter().chain(&objects) {
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let stem = name.trim_end_matches(".json");
         let is_entry = path.extension().is_some_and(|e| e == "json") && !name.starts_with(TEMP_PREFIX);
-        let keep = !name.starts_with(TEMP_PREFIX) && if is_entry { keys.contains(stem) } else { blobs.contains(stem) };
+        let keep = if name.starts_with(TEMP_PREFIX) {
+            !stale_temp(&name)
+        } else if is_entry {
+            keys.contains(stem)
+        } else {
+            blobs.contains(stem)
+        };
         if keep {
             continue;
         }
@@ -52,4 +88,14 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
         bytes as f64 / 1024.0
     );
     Ok(Code::Ok)
+}
+
+/// A temp file `.tmp-PID-…` whose writer is no longer running (on systems without `/proc`: older than an hour).
+fn stale_temp(name: &str) -> bool {
+    let pid = name.strip_prefix(TEMP_PREFIX).and_then(|r| r.split('-').next()).and_then(|p| p.parse::<u32>().ok());
+    let proc_fs = std::path::Path::new("/proc/self");
+    match pid {
+        Some(pid) if proc_fs.exists() => !std::path::Path::new(&format!("/proc/{pid}")).exists(),
+        _ => true,
+    }
 }

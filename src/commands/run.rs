@@ -39,9 +39,11 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     let rec = record::build(&plan, &report, jobs, started);
     let saved = record::save(ws, &rec);
     let mut failed = false;
+    let mut io_failed = false;
     for node in plan.order() {
         if let Outcome::Failed(e) = &report.outcomes[node.index()] {
             failed = true;
+            io_failed |= e.io;
             eprintln!("error: stage `{}` failed: {}", plan.label(node), e.message);
             if let Some(h) = &e.hint {
                 eprintln!("  = hint: {h}");
@@ -77,7 +79,9 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
         eprintln!("error: cannot write the run record under `{}`: {e}", ws.runs_dir(&plan.name).display());
         return Ok(Code::Io);
     }
-    Ok(if failed {
+    Ok(if io_failed {
+        Code::Io
+    } else if failed {
         Code::Failed
     } else if report.cancelled() {
         Code::Interrupted

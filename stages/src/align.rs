@@ -45,6 +45,9 @@ fn default_samples() -> usize {
     100
 }
 
+/// Largest DTW length: the cost matrix holds samples² numbers (5,000² × 8 bytes = 200 MB).
+pub const MAX_DTW_SAMPLES: usize = 5_000;
+
 /// How demos are aligned.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
@@ -69,6 +72,12 @@ impl TypedStage for Align {
         let mut errors = Vec::new();
         if !(2..=1_000_000).contains(&p.samples) {
             errors.push(ParamError::new(&["samples"], format!("`samples` must be in 2..=1000000, got {}", p.samples)));
+        }
+        if p.method == Method::Dtw && p.samples > MAX_DTW_SAMPLES {
+            errors.push(
+                ParamError::new(&["samples"], format!("`samples` is {} but DTW allows at most {MAX_DTW_SAMPLES} (its cost matrix grows with the square)", p.samples))
+                    .with_hint("resample to fewer samples, or use `method: resample`"),
+            );
         }
         if p.method == Method::Resample && (p.band.is_some() || p.reference.is_some()) {
             errors.push(
@@ -254,6 +263,8 @@ mod tests {
     fn rejected_params() {
         assert_eq!(Align::validate(&Params { samples: 1, ..params(Method::Dtw) })[0].path, vec!["samples"]);
         assert_eq!(Align::validate(&Params { band: Some(3), ..params(Method::Resample) })[0].path, vec!["method"]);
+        assert_eq!(Align::validate(&Params { samples: 5_001, ..params(Method::Dtw) })[0].path, vec!["samples"]);
+        assert!(Align::validate(&Params { samples: 5_001, ..params(Method::Resample) }).is_empty());
         assert!(Align::validate(&params(Method::Dtw)).is_empty());
     }
 }

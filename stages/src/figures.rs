@@ -86,6 +86,25 @@ impl TypedStage for Figures {
         let m: GmmSet = ctx.input(1)?;
         let g: GmrSet = ctx.input(2)?;
         let r: Reproduction = ctx.input(3)?;
+        for f in &m.frames {
+            if f.model.means.first().map_or(0, Vec::len) != c.dims + 1 {
+                return Err(StageError::new(format!(
+                    "model frame `{}` is not over time plus {} dimensions like the constraints",
+                    f.name, c.dims
+                )));
+            }
+        }
+        if g.frames.iter().any(|f| f.means.first().is_some_and(|x| x.len() != c.dims))
+            || r.mean.first().is_some_and(|x| x.len() != c.dims)
+        {
+            return Err(StageError::new(format!(
+                "the regression or the trajectory is not {}-D like the constraints",
+                c.dims
+            )));
+        }
+        if c.dims < 2 {
+            return Err(StageError::new("figures need at least 2-D positions"));
+        }
         let size = (p.panel_width, p.panel_height);
         let figures: [&dyn Figure; 5] = [
             &DemosFigure { c: &c, size },

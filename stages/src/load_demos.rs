@@ -201,7 +201,7 @@ fn layout(path: &str, headers: &[String]) -> Result<Layout, StageError> {
             return Err(StageError::new(format!(
                 "`{path}` line 1: object `{obj}` has a `z` column but the end effector is 2-D"
             ))
-            .with_hint("add a `z` column or remove `{obj}.z`"));
+            .with_hint(format!("add a `z` column or remove `{obj}.z`")));
         }
         let prefix = format!("{obj}.");
         let (_, o_cols) = orientation_columns(path, headers, &prefix, dims)?;
@@ -290,10 +290,12 @@ fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), St
         ee_orientation: Vec::new(),
         joints: Vec::new(),
         objects: vec![Vec::new(); layout.objects.len()],
-        object_orientations: vec![
-            Vec::new();
-            if layout.orientation == Orientation::None { 0 } else { layout.objects.len() }
-        ],
+        // Objects without orientation columns keep no lists (the end effector may still have one).
+        object_orientations: if layout.objects.iter().any(|o| !o.orientation.is_empty()) {
+            vec![Vec::new(); layout.objects.len()]
+        } else {
+            Vec::new()
+        },
     };
     let mut row = Vec::with_capacity(headers.len());
     for record in reader.records() {
@@ -403,6 +405,21 @@ mod tests {
         .unwrap();
         assert_eq!((d.dims, d.orientation), (3, Orientation::Quaternion));
         assert_eq!(d.demos[0].object_orientations[0][1], vec![0.0, 1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn end_effector_orientation_without_object_orientation() {
+        let d = load(&[file("a.csv", "t,x,y,theta,file.x,file.y\n0,0,0,0.1,1,1\n1,1,0,0.2,1,1\n")], 2).unwrap();
+        assert_eq!(d.orientation, Orientation::Angle);
+        assert_eq!(d.demos[0].ee_orientation[1], vec![0.2]);
+        assert!(d.demos[0].object_orientations.is_empty());
+        let p = crate::task_constraints::Params {
+            objects: None,
+            include_start: true,
+            object_pose: crate::task_constraints::ObjectPose::Initial,
+        };
+        let c = crate::task_constraints::constraints(&d, &p).unwrap();
+        assert_eq!(c.frames[1].demos[0][1], vec![0.0, -1.0]);
     }
 
     #[test]

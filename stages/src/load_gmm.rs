@@ -55,7 +55,16 @@ impl TypedStage for LoadGmm {
     const OUTPUTS: &'static [Port] = &[Port { name: "model", ty: GMM_SET, ext: "json", doc: "one GMM per frame" }];
 
     fn validate(p: &Params) -> Vec<ParamError> {
-        if p.file.trim().is_empty() { vec![ParamError::new(&["file"], "`file` is empty")] } else { Vec::new() }
+        if p.file.trim().is_empty() {
+            vec![ParamError::new(&["file"], "`file` is empty")]
+        } else if p.file.starts_with('/') {
+            vec![
+                ParamError::new(&["file"], "`file` must be relative to the experiment file")
+                    .with_hint("so that the experiment runs on any machine"),
+            ]
+        } else {
+            Vec::new()
+        }
     }
 
     fn files(p: &Params) -> Vec<String> {
@@ -87,6 +96,16 @@ pub fn parse(path: &str, bytes: &[u8]) -> Result<GmmSet, StageError> {
             )));
         }
     }
+    let dims = f.frames[0].model.means.first().map_or(0, Vec::len);
+    if let Some(fr) = f.frames.iter().find(|fr| fr.model.means.first().map_or(0, Vec::len) != dims) {
+        return Err(StageError::new(format!(
+            "`{path}`: frame `{}` has {} dimensions but frame `{}` has {dims}",
+            fr.name,
+            fr.model.means.first().map_or(0, Vec::len),
+            f.frames[0].name
+        ))
+        .with_hint("every frame models time plus the same constraint dimensions"));
+    }
     Ok(GmmSet {
         time_range: f.time_range,
         frames: f
@@ -112,11 +131,18 @@ mod tests {
         assert!(parse("m.json", not_pd).is_err());
         assert!(parse("m.json", b"{").unwrap_err().message.starts_with("`m.json` line 1"));
         assert_eq!(parse("m.json", br#"{"frames":[]}"#).unwrap_err().message, "`m.json` has no frames");
+        let mixed = br#"{"frames":[{"name":"a","model":{"priors":[1.0],"means":[[0.5,0.0]],"covariances":[[[1.0,0.0],[0.0,2.0]]]}},
+            {"name":"b","model":{"priors":[1.0],"means":[[0.5,0.0,0.0]],"covariances":[[[1.0,0.0,0.0],[0.0,2.0,0.0],[0.0,0.0,1.0]]]}}]}"#;
+        assert_eq!(
+            parse("m.json", mixed).unwrap_err().message,
+            "`m.json`: frame `b` has 3 dimensions but frame `a` has 2"
+        );
     }
 
     #[test]
     fn rejected_params() {
         assert_eq!(LoadGmm::validate(&Params { file: " ".into() })[0].path, ["file"]);
+        assert_eq!(LoadGmm::validate(&Params { file: "/abs/m.json".into() })[0].path, ["file"]);
     }
 }
 

@@ -151,6 +151,20 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
             .with_hint("wire a `gmr` with the default `inputs: [0]`"));
     }
     let dims = set.frames.first().and_then(|f| f.means.first()).map_or(0, Vec::len);
+    let n = set.time_secs.len();
+    for f in &set.frames {
+        if f.means.len() != n || f.covariances.len() != n {
+            return Err(StageError::new(format!("frame `{}` has {} steps, the query has {n}", f.name, f.means.len())));
+        }
+        if f.means.iter().any(|m| m.len() != dims)
+            || f.covariances.iter().any(|c| c.len() != dims || c.iter().any(|r| r.len() != dims))
+        {
+            return Err(StageError::new(format!(
+                "frame `{}` is not {dims}-D like frame `{}`",
+                f.name, set.frames[0].name
+            )));
+        }
+    }
     for name in p.objects.keys() {
         if !set.frames.iter().any(|f| &f.name == name) {
             let known: Vec<&str> = set.frames.iter().map(|f| f.name.as_str()).collect();
@@ -196,7 +210,6 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
         }
         paths.push(moves);
     }
-    let n = set.time_secs.len();
     let mut mean = Vec::with_capacity(n);
     let mut covariance = Vec::with_capacity(n);
     let mut origins: Vec<Vec<Vec<f64>>> = vec![Vec::with_capacity(n); set.frames.len()];

@@ -153,12 +153,12 @@ fn in_frame(demos: &Demos, d: &Demo, h: usize, at: usize, x: &[f64]) -> Vec<f64>
     let o = &d.objects[h][at];
     let diff = DVector::from_iterator(x.len(), x.iter().zip(o).map(|(a, b)| a - b));
     match demos.orientation {
-        Orientation::Angle if !d.object_orientations.is_empty() => {
+        Orientation::Angle if d.object_orientations.get(h).is_some_and(|v| !v.is_empty()) => {
             { rotation_2d(d.object_orientations[h][at][0]).transpose() * nalgebra::Vector2::new(diff[0], diff[1]) }
                 .as_slice()
                 .to_vec()
         }
-        Orientation::Quaternion if !d.object_orientations.is_empty() => {
+        Orientation::Quaternion if d.object_orientations.get(h).is_some_and(|v| !v.is_empty()) => {
             let q = &d.object_orientations[h][at];
             let r = rotation_3d(q);
             (r.transpose() * nalgebra::Vector3::new(diff[0], diff[1], diff[2])).as_slice().to_vec()

@@ -1,0 +1,5 @@
+name: runs
+stages:
+  demos:
+    kind: load_demos
+    params: { files: "a/*.csv" }
