@@ -472,6 +472,16 @@ mod tests {
     use super::*;
 
     #[test]
+    fn rejected_params() {
+        let v = |w, h| Figures::validate(&Params { panel_width: w, panel_height: h });
+        assert_eq!(v(99, 260)[0].path, ["panel_width"]);
+        assert_eq!(v(4001, 260)[0].path, ["panel_width"]);
+        assert_eq!(v(420, 99)[0].path, ["panel_height"]);
+        assert_eq!(v(420, 4001)[0].path, ["panel_height"]);
+        assert!(v(420, 260).is_empty());
+    }
+
+    #[test]
     fn ellipse_axes_follow_the_covariance() {
         let e = ellipse((0.0, 0.0), [[4.0, 0.0], [0.0, 1.0]], 1.0);
         let max_x = e.iter().map(|p| p.0.abs()).fold(0.0, f64::max);

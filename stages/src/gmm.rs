@@ -293,6 +293,24 @@ mod tests {
     }
 
     #[test]
+    fn degenerate_data_names_the_frame_and_k_and_never_gives_nan() {
+        // Every sample identical and no regularization: the covariance cannot be positive definite.
+        let mut c = line_constraints(2);
+        for demo in &mut c.frames[0].demos {
+            for y in demo.iter_mut() {
+                *y = vec![0.5, 0.5];
+            }
+        }
+        c.time_secs = vec![1.0; c.time_secs.len()];
+        let p = Params { reg_covar: 0.0, ..base() };
+        let e = fit_all(&c, &p, 0, &|_| {}).unwrap_err();
+        assert!(e.message.starts_with("frame `start`, K = 2: "), "{}", e.message);
+        // With the default ridge the same data fits, with finite numbers throughout.
+        let ok = fit_all(&c, &Params { components: Components::One(1), ..base() }, 0, &|_| {}).unwrap();
+        assert!(ok.frames[0].model.covariances[0].iter().flatten().all(|v| v.is_finite()));
+    }
+
+    #[test]
     fn held_out_with_one_demo_is_an_error() {
         let p = Params { components: Components::Candidates(vec![1, 2]), ..base() };
         let e = fit_all(&line_constraints(1), &p, 0, &|_| {}).unwrap_err();

@@ -409,6 +409,13 @@ mod tests {
             Move { at_secs: 0.5, position: vec![0.0, 0.0], angle: 0.0, quaternion: None },
         ]));
         assert_eq!(Reproduce::validate(&p)[0].path, ["objects", "b"]);
+        p = params(ObjectSpec::Moves(vec![Move {
+            at_secs: 0.0,
+            position: vec![0.0, 0.0, 0.0],
+            angle: 0.0,
+            quaternion: Some([1.0, 1.0, 0.0, 0.0]),
+        }]));
+        assert_eq!(Reproduce::validate(&p)[0].path, ["objects", "b"]);
         p = params(ObjectSpec::Position(vec![f64::NAN, 0.0]));
         assert_eq!(Reproduce::validate(&p)[0].path, ["objects", "b"]);
         p = params(ObjectSpec::Position(vec![0.0, 0.0]));
