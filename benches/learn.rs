@@ -41,7 +41,8 @@ fn benches(c: &mut Criterion) {
     });
     let bins = GmmFitParams { init: GmmInit::TimeBins { dim: 0 }, ..sk_like.clone() };
     c.bench_function("gmm fit 1400x3 K=5 (time bins)", |b| b.iter(|| fit_gmm(black_box(&x), &bins, 7).expect("fit")));
-    let (model, _) = fit_gmm(&x, &sk_like, 7).expect("fit");
+    let (model, report) = fit_gmm(&x, &sk_like, 7).expect("fit");
+    println!("lfd EM iterations (k-means init): {}, converged: {}", report.iterations, report.converged);
     let queries = DMatrix::from_fn(200, 1, |r, _| r as f64 / 199.0);
     c.bench_function("gmr 200 queries K=5 (build + predict)", |b| {
         b.iter(|| {

@@ -27,7 +27,7 @@ try:
     from sklearn.mixture import GaussianMixture
 
     fit = lambda: GaussianMixture(n_components=5, covariance_type="full", random_state=7).fit(X)
-    print(f"scikit-learn GaussianMixture.fit 1400x3 K=5: {best_of(fit) * 1e3:.2f} ms (median)")
+    print(f"scikit-learn GaussianMixture.fit 1400x3 K=5: {best_of(fit) * 1e3:.2f} ms (median), {fit().n_iter_} EM iterations")
 except ImportError:
     print("scikit-learn not installed")
 
