@@ -697,21 +697,32 @@ fn e_step_dyn(rows: &[f64], n: usize, d: usize, k: usize, prep: &Prepared, resp:
 }
 
 fn e_step_fixed<const D: usize>(rows: &[f64], k: usize, prep: &Prepared, resp: &mut [f64]) -> f64 {
-    let (xs, _) = rows.as_chunks::<D>();
-    let (mus, _) = prep.means.as_chunks::<D>();
-    let (lrows, _) = prep.linv.as_chunks::<D>();
-    let (ls, _) = lrows.as_chunks::<D>();
-    let mut acc = LogLikelihoodSum::default();
-    for (x, r) in xs.iter().zip(resp.chunks_exact_mut(k)) {
-        let mut max = f64::NEG_INFINITY;
-        for (((mu, l), coef), out) in mus.iter().zip(ls).zip(&prep.log_coef).zip(r.iter_mut()) {
-            let diff: [f64; D] = std::array::from_fn(|j| x[j] - mu[j]);
-            let v = log_density_from_quad(*coef, quad_form_fixed(l, &diff));
-            *out = v;
-            if v > max {
-                max = v;
-            }
+    let n = rows.len() / D;
+    // The data as columns, so that the per-component loop below runs over contiguous samples with no dependency
+    // between them (it vectorizes). Each term is computed with exactly the arithmetic of `quad_form_fixed`.
+    let mut cols = vec![0.0; n * D];
+    for (i, x) in rows.chunks_exact(D).enumerate() {
+        for (j, v) in x.iter().enumerate() {
+            cols[j * n + i] = *v;
         }
+    }
+    let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
+    let mut terms = vec![0.0; n];
+    for c in 0..k {
+        let mu: [f64; D] = std::array::from_fn(|j| prep.means[c * D + j]);
+        let l: [[f64; D]; D] = std::array::from_fn(|a| std::array::from_fn(|b| prep.linv[c * D * D + a * D + b]));
+        let coef = prep.log_coef[c];
+        for (i, out) in terms.iter_mut().enumerate() {
+            let diff: [f64; D] = std::array::from_fn(|j| col[j][i] - mu[j]);
+            *out = log_density_from_quad(coef, quad_form_fixed(&l, &diff));
+        }
+        for (r, t) in resp.chunks_exact_mut(k).zip(&terms) {
+            r[c] = *t;
+        }
+    }
+    let mut acc = LogLikelihoodSum::default();
+    for r in resp.chunks_exact_mut(k) {
+        let max = r.iter().copied().fold(f64::NEG_INFINITY, |m, v| if v > m { v } else { m });
         if max == f64::NEG_INFINITY {
             return f64::NEG_INFINITY;
         }

@@ -231,6 +231,13 @@ pub(crate) fn assign(
     labels: &mut [usize],
     dist: &mut [f64],
 ) -> f64 {
+    match d {
+        1 => return assign_fixed::<1>(rows, centers, k, labels, dist),
+        2 => return assign_fixed::<2>(rows, centers, k, labels, dist),
+        3 => return assign_fixed::<3>(rows, centers, k, labels, dist),
+        4 => return assign_fixed::<4>(rows, centers, k, labels, dist),
+        _ => {}
+    }
     let mut inertia = 0.0;
     for i in 0..n {
         let x = &rows[i * d..(i + 1) * d];
@@ -245,6 +252,40 @@ pub(crate) fn assign(
         }
         labels[i] = best;
         dist[i] = best_d;
+        inertia += best_d;
+    }
+    inertia
+}
+
+/// [`assign`] for a compile-time dimension: the same arithmetic in the same order (so the same labels and
+/// distances, bit for bit), with the distances unrolled.
+fn assign_fixed<const D: usize>(
+    rows: &[f64],
+    centers: &[f64],
+    k: usize,
+    labels: &mut [usize],
+    dist: &mut [f64],
+) -> f64 {
+    let (xs, _) = rows.as_chunks::<D>();
+    let (cs, _) = centers.as_chunks::<D>();
+    let cs = &cs[..k];
+    let mut inertia = 0.0;
+    for ((x, label), out) in xs.iter().zip(labels.iter_mut()).zip(dist.iter_mut()) {
+        let mut best = 0;
+        let mut best_d = f64::INFINITY;
+        for (c, center) in cs.iter().enumerate() {
+            let mut v = 0.0;
+            for j in 0..D {
+                let t = x[j] - center[j];
+                v += t * t;
+            }
+            if v < best_d {
+                best_d = v;
+                best = c;
+            }
+        }
+        *label = best;
+        *out = best_d;
         inertia += best_d;
     }
     inertia
