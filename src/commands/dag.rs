@@ -2,6 +2,7 @@
 
 use crate::cli::{Code, ExpArgs};
 use pipeline::Registry;
+use pipeline::plan::NodeIndex;
 use std::fmt::Write as _;
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -20,25 +21,43 @@ pub fn run(registry: &Registry, exp: &ExpArgs, format: Format) -> anyhow::Result
     Ok(Code::Ok)
 }
 
+/// One wire of the plan: upstream instance, its output, downstream instance, its input port and type.
+struct Wire {
+    from: NodeIndex,
+    output: &'static str,
+    to: NodeIndex,
+    port: &'static str,
+    ty: &'static str,
+}
+
+/// Every wire, downstream instances in topological order, ports in declaration order.
+fn wires(plan: &pipeline::Plan<'_>) -> Vec<Wire> {
+    plan.order()
+        .into_iter()
+        .flat_map(|to| {
+            let n = &plan.graph[to];
+            n.stage.inputs().iter().zip(&n.inputs).map(move |(port, (from, o))| Wire {
+                from: *from,
+                output: plan.graph[*from].stage.outputs()[*o].name,
+                to,
+                port: port.name,
+                ty: port.ty,
+            })
+        })
+        .collect()
+}
+
 /// The graph in the chosen format; nodes in topological order.
 pub fn render(plan: &pipeline::Plan<'_>, format: Format) -> String {
     let mut out = String::new();
-    let id = |i: usize| format!("n{i}");
+    let id = |n: NodeIndex| format!("n{}", n.index());
+    let wires = wires(plan);
     match format {
         Format::Text => {
             for node in plan.order() {
-                let n = &plan.graph[node];
-                let _ = writeln!(out, "{} ({})", plan.label(node), n.stage.kind());
-                for (port, (up, o)) in n.stage.inputs().iter().zip(&n.inputs) {
-                    let u = &plan.graph[*up];
-                    let _ = writeln!(
-                        out,
-                        "  {} <- {}/{} ({})",
-                        port.name,
-                        plan.label(*up),
-                        u.stage.outputs()[*o].name,
-                        port.ty
-                    );
+                let _ = writeln!(out, "{} ({})", plan.label(node), plan.graph[node].stage.kind());
+                for w in wires.iter().filter(|w| w.to == node) {
+                    let _ = writeln!(out, "  {} <- {}/{} ({})", w.port, plan.label(w.from), w.output, w.ty);
                 }
             }
         }
@@ -48,17 +67,13 @@ pub fn render(plan: &pipeline::Plan<'_>, format: Format) -> String {
                 let _ = writeln!(
                     out,
                     "  {}[\"{}<br/><i>{}</i>\"]",
-                    id(node.index()),
+                    id(node),
                     plan.label(node),
                     plan.graph[node].stage.kind()
                 );
             }
-            for node in plan.order() {
-                let n = &plan.graph[node];
-                for (port, (up, o)) in n.stage.inputs().iter().zip(&n.inputs) {
-                    let name = plan.graph[*up].stage.outputs()[*o].name;
-                    let _ = writeln!(out, "  {} -->|{name} → {}| {}", id(up.index()), port.name, id(node.index()));
-                }
+            for w in &wires {
+                let _ = writeln!(out, "  {} -->|{} → {}| {}", id(w.from), w.output, w.port, id(w.to));
             }
         }
         Format::Dot => {
@@ -67,23 +82,13 @@ pub fn render(plan: &pipeline::Plan<'_>, format: Format) -> String {
                 let _ = writeln!(
                     out,
                     "  {} [label=\"{}\\n({})\"];",
-                    id(node.index()),
+                    id(node),
                     plan.label(node),
                     plan.graph[node].stage.kind()
                 );
             }
-            for node in plan.order() {
-                let n = &plan.graph[node];
-                for (port, (up, o)) in n.stage.inputs().iter().zip(&n.inputs) {
-                    let name = plan.graph[*up].stage.outputs()[*o].name;
-                    let _ = writeln!(
-                        out,
-                        "  {} -> {} [label=\"{name} → {}\"];",
-                        id(up.index()),
-                        id(node.index()),
-                        port.name
-                    );
-                }
+            for w in &wires {
+                let _ = writeln!(out, "  {} -> {} [label=\"{} → {}\"];", id(w.from), id(w.to), w.output, w.port);
             }
             out.push_str("}\n");
         }
