@@ -2,7 +2,7 @@
 //! conditioning of Gaussians. Pure numerics: no IO, no global state, no randomness.
 //!
 //! Public functions take nalgebra `DVector<f64>` / `DMatrix<f64>`. The crate-internal
-//! building blocks ([`PreparedGaussian`], [`conditioning_parts`] and the flat Cholesky helpers)
+//! building blocks (`PreparedGaussian`, `conditioning_parts` and the flat Cholesky helpers)
 //! work on row-major `f64` slices so that the EM and GMR inner loops run without
 //! allocating.
 //!
