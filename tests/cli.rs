@@ -247,6 +247,7 @@ fn dag_show_and_usage() {
     let dir = project();
     insta::assert_snapshot!("dag_text", stdout(&lfd(dir.path(), &["dag", "exp.yaml"])));
     insta::assert_snapshot!("dag_mermaid", stdout(&lfd(dir.path(), &["dag", "exp.yaml", "--format", "mermaid"])));
+    insta::assert_snapshot!("dag_dot", stdout(&lfd(dir.path(), &["dag", "exp.yaml", "--format", "dot"])));
     let not_run = lfd(dir.path(), &["show", "exp.yaml", "aligned/report"]);
     assert_eq!(not_run.status.code(), Some(1));
     assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
@@ -321,4 +322,23 @@ fn check_refuses_to_reuse_a_non_empty_keep_folder() {
     let kept = lfd(dir.path(), &["check", "exp.yaml", "--keep", "recheck", "-j", "1"]);
     assert_eq!(kept.status.code(), Some(0), "{}", stdout(&kept));
     assert!(dir.path().join("recheck/demo/aligned/demos.json").exists());
+}
+
+#[test]
+fn diff_of_two_runs_shows_param_changes_and_differing_artifacts() {
+    let dir = project();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let first = dir.path().join("first.json");
+    std::fs::copy(dir.path().join("artifacts/runs/demo/latest.json"), &first).unwrap();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml", "--set", "aligned.band=10"]).status.code(), Some(0));
+    let out = lfd(dir.path(), &["diff", "first.json", "artifacts/runs/demo/latest.json"]);
+    assert_eq!(out.status.code(), Some(1));
+    let table = stdout(&out);
+    assert!(table.contains("aligned: band: 20 → 10"), "{table}");
+    assert!(table.contains("differs  aligned/demos"), "{table}");
+    assert!(!table.contains("resampled"), "unchanged stages are not listed: {table}");
+    let same = lfd(dir.path(), &["diff", "first.json", "first.json"]);
+    assert_eq!(same.status.code(), Some(0));
+    let bad = lfd(dir.path(), &["diff", "first.json", "exp.yaml.bak"]);
+    assert_eq!(bad.status.code(), Some(2));
 }
