@@ -342,3 +342,38 @@ fn diff_of_two_runs_shows_param_changes_and_differing_artifacts() {
     let bad = lfd(dir.path(), &["diff", "first.json", "exp.yaml.bak"]);
     assert_eq!(bad.status.code(), Some(2));
 }
+
+#[test]
+fn a_failing_branch_stops_its_downstream_and_lets_the_other_branch_finish() {
+    let dir = project();
+    std::fs::create_dir(dir.path().join("broken")).unwrap();
+    std::fs::write(dir.path().join("broken/demo.csv"), "t,x,y\n0,1,2\n1,2\n").unwrap();
+    let exp = "\
+stages:
+  good:
+    kind: load_demos
+    params: { files: data/*.csv }
+  good_aligned:
+    kind: align
+    inputs: { demos: good/demos }
+    params: { samples: 30 }
+  bad:
+    kind: load_demos
+    params: { files: broken/*.csv }
+  bad_aligned:
+    kind: align
+    inputs: { demos: bad/demos }
+";
+    std::fs::write(dir.path().join("branches.yaml"), exp).unwrap();
+    let out = lfd(dir.path(), &["run", "branches.yaml", "-j", "1"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr(&out);
+    assert!(
+        err.contains("error: stage `bad` failed: `broken/demo.csv` line 3: row has 2 fields, the header has 3"),
+        "{err}"
+    );
+    assert!(err.contains("skipped bad_aligned"), "{err}");
+    assert!(err.contains("ran     good_aligned"), "{err}");
+    assert!(dir.path().join("artifacts/branches/good_aligned/demos.json").exists());
+    assert!(!dir.path().join("branches.lock").exists(), "no lock file for a failed run");
+}

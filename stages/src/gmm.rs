@@ -31,7 +31,7 @@ pub struct Gmm;
 #[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
-    /// Number of components: one number, or a list of candidates (default 3).
+    /// Number of components: one number, a list of candidates, or `{ min, max }` (default 3).
     #[serde(default = "default_components")]
     pub components: Components,
     /// How to choose among several candidates: `held_out` (default, leave one demo out) or `bic`.
@@ -54,12 +54,13 @@ pub struct Params {
     pub restarts: usize,
 }
 
-/// A number of components or a list of candidates.
+/// A number of components, a list of candidates, or an inclusive range `{ min: 2, max: 6 }`.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(untagged)]
 pub enum Components {
     One(usize),
     Candidates(Vec<usize>),
+    Range { min: usize, max: usize },
 }
 
 impl Components {
@@ -67,6 +68,7 @@ impl Components {
         match self {
             Self::One(k) => vec![*k],
             Self::Candidates(ks) => ks.clone(),
+            Self::Range { min, max } => (*min..=*max).collect(),
         }
     }
 }
@@ -117,6 +119,13 @@ impl TypedStage for Gmm {
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
+        if let Components::Range { min, max } = p.components
+            && min > max
+        {
+            errors
+                .push(ParamError::new(&["components"], format!("`components` range is empty: min {min} > max {max}")));
+            return errors;
+        }
         let ks = p.components.list();
         if ks.is_empty() {
             errors
@@ -311,6 +320,14 @@ mod tests {
     }
 
     #[test]
+    fn a_range_of_components_reads_from_yaml_style_json() {
+        let p: Params = serde_json::from_value(serde_json::json!({"components": {"min": 2, "max": 4}})).unwrap();
+        assert_eq!(p.components.list(), vec![2, 3, 4]);
+        let p: Params = serde_json::from_value(serde_json::json!({"components": [2, 5]})).unwrap();
+        assert_eq!(p.components.list(), vec![2, 5]);
+    }
+
+    #[test]
     fn held_out_with_one_demo_is_an_error() {
         let p = Params { components: Components::Candidates(vec![1, 2]), ..base() };
         let e = fit_all(&line_constraints(1), &p, 0, &|_| {}).unwrap_err();
@@ -322,6 +339,9 @@ mod tests {
         let paths = |p: Params| Gmm::validate(&p).into_iter().map(|e| e.path[0].clone()).collect::<Vec<_>>();
         assert_eq!(paths(Params { components: Components::Candidates(vec![]), ..base() }), ["components"]);
         assert_eq!(paths(Params { components: Components::One(0), ..base() }), ["components"]);
+        assert_eq!(paths(Params { components: Components::Range { min: 5, max: 2 }, ..base() }), ["components"]);
+        assert_eq!(paths(Params { components: Components::Range { min: 0, max: 2 }, ..base() }), ["components"]);
+        assert!(paths(Params { components: Components::Range { min: 2, max: 4 }, ..base() }).is_empty());
         assert_eq!(paths(Params { components: Components::One(101), ..base() }), ["components"]);
         assert_eq!(paths(Params { reg_covar: -1.0, ..base() }), ["reg_covar"]);
         assert_eq!(paths(Params { reg_covar: f64::NAN, ..base() }), ["reg_covar"]);
