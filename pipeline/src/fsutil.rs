@@ -31,6 +31,28 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     result
 }
 
+/// Whether a file name is a temp file of a writer that is no longer running (`.tmp-PID-…` with no such process;
+/// on systems without `/proc`, every temp file counts as stale).
+pub fn is_stale_temp(name: &str) -> bool {
+    let Some(rest) = name.strip_prefix(TEMP_PREFIX) else { return false };
+    let pid = rest.split('-').next().and_then(|p| p.parse::<u32>().ok());
+    match pid {
+        Some(pid) if Path::new("/proc/self").exists() => !Path::new(&format!("/proc/{pid}")).exists(),
+        _ => true,
+    }
+}
+
+/// Removes stale temp files directly inside `dir` (left by a killed process); returns how many.
+pub fn remove_stale_temps(dir: &Path) -> usize {
+    let mut removed = 0;
+    for e in fs::read_dir(dir).into_iter().flatten().flatten() {
+        if e.file_name().to_str().is_some_and(is_stale_temp) && fs::remove_file(e.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
+}
+
 /// Makes a rename in `dir` durable.
 fn sync_dir(dir: &Path) -> io::Result<()> {
     #[cfg(unix)]
@@ -47,6 +69,19 @@ fn sync_dir(dir: &Path) -> io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stale_temps_are_those_of_dead_processes() {
+        let me = format!("{TEMP_PREFIX}{}-0-x.json", std::process::id());
+        assert!(!is_stale_temp(&me));
+        assert!(is_stale_temp(&format!("{TEMP_PREFIX}4294967295-0-x.json")));
+        assert!(!is_stale_temp("x.json"));
+        let dir = tempfile::tempdir().unwrap();
+        fs::write(dir.path().join(format!("{TEMP_PREFIX}4294967295-0-a.lock")), b"half").unwrap();
+        fs::write(dir.path().join(&me), b"live").unwrap();
+        assert_eq!(remove_stale_temps(dir.path()), 1);
+        assert!(dir.path().join(&me).exists());
+    }
 
     #[test]
     fn writes_and_replaces_without_leftovers() {

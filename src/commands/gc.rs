@@ -46,9 +46,8 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
     temps.sort();
     let mut removed = 0u64;
     let mut bytes = 0u64;
-    for path in temps
-        .iter()
-        .filter(|p| stale_temp(&p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()))
+    for path in
+        temps.iter().filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(pipeline::fsutil::is_stale_temp))
     {
         removed += 1;
         bytes += std::fs::metadata(path).map_or(0, |m| m.len());
@@ -64,7 +63,7 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
         let stem = name.trim_end_matches(".json");
         let is_entry = path.extension().is_some_and(|e| e == "json") && !name.starts_with(TEMP_PREFIX);
         let keep = if name.starts_with(TEMP_PREFIX) {
-            !stale_temp(&name)
+            !pipeline::fsutil::is_stale_temp(&name)
         } else if is_entry {
             keys.contains(stem)
         } else {
@@ -88,14 +87,4 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
         bytes as f64 / 1024.0
     );
     Ok(Code::Ok)
-}
-
-/// A temp file `.tmp-PID-…` whose writer is no longer running (on systems without `/proc`: older than an hour).
-fn stale_temp(name: &str) -> bool {
-    let pid = name.strip_prefix(TEMP_PREFIX).and_then(|r| r.split('-').next()).and_then(|p| p.parse::<u32>().ok());
-    let proc_fs = std::path::Path::new("/proc/self");
-    match pid {
-        Some(pid) if proc_fs.exists() => !std::path::Path::new(&format!("/proc/{pid}")).exists(),
-        _ => true,
-    }
 }

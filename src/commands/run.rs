@@ -60,6 +60,14 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     );
     if report.succeeded() && exp.set.is_empty() {
         let lock_path = pipeline::lock::lock_path(&exp.experiment);
+        // A run killed while writing a lock file leaves its temp file beside the experiment; tidy it up.
+        if let Some(dir) = lock_path.parent() {
+            pipeline::fsutil::remove_stale_temps(if dir.as_os_str().is_empty() {
+                std::path::Path::new(".")
+            } else {
+                dir
+            });
+        }
         let text = pipeline::lock::to_text(&pipeline::lock::from_report(&plan, &report, registry));
         let old = std::fs::read_to_string(&lock_path).ok();
         if old.as_deref() != Some(text.as_str()) {
