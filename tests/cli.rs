@@ -377,3 +377,28 @@ stages:
     assert!(dir.path().join("artifacts/branches/good_aligned/demos.json").exists());
     assert!(!dir.path().join("branches.lock").exists(), "no lock file for a failed run");
 }
+
+#[test]
+fn a_cache_that_cannot_be_written_is_an_io_failure() {
+    let dir = project();
+    std::fs::create_dir(dir.path().join("artifacts")).unwrap();
+    std::fs::write(dir.path().join("artifacts/.cache"), "a file where the cache folder should be").unwrap();
+    let out = lfd(dir.path(), &["run", "exp.yaml", "-j", "1"]);
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(stderr(&out).contains("cannot write the cache"), "{}", stderr(&out));
+}
+
+#[test]
+fn run_records_without_labels_still_diff_by_stage() {
+    let dir = project();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let latest = dir.path().join("artifacts/runs/demo/latest.json");
+    let mut rec: serde_json::Value = serde_json::from_slice(&std::fs::read(&latest).unwrap()).unwrap();
+    for s in rec["stages"].as_array_mut().unwrap() {
+        s.as_object_mut().unwrap().remove("label");
+    }
+    std::fs::write(dir.path().join("old.json"), serde_json::to_vec(&rec).unwrap()).unwrap();
+    let out = lfd(dir.path(), &["diff", "old.json", "artifacts/runs/demo/latest.json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stdout(&out));
+    assert!(stdout(&out).contains("every artifact is identical"), "{}", stdout(&out));
+}

@@ -69,7 +69,7 @@ impl Cache {
         let path = self.entry_path(key);
         let bytes = match fs::read(&path) {
             Ok(b) => b,
-            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(None),
+            Err(e) if absent(&e) => return Ok(None),
             Err(e) => return Err(format!("cannot read `{}`: {e}", path.display())),
         };
         let entry: Entry =
@@ -109,7 +109,7 @@ impl Cache {
         match fs::read(&path) {
             Ok(b) if ContentHash::of(&b) == *hash => Ok(Some(b)),
             Ok(_) => Err(format!("blob `{}` does not match its hash", path.display())),
-            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
+            Err(e) if absent(&e) => Ok(None),
             Err(e) => Err(format!("cannot read `{}`: {e}", path.display())),
         }
     }
@@ -133,6 +133,11 @@ impl Cache {
     pub fn list(&self) -> (Vec<PathBuf>, Vec<PathBuf>) {
         (files_under(&self.root.join("entries")), files_under(&self.root.join("objects")))
     }
+}
+
+/// A read failed because the file (or a folder on its path) is not there: a miss, not corruption.
+fn absent(e: &io::Error) -> bool {
+    matches!(e.kind(), io::ErrorKind::NotFound | io::ErrorKind::NotADirectory)
 }
 
 /// The checksum of an entry: its JSON with the checksum field zeroed.

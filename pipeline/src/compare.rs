@@ -164,8 +164,10 @@ mod tests {
 
     #[test]
     fn long_non_ascii_strings_are_shortened_on_character_boundaries() {
-        let a = json!("données/démonstration-numéro-un-très-longue/é.csv");
-        let b = json!("données/démonstration-numéro-deux-très-longue/é.csv");
+        // The JSON text is `"` + 38 ASCII letters + `é…`: byte 40 falls inside `é` (bytes 39 and 40).
+        let a = json!(format!("{}é-one", "a".repeat(38)));
+        let b = json!(format!("{}é-two", "a".repeat(38)));
+        assert!(!a.to_string().is_char_boundary(40));
         let d = compare(&a, &b, ToleranceSpec::default());
         assert_eq!(d.structural, 1);
         assert!(d.first.contains('…'));

@@ -370,7 +370,7 @@ fn run_one(
     let entry = match ws.cache.put(entry, &refs) {
         Ok(e) => e,
         Err(e) => {
-            return Outcome::Failed(StageError::new(format!(
+            return Outcome::Failed(StageError::io(format!(
                 "cannot write the cache in `{}`: {e}",
                 ws.cache.root().display()
             )));

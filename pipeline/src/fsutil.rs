@@ -31,14 +31,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     result
 }
 
-/// Whether a file name is a temp file of a writer that is no longer running (`.tmp-PID-…` with no such process;
-/// on systems without `/proc`, every temp file counts as stale).
-pub fn is_stale_temp(name: &str) -> bool {
-    let Some(rest) = name.strip_prefix(TEMP_PREFIX) else { return false };
+/// Whether a file is a temp file of a writer that is no longer running: `.tmp-PID-…` with no such process in
+/// `/proc`; where there is no `/proc`, one older than an hour (no writer takes that long between write and rename).
+pub fn is_stale_temp(path: &Path) -> bool {
+    let Some(rest) = path.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_prefix(TEMP_PREFIX)) else {
+        return false;
+    };
     let pid = rest.split('-').next().and_then(|p| p.parse::<u32>().ok());
     match pid {
         Some(pid) if Path::new("/proc/self").exists() => !Path::new(&format!("/proc/{pid}")).exists(),
-        _ => true,
+        _ => fs::metadata(path)
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age > std::time::Duration::from_secs(3600)),
     }
 }
 
@@ -46,7 +52,8 @@ pub fn is_stale_temp(name: &str) -> bool {
 pub fn remove_stale_temps(dir: &Path) -> usize {
     let mut removed = 0;
     for e in fs::read_dir(dir).into_iter().flatten().flatten() {
-        if e.file_name().to_str().is_some_and(is_stale_temp) && fs::remove_file(e.path()).is_ok() {
+        let path = e.path();
+        if e.file_type().is_ok_and(|t| t.is_file()) && is_stale_temp(&path) && fs::remove_file(&path).is_ok() {
             removed += 1;
         }
     }
@@ -71,11 +78,12 @@ mod tests {
     use super::*;
 
     #[test]
+    #[cfg(target_os = "linux")]
     fn stale_temps_are_those_of_dead_processes() {
         let me = format!("{TEMP_PREFIX}{}-0-x.json", std::process::id());
-        assert!(!is_stale_temp(&me));
-        assert!(is_stale_temp(&format!("{TEMP_PREFIX}4294967295-0-x.json")));
-        assert!(!is_stale_temp("x.json"));
+        assert!(!is_stale_temp(Path::new(&me)));
+        assert!(is_stale_temp(Path::new(&format!("{TEMP_PREFIX}4294967295-0-x.json"))));
+        assert!(!is_stale_temp(Path::new("x.json")));
         let dir = tempfile::tempdir().unwrap();
         fs::write(dir.path().join(format!("{TEMP_PREFIX}4294967295-0-a.lock")), b"half").unwrap();
         fs::write(dir.path().join(&me), b"live").unwrap();

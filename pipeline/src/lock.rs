@@ -94,7 +94,7 @@ pub fn from_record(rec: &RunRecord, cache: &Cache, registry: &Registry) -> Lock 
     let mut stages = BTreeMap::new();
     for s in &rec.stages {
         let Some(key) = s.key else { continue };
-        let label = s.label.clone();
+        let label = s.label();
         let outputs = s
             .outputs
             .iter()
@@ -334,12 +334,12 @@ fn param_changes(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
     out
 }
 
-/// Every number kept inline in a snapshot (metrics), keyed `LABEL/OUTPUT.path`, for tables of deltas.
-/// Type-agnostic: numeric leaves of inline values, with the path inside the value.
-pub fn metrics(lock: &Lock) -> BTreeMap<String, f64> {
+/// The numbers of metric-like outputs (types the registry keeps inline), keyed `LABEL/OUTPUT.path`, for tables
+/// of deltas. Outputs kept inline only because a tolerance applies to them are not metrics and are left out.
+pub fn metrics(lock: &Lock, registry: &Registry) -> BTreeMap<String, f64> {
     let mut out = BTreeMap::new();
     for (label, s) in &lock.stages {
-        for (name, o) in &s.outputs {
+        for (name, o) in s.outputs.iter().filter(|(_, o)| registry.inline_in_lock(&o.ty)) {
             if let Some(v) = &o.value {
                 flatten(v, &format!("{label}/{name}"), &mut out);
             }

@@ -1036,7 +1036,13 @@ pub fn folder_name(name: &str) -> String {
         .chars()
         .map(|c| if c.is_alphanumeric() || matches!(c, '.' | '=' | ',' | '-' | '_' | '+') { c } else { '_' })
         .collect();
-    if safe.chars().all(|c| c == '.') { safe.replace('.', "_") } else { safe.replace("..", "_.") }
+    let safe = if safe.chars().all(|c| c == '.') { safe.replace('.', "_") } else { safe.replace("..", "_.") };
+    if safe == name {
+        safe
+    } else {
+        // Different names can map to one safe name; a hash of the real name keeps their folders apart.
+        format!("{safe}-{}", &blake3::hash(name.as_bytes()).to_hex()[..8])
+    }
 }
 
 /// A JSON value written compactly for variant names (`2`, `kmeans`, `[1,2]`).
@@ -1066,9 +1072,11 @@ mod tests {
     #[test]
     fn variant_folder_names_are_single_safe_folders() {
         assert_eq!(folder_name("gmm.components=2,align.method=dtw"), "gmm.components=2,align.method=dtw");
-        assert_eq!(folder_name("demos.files=data/mouse-3/*.csv"), "demos.files=data_mouse-3__.csv");
-        assert_eq!(folder_name(".."), "__");
+        assert!(folder_name("demos.files=data/mouse-3/*.csv").starts_with("demos.files=data_mouse-3__.csv-"));
+        assert!(folder_name("..").starts_with("__-"));
         assert!(!folder_name("x=../../etc").contains(".."));
+        assert_ne!(folder_name("f=data/a/*.csv"), folder_name("f=data/a/?.csv"));
+        assert_ne!(folder_name("f=a b"), folder_name("f=a_b"));
     }
 
     #[test]

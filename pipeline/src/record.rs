@@ -33,7 +33,7 @@ pub struct StageRecord {
     pub stage: String,
     /// The instance's name in messages and lock files: the stage id, with its variants when it is not shared by all.
     #[serde(default)]
-    pub label: String,
+    label: String,
     pub kind: String,
     pub version: u32,
     /// Variant names that use this instance (empty name without a matrix).
@@ -49,6 +49,18 @@ pub struct StageRecord {
     pub output_dirs: Vec<String>,
     pub duration_ms: f64,
     pub error: Option<String>,
+}
+
+impl StageRecord {
+    /// The instance's label; records written before labels were stored get one rebuilt from their variants.
+    pub fn label(&self) -> String {
+        if !self.label.is_empty() {
+            return self.label.clone();
+        }
+        let named: Vec<&str> = self.variants.iter().map(String::as_str).filter(|v| !v.is_empty()).collect();
+        let shared = self.output_dirs.len() == 1 && !self.output_dirs[0].contains('/');
+        if named.is_empty() || shared { self.stage.clone() } else { format!("{} [{}]", self.stage, named.join("; ")) }
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Eq)]

@@ -55,13 +55,24 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
     let report =
         execute(&plan, &scratch, &RunOptions { jobs, cancel: Arc::new(AtomicBool::new(false)) }, &Progress::new());
     if !report.succeeded() {
+        let mut io = false;
         for node in plan.order() {
             if let pipeline::exec::Outcome::Failed(e) = &report.outcomes[node.index()] {
+                io |= e.io;
                 eprintln!("error: stage `{}` failed: {}", plan.label(node), e.message);
+                if let Some(h) = &e.hint {
+                    eprintln!("  = hint: {h}");
+                }
             }
         }
         cleanup(o.keep, &temp);
-        return Ok(Code::Failed);
+        return Ok(if io {
+            Code::Io
+        } else if report.cancelled() {
+            Code::Interrupted
+        } else {
+            Code::Failed
+        });
     }
     let new = lock::from_report(&plan, &report, registry);
     let order: Vec<String> = plan.order().into_iter().map(|n| plan.label(n)).collect();

@@ -69,7 +69,7 @@ pub fn run(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> anyhow::Resu
     let (old_name, old, new_name, new, tolerances, order) = resolved;
     let blobs = |h: &pipeline::hash::ContentHash| ws.cache.object(h).ok().flatten();
     let diffs = lock::diff(&old, &new, &order, &tolerances, registry, &blobs);
-    let report = build(old_name, &old, new_name, &new, &diffs);
+    let report = build(old_name, &old, new_name, &new, &diffs, registry);
     match o.format {
         Format::Table => print!("{}", table(&report)),
         Format::Markdown => print!("{}", markdown(&report)),
@@ -157,8 +157,15 @@ fn resolve(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> Result<Resol
     Ok((o.a.display().to_string(), snapshot(o.a)?, b.display().to_string(), snapshot(b)?, tolerances, order))
 }
 
-fn build(old_name: String, old: &Lock, new_name: String, new: &Lock, diffs: &[StageDiff]) -> DiffReport {
-    let (ma, mb) = (lock::metrics(old), lock::metrics(new));
+fn build(
+    old_name: String,
+    old: &Lock,
+    new_name: String,
+    new: &Lock,
+    diffs: &[StageDiff],
+    registry: &Registry,
+) -> DiffReport {
+    let (ma, mb) = (lock::metrics(old, registry), lock::metrics(new, registry));
     let mut names: Vec<&String> = ma.keys().chain(mb.keys()).collect();
     names.sort();
     names.dedup();

@@ -36,9 +36,11 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
             if p.starts_with(ws.cache.root()) {
                 continue;
             }
-            if p.is_dir() {
+            // Links are not followed: the walk stays inside the artifacts folder.
+            let Ok(kind) = e.file_type() else { continue };
+            if kind.is_dir() {
                 stack.push(p);
-            } else if e.file_name().to_string_lossy().starts_with(TEMP_PREFIX) {
+            } else if kind.is_file() && e.file_name().to_string_lossy().starts_with(TEMP_PREFIX) {
                 temps.push(p);
             }
         }
@@ -46,9 +48,7 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
     temps.sort();
     let mut removed = 0u64;
     let mut bytes = 0u64;
-    for path in
-        temps.iter().filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(pipeline::fsutil::is_stale_temp))
-    {
+    for path in temps.iter().filter(|p| pipeline::fsutil::is_stale_temp(p)) {
         removed += 1;
         bytes += std::fs::metadata(path).map_or(0, |m| m.len());
         if dry_run {
@@ -63,7 +63,7 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
         let stem = name.trim_end_matches(".json");
         let is_entry = path.extension().is_some_and(|e| e == "json") && !name.starts_with(TEMP_PREFIX);
         let keep = if name.starts_with(TEMP_PREFIX) {
-            !pipeline::fsutil::is_stale_temp(&name)
+            !pipeline::fsutil::is_stale_temp(path)
         } else if is_entry {
             keys.contains(stem)
         } else {

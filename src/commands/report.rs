@@ -82,7 +82,7 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         for (s, o) in metrics {
             let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
             let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes) else { continue };
-            let _ = write!(h, "<h3>{}</h3><table><tr><th>metric</th><th>value</th></tr>", esc(&s.label));
+            let _ = write!(h, "<h3>{}</h3><table><tr><th>metric</th><th>value</th></tr>", esc(&s.label()));
             if let Some(values) = v.get("values").and_then(|x| x.as_object()) {
                 for (k, x) in values {
                     let _ = write!(h, "<tr><td>{}</td><td>{}</td></tr>", esc(k), x);
@@ -100,7 +100,7 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
             let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
             let svg = String::from_utf8_lossy(&bytes);
             let svg = svg.trim_start_matches(|c| c != '<');
-            let _ = write!(h, "<figure>{svg}<figcaption>{} · {}</figcaption></figure>", esc(&s.label), esc(&o.name));
+            let _ = write!(h, "<figure>{svg}<figcaption>{} · {}</figcaption></figure>", esc(&s.label()), esc(&o.name));
         }
     }
     // Stages.
@@ -112,7 +112,7 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         let _ = write!(
             h,
             "<tr><td>{}</td><td>{}</td><td{class}>{}{}</td><td>{:.1}</td><td><code>{}</code></td></tr>",
-            esc(&s.label),
+            esc(&s.label()),
             esc(&s.kind),
             esc(&s.result),
             s.error.as_ref().map(|e| format!(": {}", esc(e))).unwrap_or_default(),
@@ -127,7 +127,7 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         let _ = write!(
             h,
             "<details><summary>{} params</summary><pre>{}</pre></details>",
-            esc(&s.label),
+            esc(&s.label()),
             esc(&serde_json::to_string_pretty(&s.params).unwrap_or_default())
         );
     }

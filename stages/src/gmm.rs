@@ -60,15 +60,27 @@ pub struct Params {
 pub enum Components {
     One(usize),
     Candidates(Vec<usize>),
-    Range { min: usize, max: usize },
+    Range(ComponentRange),
 }
+
+/// An inclusive range of candidate numbers of components.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ComponentRange {
+    pub min: usize,
+    pub max: usize,
+}
+
+/// Most components a GMM may have.
+const MAX_COMPONENTS: usize = 100;
 
 impl Components {
     fn list(&self) -> Vec<usize> {
         match self {
             Self::One(k) => vec![*k],
             Self::Candidates(ks) => ks.clone(),
-            Self::Range { min, max } => (*min..=*max).collect(),
+            // Bounded so that an absurd range cannot allocate: `validate` rejects it anyway.
+            Self::Range(r) => (r.min..=r.max.min(r.min.saturating_add(MAX_COMPONENTS))).collect(),
         }
     }
 }
@@ -119,11 +131,13 @@ impl TypedStage for Gmm {
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
-        if let Components::Range { min, max } = p.components
-            && min > max
+        if let Components::Range(ComponentRange { min, max }) = p.components
+            && !(1 <= min && min <= max && max <= MAX_COMPONENTS)
         {
-            errors
-                .push(ParamError::new(&["components"], format!("`components` range is empty: min {min} > max {max}")));
+            errors.push(ParamError::new(
+                &["components"],
+                format!("`components` range must satisfy 1 ≤ min ≤ max ≤ {MAX_COMPONENTS}, got {min}..={max}"),
+            ));
             return errors;
         }
         let ks = p.components.list();
@@ -131,8 +145,11 @@ impl TypedStage for Gmm {
             errors
                 .push(ParamError::new(&["components"], "`components` is an empty list").with_hint("e.g. `[2, 3, 4]`"));
         }
-        if let Some(k) = ks.iter().find(|k| !(1..=100).contains(*k)) {
-            errors.push(ParamError::new(&["components"], format!("`components` must be in 1..=100, got {k}")));
+        if let Some(k) = ks.iter().find(|k| !(1..=MAX_COMPONENTS).contains(*k)) {
+            errors.push(ParamError::new(
+                &["components"],
+                format!("`components` must be in 1..={MAX_COMPONENTS}, got {k}"),
+            ));
         }
         if !(p.reg_covar.is_finite() && p.reg_covar >= 0.0) {
             errors.push(ParamError::new(
@@ -323,6 +340,10 @@ mod tests {
     fn a_range_of_components_reads_from_yaml_style_json() {
         let p: Params = serde_json::from_value(serde_json::json!({"components": {"min": 2, "max": 4}})).unwrap();
         assert_eq!(p.components.list(), vec![2, 3, 4]);
+        assert!(
+            serde_json::from_value::<Params>(serde_json::json!({"components": {"min": 2, "max": 4, "step": 2}}))
+                .is_err()
+        );
         let p: Params = serde_json::from_value(serde_json::json!({"components": [2, 5]})).unwrap();
         assert_eq!(p.components.list(), vec![2, 5]);
     }
@@ -339,9 +360,19 @@ mod tests {
         let paths = |p: Params| Gmm::validate(&p).into_iter().map(|e| e.path[0].clone()).collect::<Vec<_>>();
         assert_eq!(paths(Params { components: Components::Candidates(vec![]), ..base() }), ["components"]);
         assert_eq!(paths(Params { components: Components::One(0), ..base() }), ["components"]);
-        assert_eq!(paths(Params { components: Components::Range { min: 5, max: 2 }, ..base() }), ["components"]);
-        assert_eq!(paths(Params { components: Components::Range { min: 0, max: 2 }, ..base() }), ["components"]);
-        assert!(paths(Params { components: Components::Range { min: 2, max: 4 }, ..base() }).is_empty());
+        assert_eq!(
+            paths(Params { components: Components::Range(ComponentRange { min: 5, max: 2 }), ..base() }),
+            ["components"]
+        );
+        assert_eq!(
+            paths(Params { components: Components::Range(ComponentRange { min: 0, max: 2 }), ..base() }),
+            ["components"]
+        );
+        assert!(
+            paths(Params { components: Components::Range(ComponentRange { min: 2, max: 4 }), ..base() }).is_empty()
+        );
+        let huge = Params { components: Components::Range(ComponentRange { min: 1, max: usize::MAX }), ..base() };
+        assert_eq!(paths(huge), ["components"]);
         assert_eq!(paths(Params { components: Components::One(101), ..base() }), ["components"]);
         assert_eq!(paths(Params { reg_covar: -1.0, ..base() }), ["reg_covar"]);
         assert_eq!(paths(Params { reg_covar: f64::NAN, ..base() }), ["reg_covar"]);
