@@ -230,52 +230,42 @@ pub fn diff(
                         continue;
                     }
                     let tol = tolerance_for(tolerances, &stage_id, name);
-                    let value = |o: &LockOutput| {
-                        o.value.clone().or_else(|| blobs(&o.hash).and_then(|b| serde_json::from_slice(&b).ok()))
+                    let entry = |difference: Option<Difference>, within_tolerance: bool, note: String| OutputDiff {
+                        output: name.clone(),
+                        ty: ob.ty.clone(),
+                        difference,
+                        within_tolerance,
+                        note,
                     };
-                    let opaque =
-                        blobs(&oa.hash).is_some_and(|b| serde_json::from_slice::<serde_json::Value>(&b).is_err());
-                    let od = match (value(oa), value(ob)) {
-                        _ if opaque => OutputDiff {
-                            output: name.clone(),
-                            ty: ob.ty.clone(),
-                            difference: None,
-                            within_tolerance: false,
-                            note: format!("bytes differ ({} → {})", oa.hash.short(), ob.hash.short()),
-                        },
-                        (Some(mut va), Some(mut vb)) => {
+                    let od = match (side(oa, blobs), side(ob, blobs)) {
+                        (Side::Opaque, _) => {
+                            entry(None, false, format!("bytes differ ({} → {})", oa.hash.short(), ob.hash.short()))
+                        }
+                        (Side::Json(mut va), Side::Json(mut vb)) => {
                             registry.canonicalize(&ob.ty, &mut va);
                             registry.canonicalize(&ob.ty, &mut vb);
                             let d = compare(&va, &vb, tol.unwrap_or_default());
                             let within = d.within();
                             let note = if d.max_abs == 0.0 && d.structural == 0 {
-                                "equal after canonical ordering".into()
+                                "equal after canonical ordering"
                             } else if within {
-                                "within the declared tolerance".into()
+                                "within the declared tolerance"
                             } else if tol.is_none() {
-                                "differs (no tolerance declared: exact)".into()
+                                "differs (no tolerance declared: exact)"
                             } else {
-                                "differs beyond the declared tolerance".into()
+                                "differs beyond the declared tolerance"
                             };
-                            OutputDiff {
-                                output: name.clone(),
-                                ty: ob.ty.clone(),
-                                difference: Some(d),
-                                within_tolerance: within,
-                                note,
-                            }
+                            entry(Some(d), within, note.into())
                         }
-                        _ => OutputDiff {
-                            output: name.clone(),
-                            ty: ob.ty.clone(),
-                            difference: None,
-                            within_tolerance: false,
-                            note: format!(
+                        _ => entry(
+                            None,
+                            false,
+                            format!(
                                 "hash {} → {} (the old bytes are not available to compare numbers)",
                                 oa.hash.short(),
                                 ob.hash.short()
                             ),
-                        },
+                        ),
                     };
                     outputs.push(od);
                 }
@@ -315,6 +305,24 @@ pub fn diff(
         }
     }
     out
+}
+
+/// One side of an output comparison: its JSON value (inline in the lock, or read once from the cache), bytes that
+/// are not JSON (a figure), or nothing available.
+enum Side {
+    Json(serde_json::Value),
+    Opaque,
+    Missing,
+}
+
+fn side(o: &LockOutput, blobs: Blobs<'_>) -> Side {
+    if let Some(v) = &o.value {
+        return Side::Json(v.clone());
+    }
+    match blobs(&o.hash) {
+        Some(bytes) => serde_json::from_slice(&bytes).map_or(Side::Opaque, Side::Json),
+        None => Side::Missing,
+    }
 }
 
 fn param_changes(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
