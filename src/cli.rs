@@ -41,6 +41,10 @@ pub struct ExpArgs {
     /// Override a value: `STAGE.PARAM=VALUE` or `params.NAME=VALUE` (YAML syntax; repeatable).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub set: Vec<String>,
+    /// Also allow reading data files from this folder, outside the project root (repeatable).
+    /// The project root is the nearest folder above the experiment holding `.git` or `lfd.toml`.
+    #[arg(long = "allow-read", value_name = "DIR")]
+    pub allow_read: Vec<PathBuf>,
 }
 
 #[derive(Subcommand)]

@@ -1,6 +1,6 @@
 //! The content-addressed cache: verified blobs by hash, and stage entries by cache key. Crash-safe, shared by processes.
 
-use crate::fsutil::write_atomic;
+use crate::fsutil::{Refused, parse_temp_name, remove_stale_temps, write_atomic_in};
 use crate::hash::ContentHash;
 use serde::{Deserialize, Serialize};
 use std::fs;
@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Debug)]
 pub struct Cache {
     root: PathBuf,
+    /// The folder writes are confined to: no folder from it down may be a link.
+    guard: PathBuf,
 }
 
 /// What a stage computed for one key: its outputs' hashes, and a checksum of the entry itself.
@@ -47,7 +49,9 @@ pub enum Lookup {
 
 impl Cache {
     pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into() }
+        let root = root.into();
+        let guard = root.parent().filter(|p| !p.as_os_str().is_empty()).map_or_else(|| root.clone(), Path::to_path_buf);
+        Self { root, guard }
     }
 
     pub fn root(&self) -> &Path {
@@ -120,18 +124,132 @@ impl Cache {
             let path = self.object_path(&out.hash);
             let ok = fs::read(&path).is_ok_and(|b| ContentHash::of(&b) == out.hash);
             if !ok {
-                write_atomic(&path, bytes)?;
+                write_atomic_in(&self.guard, &path, bytes)?;
+                sweep_shard(&path);
             }
         }
         entry.checksum = entry_checksum(&entry);
         let json = serde_json::to_vec_pretty(&entry).map_err(io::Error::other)?;
-        write_atomic(&self.entry_path(&entry.key), &json)?;
+        let path = self.entry_path(&entry.key);
+        write_atomic_in(&self.guard, &path, &json)?;
+        sweep_shard(&path);
         Ok(entry)
     }
 
-    /// Every entry key and blob hash on disk, for `gc`.
-    pub fn list(&self) -> (Vec<PathBuf>, Vec<PathBuf>) {
-        (files_under(&self.root.join("entries")), files_under(&self.root.join("objects")))
+    /// What is on disk, for `gc`: cache-shaped entries, blobs and stale temp files, and what is not cache-shaped.
+    /// Links are never followed; a link at the cache folder or its `entries`/`objects` folder is an error.
+    pub fn scan(&self) -> io::Result<Scan> {
+        let mut scan = Scan::default();
+        if !exists(&self.root)? {
+            return Ok(scan);
+        }
+        real_dir(&self.root)?;
+        for (sub, is_entry) in [("entries", true), ("objects", false)] {
+            let dir = self.root.join(sub);
+            if !exists(&dir)? {
+                continue;
+            }
+            real_dir(&dir)?;
+            for shard in sorted(&dir)? {
+                let name = shard.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                let meta = fs::symlink_metadata(&shard)?;
+                if meta.file_type().is_symlink() || !meta.is_dir() || !is_hex(&name, 2) {
+                    scan.foreign.push(shard);
+                    continue;
+                }
+                for file in sorted(&shard)? {
+                    let fname = file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                    let meta = fs::symlink_metadata(&file)?;
+                    if !meta.file_type().is_file() {
+                        scan.foreign.push(file);
+                        continue;
+                    }
+                    if parse_temp_name(&fname).is_some() {
+                        scan.temps.push(file);
+                        continue;
+                    }
+                    let hex = if is_entry { fname.strip_suffix(".json") } else { Some(fname.as_str()) };
+                    match hex {
+                        Some(h) if is_hex(h, 64) && h.starts_with(&name) => {
+                            let size = meta.len();
+                            if is_entry {
+                                scan.entries.push(Item { path: file, hex: h.to_owned(), size });
+                            } else {
+                                scan.objects.push(Item { path: file, hex: h.to_owned(), size });
+                            }
+                        }
+                        _ => scan.foreign.push(file),
+                    }
+                }
+            }
+        }
+        Ok(scan)
+    }
+
+    /// Whether a scanned file's contents are what its name says: an entry that parses and names its key, or a
+    /// blob whose bytes hash to its name. `gc` deletes nothing else.
+    pub fn is_cache_shaped(&self, item: &Item, is_entry: bool) -> bool {
+        let Ok(bytes) = fs::read(&item.path) else { return false };
+        if is_entry {
+            serde_json::from_slice::<Entry>(&bytes).is_ok_and(|e| e.key.to_string() == item.hex)
+        } else {
+            ContentHash::of(&bytes).to_string() == item.hex
+        }
+    }
+}
+
+/// A cache-shaped file found by [`Cache::scan`].
+#[derive(Clone, Debug)]
+pub struct Item {
+    pub path: PathBuf,
+    pub hex: String,
+    pub size: u64,
+}
+
+/// The cache's files, by kind.
+#[derive(Debug, Default)]
+pub struct Scan {
+    pub entries: Vec<Item>,
+    pub objects: Vec<Item>,
+    /// lfd temp files in shard folders (stale or not; the caller checks).
+    pub temps: Vec<PathBuf>,
+    /// Files, folders and links that are not cache-shaped: never deleted.
+    pub foreign: Vec<PathBuf>,
+}
+
+fn exists(path: &Path) -> io::Result<bool> {
+    match fs::symlink_metadata(path) {
+        Ok(_) => Ok(true),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(false),
+        Err(e) => Err(e),
+    }
+}
+
+fn real_dir(path: &Path) -> io::Result<()> {
+    let meta = fs::symlink_metadata(path)?;
+    if meta.file_type().is_symlink() {
+        return Err(io::Error::other(Refused { path: path.to_path_buf(), why: "is a symbolic link" }));
+    }
+    if !meta.is_dir() {
+        return Err(io::Error::new(io::ErrorKind::NotADirectory, format!("`{}` is not a folder", path.display())));
+    }
+    Ok(())
+}
+
+fn sorted(dir: &Path) -> io::Result<Vec<PathBuf>> {
+    let mut out: Vec<PathBuf> = fs::read_dir(dir)?.map(|e| e.map(|e| e.path())).collect::<io::Result<_>>()?;
+    out.sort();
+    Ok(out)
+}
+
+fn is_hex(s: &str, len: usize) -> bool {
+    s.len() == len && s.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+}
+
+/// A run killed while writing leaves a temp file in the shard; the next writer there tidies up.
+fn sweep_shard(path: &Path) {
+    if let Some(dir) = path.parent() {
+        remove_stale_temps(dir, |_| true);
     }
 }
 
@@ -145,20 +263,6 @@ pub fn entry_checksum(entry: &Entry) -> ContentHash {
     let mut copy = entry.clone();
     copy.checksum = ContentHash([0; 32]);
     ContentHash::of(&serde_json::to_vec(&copy).unwrap_or_default())
-}
-
-fn files_under(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let Ok(shards) = fs::read_dir(dir) else {
-        return out;
-    };
-    for shard in shards.flatten() {
-        if let Ok(files) = fs::read_dir(shard.path()) {
-            out.extend(files.flatten().map(|f| f.path()));
-        }
-    }
-    out.sort();
-    out
 }
 
 #[cfg(test)]
@@ -200,7 +304,11 @@ mod tests {
         let cache = Cache::new(dir.path());
         let key = ContentHash::of(b"key");
         cache.put(entry(key, b"data"), &[b"data"]).unwrap();
-        let (entries, objects) = cache.list();
+        let scan = cache.scan().unwrap();
+        let (entries, objects): (Vec<_>, Vec<_>) = (
+            scan.entries.iter().map(|i| i.path.clone()).collect(),
+            scan.objects.iter().map(|i| i.path.clone()).collect(),
+        );
         fs::write(&objects[0], b"dat4").unwrap();
         assert!(matches!(cache.get(&key), Lookup::Corrupt(r) if r.contains("does not match")));
         fs::write(&objects[0], b"data").unwrap();

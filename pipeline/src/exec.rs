@@ -1,7 +1,7 @@
 //! Runs a plan: topological order, independent stages in parallel, cache lookups by content, outputs published atomically.
 
 use crate::cache::{Cache, Entry, Lookup, OutputRef};
-use crate::fsutil::write_atomic;
+use crate::fsutil::write_atomic_in;
 use crate::hash::ContentHash;
 use crate::plan::Plan;
 use crate::stage::{FileInput, StageContext, StageError};
@@ -137,7 +137,30 @@ pub fn read_files(plan: &Plan<'_>, node: NodeIndex) -> Result<Vec<FileInput>, St
         let full_text = if base.is_empty() { pattern.clone() } else { format!("{base}/{pattern}") };
         let paths =
             glob::glob(&full_text).map_err(|e| StageError::new(format!("bad file pattern `{pattern}`: {e}")))?;
-        let mut matched: Vec<PathBuf> = paths.filter_map(Result::ok).filter(|p| p.is_file()).collect();
+        let mut matched = Vec::new();
+        for entry in paths {
+            let path =
+                entry.map_err(|e| StageError::io(format!("cannot read `{}`: {}", e.path().display(), e.error())))?;
+            let meta = std::fs::symlink_metadata(&path)
+                .map_err(|e| StageError::io(format!("cannot read `{}`: {e}", path.display())))?;
+            if meta.is_dir() {
+                continue;
+            }
+            // Every match must resolve to a regular file inside the project (or an allowed folder): a link
+            // that dangles, loops or leads elsewhere is refused, never skipped in silence.
+            let real = crate::paths::check_read(&path, &plan.read_roots).map_err(|m| {
+                StageError::invalid(m).with_hint(
+                    "links in data folders must stay inside the project; `--allow-read DIR` admits another folder",
+                )
+            })?;
+            if !real.is_file() {
+                if real.is_dir() {
+                    continue;
+                }
+                return Err(StageError::invalid(format!("`{}` is not a regular file", path.display())));
+            }
+            matched.push(path);
+        }
         matched.sort();
         if matched.is_empty() {
             return Err(StageError::new(format!(
@@ -370,10 +393,10 @@ fn run_one(
     let entry = match ws.cache.put(entry, &refs) {
         Ok(e) => e,
         Err(e) => {
-            return Outcome::Failed(StageError::io(format!(
-                "cannot write the cache in `{}`: {e}",
-                ws.cache.root().display()
-            )));
+            return Outcome::Failed(StageError::write(
+                format!("cannot write the cache in `{}`: {e}", ws.cache.root().display()),
+                &e,
+            ));
         }
     };
     let done = Done {
@@ -395,11 +418,14 @@ fn publish(plan: &Plan<'_>, ws: &Workspace, node: NodeIndex, done: Done) -> Outc
     for dir in plan.output_dirs(node) {
         for (port, blob) in n.stage.outputs().iter().zip(&done.blobs) {
             let path = base.join(&dir).join(format!("{}.{}", port.name, port.ext));
-            if std::fs::read(&path).is_ok_and(|b| b == **blob) {
+            let same = std::fs::symlink_metadata(&path)
+                .is_ok_and(|m| m.file_type().is_file() && m.len() == blob.len() as u64)
+                && std::fs::read(&path).is_ok_and(|b| b == **blob);
+            if same {
                 continue;
             }
-            if let Err(e) = write_atomic(&path, blob) {
-                return Outcome::Failed(StageError::io(format!("cannot write `{}`: {e}", path.display())));
+            if let Err(e) = write_atomic_in(&ws.root, &path, blob) {
+                return Outcome::Failed(StageError::write(format!("cannot write `{}`: {e}", path.display()), &e));
             }
         }
     }

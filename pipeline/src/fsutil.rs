@@ -1,24 +1,115 @@
-//! Crash-safe file writes: temp file in the same folder, fsync, rename, fsync the folder.
+//! Crash-safe, link-safe file writes and deletes: temp file in the same folder, fsync, rename, fsync the folder;
+//! never through a symbolic link lfd did not create, never deleting a file it cannot prove it made.
 
-use std::fs::{self, File};
+use std::fmt;
+use std::fs::{self, File, OpenOptions};
 use std::io::{self, Write};
-use std::path::Path;
+use std::path::{Component, Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
-/// Prefix of temp files; `lfd gc` removes leftovers of killed processes.
-pub const TEMP_PREFIX: &str = ".tmp-";
+/// Prefix of temp files: `.lfd-tmp-PID-N-NAME`, where `NAME` is the file being written.
+pub const TEMP_PREFIX: &str = ".lfd-tmp-";
 
-/// Writes `bytes` to `path` so that a reader, or a process killed at any moment, sees the old file or the new one, never a part.
+/// A write or delete refused because a folder or file on its path is a symbolic link (or not a folder).
+#[derive(Debug)]
+pub struct Refused {
+    pub path: PathBuf,
+    pub why: &'static str,
+}
+
+impl fmt::Display for Refused {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "`{}` {}; lfd does not write or delete through links it did not create",
+            self.path.display(),
+            self.why
+        )
+    }
+}
+
+impl std::error::Error for Refused {}
+
+fn refused(path: &Path, why: &'static str) -> io::Error {
+    io::Error::other(Refused { path: path.to_path_buf(), why })
+}
+
+/// Whether an I/O error is a refusal to go through a link (a problem of the workspace, exit 2), not a failing disk.
+pub fn is_refusal(e: &io::Error) -> bool {
+    e.get_ref().is_some_and(<dyn std::error::Error + Send + Sync>::is::<Refused>)
+}
+
+/// Makes sure `dir` is a real folder inside `root`, creating missing folders one at a time; refuses when `root`
+/// or any folder between it and `dir` is a symbolic link (or a file). `root`'s own ancestors are the user's.
+pub fn ensure_dir(root: &Path, dir: &Path) -> io::Result<()> {
+    let rel = dir.strip_prefix(root).map_err(|_| refused(dir, "is not inside the folder lfd writes to"))?;
+    fs::create_dir_all(root)?;
+    check_real_dir(root)?;
+    let mut cur = root.to_path_buf();
+    for comp in rel.components() {
+        match comp {
+            Component::Normal(c) => cur.push(c),
+            Component::CurDir => continue,
+            _ => return Err(refused(dir, "leaves the folder lfd writes to")),
+        }
+        match fs::symlink_metadata(&cur) {
+            Ok(_) => check_real_dir(&cur)?,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => match fs::create_dir(&cur) {
+                Ok(()) => {}
+                // Another process made it in between: it must still be a real folder.
+                Err(e) if e.kind() == io::ErrorKind::AlreadyExists => check_real_dir(&cur)?,
+                Err(e) => return Err(e),
+            },
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(())
+}
+
+fn check_real_dir(path: &Path) -> io::Result<()> {
+    let meta = fs::symlink_metadata(path)?;
+    if meta.file_type().is_symlink() {
+        Err(refused(path, "is a symbolic link"))
+    } else if !meta.is_dir() {
+        Err(io::Error::new(io::ErrorKind::NotADirectory, format!("`{}` is not a folder", path.display())))
+    } else {
+        Ok(())
+    }
+}
+
+/// Writes `bytes` to `path` (inside `root`) so that a reader, or a process killed at any moment, sees the old file
+/// or the new one, never a part. No folder from `root` down may be a link; a link at `path` itself is replaced,
+/// not followed.
+pub fn write_atomic_in(root: &Path, path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let dir = parent(path);
+    ensure_dir(root, &dir)?;
+    write_temp_and_rename(&dir, path, bytes)
+}
+
+/// Writes `bytes` to `path` atomically, in a folder the user named (the lock file beside the experiment,
+/// `generate --out`, `diff --html`). The folder is created if missing; a link at `path` itself is replaced.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or_else(|| Path::new("."));
-    fs::create_dir_all(dir)?;
+    let dir = parent(path);
+    fs::create_dir_all(&dir)?;
+    write_temp_and_rename(&dir, path, bytes)
+}
+
+fn parent(path: &Path) -> PathBuf {
+    path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or_else(|| Path::new(".")).to_path_buf()
+}
+
+fn write_temp_and_rename(dir: &Path, path: &Path, bytes: &[u8]) -> io::Result<()> {
+    if fs::symlink_metadata(path).is_ok_and(|m| m.is_dir()) {
+        return Err(io::Error::new(io::ErrorKind::IsADirectory, format!("`{}` is a folder", path.display())));
+    }
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let tmp = dir.join(format!("{TEMP_PREFIX}{}-{n}-{name}", std::process::id()));
+    let tmp = dir.join(temp_name(std::process::id(), n, &name));
     let result = (|| {
-        let mut f = File::create(&tmp)?;
+        // `create_new` never opens an existing file or follows a link planted at the temp name.
+        let mut f = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
         drop(f);
@@ -31,30 +122,75 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     result
 }
 
-/// Whether a file is a temp file of a writer that is no longer running: `.tmp-PID-…` with no such process in
-/// `/proc`; where there is no `/proc`, one older than an hour (no writer takes that long between write and rename).
+/// The temp file name that a writer with `pid` uses for its `n`-th write of `target`.
+pub fn temp_name(pid: u32, n: u64, target: &str) -> String {
+    format!("{TEMP_PREFIX}{pid}-{n}-{target}")
+}
+
+/// The file a temp file stands for, and its writer's PID, when `name` has lfd's temp pattern exactly.
+pub fn parse_temp_name(name: &str) -> Option<(u32, &str)> {
+    let rest = name.strip_prefix(TEMP_PREFIX)?;
+    let (pid, rest) = rest.split_once('-')?;
+    let (n, target) = rest.split_once('-')?;
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    if !digits(pid) || !digits(n) || target.is_empty() {
+        return None;
+    }
+    Some((pid.parse().ok()?, target))
+}
+
+/// Whether a path is a temp file of a writer that is no longer running: a regular file (not a link) named
+/// `.lfd-tmp-PID-N-NAME` with no such process in `/proc`; where there is no `/proc`, one older than an hour
+/// (no writer takes that long between write and rename). Callers decide whether the folder is lfd's own.
 pub fn is_stale_temp(path: &Path) -> bool {
-    let Some(rest) = path.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_prefix(TEMP_PREFIX)) else {
+    let Some((pid, _)) = path.file_name().and_then(|n| n.to_str()).and_then(parse_temp_name) else {
         return false;
     };
-    let pid = rest.split('-').next().and_then(|p| p.parse::<u32>().ok());
-    match pid {
-        Some(pid) if Path::new("/proc/self").exists() => !Path::new(&format!("/proc/{pid}")).exists(),
-        _ => fs::metadata(path)
-            .and_then(|m| m.modified())
+    let Ok(meta) = fs::symlink_metadata(path) else { return false };
+    if !meta.file_type().is_file() {
+        return false;
+    }
+    if Path::new("/proc/self").exists() {
+        !Path::new(&format!("/proc/{pid}")).exists()
+    } else {
+        meta.modified()
             .ok()
             .and_then(|t| t.elapsed().ok())
-            .is_some_and(|age| age > std::time::Duration::from_secs(3600)),
+            .is_some_and(|age| age > std::time::Duration::from_secs(3600))
     }
 }
 
-/// Removes stale temp files directly inside `dir` (left by a killed process); returns how many.
-pub fn remove_stale_temps(dir: &Path) -> usize {
+/// Removes stale temp files directly inside `dir` (left by a killed process) whose target name passes `target`;
+/// returns how many. `dir` must be a folder lfd owns, or `target` must name only lfd's own files there.
+pub fn remove_stale_temps(dir: &Path, target: impl Fn(&str) -> bool) -> usize {
+    if check_real_dir(dir).is_err() {
+        return 0;
+    }
     let mut removed = 0;
     for e in fs::read_dir(dir).into_iter().flatten().flatten() {
         let path = e.path();
-        if e.file_type().is_ok_and(|t| t.is_file()) && is_stale_temp(&path) && fs::remove_file(&path).is_ok() {
+        let name = e.file_name();
+        let Some((_, t)) = name.to_str().and_then(parse_temp_name) else { continue };
+        if target(t) && is_stale_temp(&path) && fs::remove_file(&path).is_ok() {
             removed += 1;
+        }
+    }
+    removed
+}
+
+/// Removes stale temp files anywhere under `root` (a folder lfd owns), without following links; returns how many.
+pub fn sweep_stale_temps(root: &Path) -> usize {
+    let mut removed = 0;
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        if check_real_dir(&dir).is_err() {
+            continue;
+        }
+        removed += remove_stale_temps(&dir, |_| true);
+        for e in fs::read_dir(&dir).into_iter().flatten().flatten() {
+            if e.file_type().is_ok_and(|t| t.is_dir()) {
+                stack.push(e.path());
+            }
         }
     }
     removed
@@ -80,25 +216,66 @@ mod tests {
     #[test]
     #[cfg(target_os = "linux")]
     fn stale_temps_are_those_of_dead_processes() {
-        let me = format!("{TEMP_PREFIX}{}-0-x.json", std::process::id());
-        assert!(!is_stale_temp(Path::new(&me)));
-        assert!(is_stale_temp(Path::new(&format!("{TEMP_PREFIX}4294967295-0-x.json"))));
-        assert!(!is_stale_temp(Path::new("x.json")));
         let dir = tempfile::tempdir().unwrap();
-        fs::write(dir.path().join(format!("{TEMP_PREFIX}4294967295-0-a.lock")), b"half").unwrap();
+        let me = temp_name(std::process::id(), 0, "x.json");
+        let dead = temp_name(u32::MAX, 0, "a.lock");
+        fs::write(dir.path().join(&dead), b"half").unwrap();
         fs::write(dir.path().join(&me), b"live").unwrap();
-        assert_eq!(remove_stale_temps(dir.path()), 1);
+        fs::write(dir.path().join(".tmp-999999-notes.txt"), b"user").unwrap();
+        fs::write(dir.path().join(".lfd-tmp-999999-notes.txt"), b"user").unwrap();
+        assert!(!is_stale_temp(&dir.path().join(&me)));
+        assert!(is_stale_temp(&dir.path().join(&dead)));
+        assert!(!is_stale_temp(&dir.path().join(".tmp-999999-notes.txt")));
+        assert!(!is_stale_temp(&dir.path().join(".lfd-tmp-999999-notes.txt")));
+        assert_eq!(remove_stale_temps(dir.path(), |t| t == "b.lock"), 0, "only the named target");
+        assert_eq!(remove_stale_temps(dir.path(), |t| t == "a.lock"), 1);
         assert!(dir.path().join(&me).exists());
+        assert!(dir.path().join(".tmp-999999-notes.txt").exists());
+        assert!(dir.path().join(".lfd-tmp-999999-notes.txt").exists());
+    }
+
+    #[test]
+    fn temp_names_parse_strictly() {
+        assert_eq!(parse_temp_name(".lfd-tmp-12-3-a-b.json"), Some((12, "a-b.json")));
+        assert_eq!(parse_temp_name(".lfd-tmp-12-x-a.json"), None);
+        assert_eq!(parse_temp_name(".lfd-tmp-12-3-"), None);
+        assert_eq!(parse_temp_name(".tmp-12-3-a"), None);
     }
 
     #[test]
     fn writes_and_replaces_without_leftovers() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("a/b.json");
-        write_atomic(&p, b"one").unwrap();
-        write_atomic(&p, b"two").unwrap();
+        write_atomic_in(dir.path(), &p, b"one").unwrap();
+        write_atomic_in(dir.path(), &p, b"two").unwrap();
         assert_eq!(fs::read(&p).unwrap(), b"two");
         let names: Vec<_> = fs::read_dir(dir.path().join("a")).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 1);
+    }
+
+    #[test]
+    #[cfg(unix)]
+    fn never_writes_through_a_planted_link() {
+        let dir = tempfile::tempdir().unwrap();
+        let outside = tempfile::tempdir().unwrap();
+        let root = dir.path().join("artifacts");
+        fs::create_dir_all(root.join("exp")).unwrap();
+        std::os::unix::fs::symlink(outside.path(), root.join("exp/gmm")).unwrap();
+        let err = write_atomic_in(&root, &root.join("exp/gmm/model.json"), b"x").unwrap_err();
+        assert!(is_refusal(&err), "{err}");
+        assert!(err.to_string().contains("exp/gmm"), "{err}");
+        assert_eq!(fs::read_dir(outside.path()).unwrap().count(), 0);
+        // The root itself a link: refused too.
+        let linked = dir.path().join("linked");
+        std::os::unix::fs::symlink(outside.path(), &linked).unwrap();
+        assert!(is_refusal(&write_atomic_in(&linked, &linked.join("a.json"), b"x").unwrap_err()));
+        assert_eq!(fs::read_dir(outside.path()).unwrap().count(), 0);
+        // A link at the file itself is replaced, not written through.
+        let target = outside.path().join("victim.txt");
+        fs::write(&target, b"keep").unwrap();
+        std::os::unix::fs::symlink(&target, root.join("exp/out.json")).unwrap();
+        write_atomic_in(&root, &root.join("exp/out.json"), b"new").unwrap();
+        assert_eq!(fs::read(&target).unwrap(), b"keep");
+        assert_eq!(fs::read(root.join("exp/out.json")).unwrap(), b"new");
     }
 }

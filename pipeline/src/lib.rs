@@ -7,6 +7,7 @@ pub mod exec;
 pub mod fsutil;
 pub mod hash;
 pub mod lock;
+pub mod paths;
 pub mod plan;
 pub mod record;
 pub mod spec;
@@ -14,5 +15,5 @@ pub mod stage;
 pub mod yaml;
 
 pub use diag::{Diagnostic, Diagnostics};
-pub use plan::{Plan, load};
+pub use plan::{Plan, load, load_with};
 pub use stage::{FileInput, ParamError, Port, Registry, Stage, StageContext, StageError};

@@ -18,6 +18,8 @@ pub struct Plan<'r> {
     /// The experiment file and the folder its relative paths resolve against.
     pub file: PathBuf,
     pub base_dir: PathBuf,
+    /// Folders files may be read from (canonical): the project root first, then folders allowed explicitly.
+    pub read_roots: Vec<PathBuf>,
     pub seed: u64,
     /// The `--set` arguments as given.
     pub overrides: Vec<String>,
@@ -117,6 +119,16 @@ pub fn valid_id(s: &str) -> bool {
 
 /// Reads, checks and resolves an experiment file. `overrides` are `PATH=VALUE` strings from `--set`.
 pub fn load<'r>(file: &Path, overrides: &[String], registry: &'r Registry) -> Result<Plan<'r>, Diagnostics> {
+    load_with(file, overrides, registry, &[])
+}
+
+/// [`load`], also allowing files to be read from `allow_read` (folders outside the project root).
+pub fn load_with<'r>(
+    file: &Path,
+    overrides: &[String],
+    registry: &'r Registry,
+    allow_read: &[PathBuf],
+) -> Result<Plan<'r>, Diagnostics> {
     let mut sources = Sources::default();
     let display = file.display().to_string();
     let text = match std::fs::read_to_string(file) {
@@ -133,7 +145,11 @@ pub fn load<'r>(file: &Path, overrides: &[String], registry: &'r Registry) -> Re
         }
     };
     let source = sources.add(&display, text.clone());
-    let mut cx = Loader { registry, diags: BTreeSet::new(), sources };
+    let mut read_roots: Vec<PathBuf> = crate::paths::project_root(file).into_iter().collect();
+    read_roots.extend(allow_read.iter().filter_map(|d| d.canonicalize().ok()));
+    let base = file.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or_else(|| Path::new("."));
+    let canonical_base = base.canonicalize().unwrap_or_else(|_| base.to_path_buf());
+    let mut cx = Loader { registry, diags: BTreeSet::new(), sources, read_roots, canonical_base };
     let result = cx.load(file, &text, source, overrides);
     match result {
         Some(plan) if cx.diags.is_empty() => Ok(plan),
@@ -148,6 +164,8 @@ struct Loader<'r> {
     registry: &'r Registry,
     diags: BTreeSet<Diagnostic>,
     sources: Sources,
+    read_roots: Vec<PathBuf>,
+    canonical_base: PathBuf,
 }
 
 /// A stage as written, before params are checked.
@@ -315,6 +333,7 @@ impl<'r> Loader<'r> {
             name,
             file: file.to_path_buf(),
             base_dir: file.parent().map(Path::to_path_buf).unwrap_or_default(),
+            read_roots: self.read_roots.clone(),
             seed,
             overrides: overrides.to_vec(),
             variants: Vec::new(),
@@ -406,7 +425,20 @@ impl<'r> Loader<'r> {
     /// Runs the kind's params check and turns its errors into diagnostics at the offending values.
     fn check_params(&mut self, rs: &RawStage, stage: &dyn Stage, pnode: &Node) -> Option<serde_json::Value> {
         match stage.check(pnode.to_json()) {
-            Ok(v) => Some(v),
+            Ok(v) => {
+                for pattern in stage.file_patterns(&v) {
+                    if let Err(message) = crate::paths::check_pattern(&pattern, &self.canonical_base, &self.read_roots)
+                    {
+                        let span = pnode.find_str(&pattern).unwrap_or(rs.params.span);
+                        self.error(
+                            Some(span),
+                            format!("stage `{}`: {message}", rs.id.name),
+                            Some("paths are relative to the experiment file and stay inside the project (the nearest folder with `.git` or `lfd.toml`); `--allow-read DIR` admits another folder".into()),
+                        );
+                    }
+                }
+                Some(v)
+            }
             Err(errors) => {
                 for e in errors {
                     let span = if e.path.is_empty() || matches!(pnode.value, Value::Null) {

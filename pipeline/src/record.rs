@@ -2,7 +2,7 @@
 
 use crate::cache::OutputRef;
 use crate::exec::{Outcome, Report, Workspace, cache_key, read_files};
-use crate::fsutil::write_atomic;
+use crate::fsutil::write_atomic_in;
 use crate::hash::ContentHash;
 use crate::plan::Plan;
 use petgraph::graph::NodeIndex;
@@ -159,8 +159,8 @@ pub fn save(ws: &Workspace, record: &RunRecord) -> std::io::Result<PathBuf> {
     let dir = ws.runs_dir(&record.experiment);
     let json = serde_json::to_vec_pretty(record).map_err(std::io::Error::other)?;
     let path = dir.join(format!("{}-{}.json", record.started_unix_ms, std::process::id()));
-    write_atomic(&path, &json)?;
-    write_atomic(&dir.join("latest.json"), &json)?;
+    write_atomic_in(&ws.root, &path, &json)?;
+    write_atomic_in(&ws.root, &dir.join("latest.json"), &json)?;
     Ok(path)
 }
 

@@ -50,11 +50,24 @@ pub struct StageError {
     pub hint: Option<String>,
     /// Reading or writing files failed (exit code 3), rather than the stage's computation.
     pub io: bool,
+    /// The workspace or the experiment's files are not acceptable (exit code 2): a path leaving the project,
+    /// a planted or dangling link.
+    pub invalid: bool,
 }
 
 impl StageError {
     pub fn new(message: impl Into<String>) -> Self {
-        Self { message: message.into(), hint: None, io: false }
+        Self { message: message.into(), hint: None, io: false, invalid: false }
+    }
+
+    /// A path or link the engine refuses to follow.
+    pub fn invalid(message: impl Into<String>) -> Self {
+        Self { invalid: true, ..Self::new(message) }
+    }
+
+    /// A failed write: a refusal to go through a link is `invalid`, anything else `io`.
+    pub fn write(message: impl Into<String>, e: &std::io::Error) -> Self {
+        if crate::fsutil::is_refusal(e) { Self::invalid(message) } else { Self::io(message) }
     }
 
     /// A failure to read or write files.

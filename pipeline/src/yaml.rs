@@ -101,6 +101,16 @@ impl Node {
 }
 
 impl Node {
+    /// The span of the first string scalar equal to `s`, depth first (to point at a value a check derived).
+    pub fn find_str(&self, s: &str) -> Option<Span> {
+        match &self.value {
+            Value::Str(v) if v == s => Some(self.span),
+            Value::Seq(items) => items.iter().find_map(|n| n.find_str(s)),
+            Value::Map(entries) => entries.iter().find_map(|(_, n)| n.find_str(s)),
+            _ => None,
+        }
+    }
+
     /// The span of the key that ends a path (for "unknown key" errors); falls back to the deepest value.
     pub fn key_span_at<'a>(&self, path: impl IntoIterator<Item = &'a str>) -> Span {
         let path: Vec<&str> = path.into_iter().collect();

@@ -1,12 +1,22 @@
 //! `lfd gc`: deletes cache entries and blobs that no experiment's latest run uses, and temp files of killed runs.
+//! It deletes only regular files that are cache-shaped by name and by content, and never follows a link.
 
 use crate::cli::Code;
 use pipeline::exec::Workspace;
-use pipeline::fsutil::TEMP_PREFIX;
+use pipeline::fsutil::{is_refusal, is_stale_temp, parse_temp_name};
 use pipeline::record::RunRecord;
 use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
 
 pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
+    if std::fs::symlink_metadata(&ws.root).is_ok_and(|m| m.file_type().is_symlink()) {
+        eprintln!(
+            "error: `{}` is a symbolic link; lfd does not delete through links it did not create",
+            ws.root.display()
+        );
+        eprintln!("  = hint: pass the real folder with `--artifacts`");
+        return Ok(Code::Invalid);
+    }
     let mut keys = BTreeSet::new();
     let mut blobs = BTreeSet::new();
     let runs = ws.root.join("runs");
@@ -26,54 +36,28 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
             blobs.extend(s.outputs.iter().map(|o| o.hash.to_string()));
         }
     }
-    let (entries, objects) = ws.cache.list();
-    // Temp files of killed runs anywhere else under the artifacts folder (outputs, run records).
-    let mut temps = Vec::new();
-    let mut stack = vec![ws.root.clone()];
-    while let Some(dir) = stack.pop() {
-        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
-            let p = e.path();
-            if p.starts_with(ws.cache.root()) {
-                continue;
-            }
-            // Links are not followed: the walk stays inside the artifacts folder.
-            let Ok(kind) = e.file_type() else { continue };
-            if kind.is_dir() {
-                stack.push(p);
-            } else if kind.is_file() && e.file_name().to_string_lossy().starts_with(TEMP_PREFIX) {
-                temps.push(p);
+    let scan = match ws.cache.scan() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: cannot scan the cache `{}`: {e}", ws.cache.root().display());
+            return Ok(if is_refusal(&e) { Code::Invalid } else { Code::Io });
+        }
+    };
+    let mut doomed: Vec<PathBuf> = outside_cache_temps(ws);
+    doomed.extend(scan.temps.iter().filter(|p| is_stale_temp(p)).cloned());
+    let mut foreign = scan.foreign.len();
+    for (items, live, is_entry) in [(&scan.entries, &keys, true), (&scan.objects, &blobs, false)] {
+        for item in items.iter().filter(|i| !live.contains(&i.hex)) {
+            if ws.cache.is_cache_shaped(item, is_entry) {
+                doomed.push(item.path.clone());
+            } else {
+                foreign += 1;
             }
         }
     }
-    temps.sort();
-    let mut removed = 0u64;
     let mut bytes = 0u64;
-    for path in temps.iter().filter(|p| pipeline::fsutil::is_stale_temp(p)) {
-        removed += 1;
-        bytes += std::fs::metadata(path).map_or(0, |m| m.len());
-        if dry_run {
-            println!("would remove {}", path.display());
-        } else if let Err(e) = std::fs::remove_file(path) {
-            eprintln!("error: cannot remove `{}`: {e}", path.display());
-            return Ok(Code::Io);
-        }
-    }
-    for path in entries.iter().chain(&objects) {
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let stem = name.trim_end_matches(".json");
-        let is_entry = path.extension().is_some_and(|e| e == "json") && !name.starts_with(TEMP_PREFIX);
-        let keep = if name.starts_with(TEMP_PREFIX) {
-            !pipeline::fsutil::is_stale_temp(path)
-        } else if is_entry {
-            keys.contains(stem)
-        } else {
-            blobs.contains(stem)
-        };
-        if keep {
-            continue;
-        }
-        bytes += std::fs::metadata(path).map_or(0, |m| m.len());
-        removed += 1;
+    for path in &doomed {
+        bytes += std::fs::symlink_metadata(path).map_or(0, |m| m.len());
         if dry_run {
             println!("would remove {}", path.display());
         } else if let Err(e) = std::fs::remove_file(path) {
@@ -82,9 +66,40 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
         }
     }
     eprintln!(
-        "{} {removed} files ({:.1} KiB)",
+        "{} {} files ({:.1} KiB)",
         if dry_run { "would remove" } else { "removed" },
+        doomed.len(),
         bytes as f64 / 1024.0
     );
+    if foreign > 0 {
+        eprintln!("left {foreign} files or links in the cache that are not cache-shaped (lfd did not write them)");
+    }
     Ok(Code::Ok)
+}
+
+/// Stale temp files of killed runs under the artifacts folder outside the cache (outputs, run records).
+/// Links are not followed: the walk stays inside the artifacts folder.
+fn outside_cache_temps(ws: &Workspace) -> Vec<PathBuf> {
+    let mut temps = Vec::new();
+    let mut stack = vec![ws.root.clone()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.starts_with(ws.cache.root()) {
+                continue;
+            }
+            let Ok(kind) = e.file_type() else { continue };
+            if kind.is_dir() {
+                stack.push(p);
+            } else if kind.is_file() && is_temp(&p) && is_stale_temp(&p) {
+                temps.push(p);
+            }
+        }
+    }
+    temps.sort();
+    temps
+}
+
+fn is_temp(p: &Path) -> bool {
+    p.file_name().and_then(|n| n.to_str()).and_then(parse_temp_name).is_some()
 }

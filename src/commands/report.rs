@@ -39,7 +39,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs) -> anyhow::Result
 pub fn write(ws: &Workspace, plan: &Plan<'_>, rec: &RunRecord) -> std::io::Result<PathBuf> {
     let html = render(ws, plan, rec);
     let path = ws.outputs_dir(&plan.name).join("report.html");
-    pipeline::fsutil::write_atomic(&path, html.as_bytes())?;
+    pipeline::fsutil::write_atomic_in(&ws.root, &path, html.as_bytes())?;
     Ok(path)
 }
 

@@ -34,16 +34,21 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     let started = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis());
     let variants = if plan.variants.len() > 1 { format!(", {} variants", plan.variants.len()) } else { String::new() };
     eprintln!("running `{}` ({} stages{variants}, -j {jobs})", plan.name, plan.graph.node_count());
+    // Temp files of runs killed earlier, in this experiment's own folders.
+    pipeline::fsutil::sweep_stale_temps(&ws.outputs_dir(&plan.name));
+    pipeline::fsutil::sweep_stale_temps(&ws.runs_dir(&plan.name));
     let progress = Progress::new();
     let report = execute(&plan, ws, &RunOptions { jobs, cancel: Arc::clone(&cancel) }, &progress);
     let rec = record::build(&plan, &report, jobs, started);
     let saved = record::save(ws, &rec);
     let mut failed = false;
     let mut io_failed = false;
+    let mut invalid = false;
     for node in plan.order() {
         if let Outcome::Failed(e) = &report.outcomes[node.index()] {
             failed = true;
             io_failed |= e.io;
+            invalid |= e.invalid;
             eprintln!("error: stage `{}` failed: {}", plan.label(node), e.message);
             if let Some(h) = &e.hint {
                 eprintln!("  = hint: {h}");
@@ -60,20 +65,18 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     );
     if report.succeeded() && exp.set.is_empty() {
         let lock_path = pipeline::lock::lock_path(&exp.experiment);
-        // A run killed while writing a lock file leaves its temp file beside the experiment; tidy it up.
-        if let Some(dir) = lock_path.parent() {
-            pipeline::fsutil::remove_stale_temps(if dir.as_os_str().is_empty() {
-                std::path::Path::new(".")
-            } else {
-                dir
-            });
+        // A run killed while writing a lock file leaves its temp file beside the experiment; tidy up only the
+        // temp files of this experiment's own lock file (the folder is the user's).
+        if let (Some(dir), Some(name)) = (lock_path.parent(), lock_path.file_name().and_then(|n| n.to_str())) {
+            let dir = if dir.as_os_str().is_empty() { std::path::Path::new(".") } else { dir };
+            pipeline::fsutil::remove_stale_temps(dir, |target| target == name);
         }
         let text = pipeline::lock::to_text(&pipeline::lock::from_report(&plan, &report, registry));
         let old = std::fs::read_to_string(&lock_path).ok();
         if old.as_deref() != Some(text.as_str()) {
             if let Err(e) = pipeline::fsutil::write_atomic(&lock_path, text.as_bytes()) {
                 eprintln!("error: cannot write the lock file `{}`: {e}", lock_path.display());
-                return Ok(Code::Io);
+                return Ok(if pipeline::fsutil::is_refusal(&e) { Code::Invalid } else { Code::Io });
             }
             eprintln!("lock file {} {}", lock_path.display(), if old.is_some() { "updated" } else { "written" });
         }
@@ -81,13 +84,15 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     let page = if saved.is_ok() { super::report::write(ws, &plan, &rec).map(Some) } else { Ok(None) };
     if let Err(e) = &page {
         eprintln!("error: cannot write the report: {e}");
-        return Ok(Code::Io);
+        return Ok(if pipeline::fsutil::is_refusal(e) { Code::Invalid } else { Code::Io });
     }
     if let Err(e) = saved {
         eprintln!("error: cannot write the run record under `{}`: {e}", ws.runs_dir(&plan.name).display());
-        return Ok(Code::Io);
+        return Ok(if pipeline::fsutil::is_refusal(&e) { Code::Invalid } else { Code::Io });
     }
-    Ok(if io_failed {
+    Ok(if invalid {
+        Code::Invalid
+    } else if io_failed {
         Code::Io
     } else if failed {
         Code::Failed

@@ -52,12 +52,6 @@ impl TypedStage for LoadDemos {
         if p.files.trim().is_empty() {
             errors.push(ParamError::new(&["files"], "`files` is empty").with_hint("give a glob such as `data/*.csv`"));
         }
-        if p.files.starts_with('/') {
-            errors.push(
-                ParamError::new(&["files"], "`files` must be relative to the experiment file")
-                    .with_hint("so that the experiment runs on any machine"),
-            );
-        }
         if p.min_samples < 2 {
             errors.push(ParamError::new(
                 &["min_samples"],
@@ -465,7 +459,6 @@ mod tests {
     fn rejected_params() {
         let bad = |files: &str, min: usize| LoadDemos::validate(&Params { files: files.into(), min_samples: min });
         assert_eq!(bad("", 2)[0].path, vec!["files"]);
-        assert_eq!(bad("/abs/*.csv", 2)[0].path, vec!["files"]);
         assert_eq!(bad("a.csv", 1)[0].path, vec!["min_samples"]);
         assert!(bad("a.csv", 2).is_empty());
     }
