@@ -154,7 +154,7 @@ pub enum Command {
         kind: Option<String>,
     },
     /// Write synthetic demonstration CSVs (deterministic for a seed).
-    #[command(after_help = "Example:\n  lfd generate mouse --demos 3 --seed 1 --out experiments/data/mouse-3")]
+    #[command(after_help = "Example:\n  lfd generate mouse --demos 3 --seed 1 --out experiments/data/my-demos")]
     Generate {
         #[arg(value_enum)]
         task: crate::commands::generate::Task,
@@ -172,6 +172,9 @@ pub enum Command {
         /// Folder to write `demo-NN.csv` into.
         #[arg(long)]
         out: PathBuf,
+        /// Replace `demo-NN.csv` files that already exist.
+        #[arg(long)]
+        force: bool,
     },
     /// Print the JSON Schema of experiment files (kept in `experiments/schema.json`).
     #[command(after_help = "Example:\n  lfd schema > experiments/schema.json")]
@@ -218,7 +221,7 @@ pub fn run() -> anyhow::Result<Code> {
         Command::Clean { experiment } => crate::commands::clean::run(&registry, &ws, &experiment),
         Command::Gc { dry_run } => crate::commands::gc::run(&ws, dry_run),
         Command::Stages { kind } => crate::commands::stages::run(&registry, kind.as_deref()),
-        Command::Generate { task, demos, seed, height, tilt, out } => {
+        Command::Generate { task, demos, seed, height, tilt, out, force } => {
             crate::commands::generate::run(&crate::commands::generate::Options {
                 task,
                 demos,
@@ -226,6 +229,7 @@ pub fn run() -> anyhow::Result<Code> {
                 height,
                 tilt,
                 out: &out,
+                force,
             })
         }
         Command::Schema => crate::commands::schema::run(&registry),

@@ -157,3 +157,54 @@ fn clean_removes_only_what_lfd_wrote() {
     assert!(outside.path().join("report.html").exists());
     let _ = stdout(&out);
 }
+
+/// Runs lfd with stdout and stderr connected to pipes whose read ends are closed at once, as `| head -0` does.
+fn with_closed_pipes(dir: &std::path::Path, args: &[&str]) -> Option<i32> {
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_lfd"))
+        .args(args)
+        .current_dir(dir)
+        .env_remove("LFD_ARTIFACTS")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    drop(child.stderr.take());
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status.code();
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("`lfd {}` hangs with closed output pipes", args.join(" "));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn closed_output_pipes_never_hang_or_panic() {
+    let dir = project();
+    // Computing, then all cached, with several workers: the run finishes and exits 0.
+    for _ in 0..2 {
+        assert_eq!(with_closed_pipes(dir.path(), &["run", "exp.yaml", "-j", "4"]), Some(0));
+        assert!(dir.path().join("artifacts/demo/aligned/demos.json").exists());
+        assert!(dir.path().join("exp.lock").exists());
+    }
+    for args in [
+        &["show", "exp.yaml", "demos/demos"][..],
+        &["dag", "exp.yaml"],
+        &["stages"],
+        &["schema"],
+        &["validate", "exp.yaml"],
+        &["gc", "--dry-run"],
+    ] {
+        let code = with_closed_pipes(dir.path(), args);
+        assert_eq!(code, Some(0), "`lfd {}`", args.join(" "));
+    }
+    // A failing run keeps its exit code.
+    std::fs::write(dir.path().join("data/demo-02.csv"), "t,x,y\n0,1\n").unwrap();
+    assert_eq!(with_closed_pipes(dir.path(), &["run", "exp.yaml", "-j", "2"]), Some(1));
+}

@@ -47,14 +47,53 @@ pub struct Diagnostic {
     pub hint: Option<String>,
 }
 
+/// Most characters of a message (or hint) shown; longer ones are clipped in the middle.
+pub const MAX_MESSAGE_CHARS: usize = 400;
+/// Most characters of a source line shown in a snippet, around the caret.
+pub const MAX_SNIPPET_CHARS: usize = 100;
+
+/// `text` if it has at most `max` characters, else its start and end around `…(N characters)…`, so that one
+/// huge value (a 50 MB scalar, a 100 MB line) never floods a terminal, a run record or a report.
+pub fn clip(text: &str, max: usize) -> String {
+    let count = text.chars().count();
+    if count <= max {
+        return text.to_owned();
+    }
+    let keep = max.saturating_sub(24) / 2;
+    let head: String = text.chars().take(keep).collect();
+    let tail: String = text.chars().skip(count - keep).collect();
+    format!("{head}…({} characters)…{tail}", count - 2 * keep)
+}
+
+/// The part of `line` around 1-based `column` that fits a screen, and the caret's column within it.
+fn window(line: &str, column: usize, len: usize) -> (String, usize, usize) {
+    let count = line.chars().count();
+    if count <= MAX_SNIPPET_CHARS {
+        return (line.to_owned(), column, len);
+    }
+    let start = column.saturating_sub(1).saturating_sub(MAX_SNIPPET_CHARS / 3).min(count);
+    let end = (start + MAX_SNIPPET_CHARS).min(count);
+    let mut shown: String = line.chars().skip(start).take(end - start).collect();
+    let mut caret = column - start;
+    if start > 0 {
+        shown.insert(0, '…');
+        caret += 1;
+    }
+    if end < count {
+        shown.push('…');
+    }
+    let width = len.min(end.saturating_sub(column - 1).max(1));
+    (shown, caret, width)
+}
+
 impl Diagnostic {
     pub fn new(span: Option<Span>, message: impl Into<String>) -> Self {
-        Self { span, message: message.into(), hint: None }
+        Self { span, message: clip(&message.into(), MAX_MESSAGE_CHARS), hint: None }
     }
 
     #[must_use]
     pub fn with_hint(mut self, hint: impl Into<String>) -> Self {
-        self.hint = Some(hint.into());
+        self.hint = Some(clip(&hint.into(), MAX_MESSAGE_CHARS));
         self
     }
 
@@ -66,8 +105,8 @@ impl Diagnostic {
             if let Some(line) = sources.line(span) {
                 let number = span.line.to_string();
                 let pad = " ".repeat(number.len());
-                let caret_pad = " ".repeat(span.column.saturating_sub(1) as usize);
-                let width = span.len.max(1) as usize;
+                let (line, column, width) = window(line, span.column.max(1) as usize, span.len.max(1) as usize);
+                let caret_pad = " ".repeat(column.saturating_sub(1));
                 let _ = writeln!(out, "{pad} |");
                 let _ = writeln!(out, "{number} | {line}");
                 let _ = writeln!(out, "{pad} | {caret_pad}{}", "^".repeat(width));
@@ -108,6 +147,9 @@ impl Diagnostics {
 
 /// The closest candidate to `word` by edit distance, if it is close enough to be a likely typo.
 pub fn nearest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+    if word.len() > 200 {
+        return None; // No name is that long; comparing would only cost time.
+    }
     let limit = (word.chars().count() / 3).max(2);
     candidates.into_iter().map(|c| (edit_distance(word, c), c)).filter(|(d, _)| *d <= limit).min().map(|(_, c)| c)
 }
@@ -142,6 +184,26 @@ mod tests {
             d.render(&sources),
             "error: unknown stage kind `algn`\n  --> exp.yaml:2:7\n  |\n2 | kind: algn\n  |       ^^^^\n  = hint: did you mean `align`?\n"
         );
+    }
+
+    #[test]
+    fn long_lines_and_messages_are_clipped_to_a_screen() {
+        let mut sources = Sources::default();
+        let line = format!("stages: {{ {}: 1 }}", "x".repeat(5_000_000));
+        let s = sources.add("exp.yaml", line.clone());
+        let d = Diagnostic::new(Some(Span { source: s, line: 1, column: 4_000_000, len: 1_000_000 }), line.clone())
+            .with_hint(line);
+        let text = d.render(&sources);
+        assert!(text.len() < 2_000, "{} bytes", text.len());
+        assert!(text.contains("characters)…"), "{text}");
+        let snippet: Vec<&str> = text.lines().filter(|l| l.starts_with("1 | ")).collect();
+        assert_eq!(snippet.len(), 1);
+        let caret = text.lines().find(|l| l.contains('^')).unwrap();
+        assert!(caret.chars().count() <= MAX_SNIPPET_CHARS + 10, "{caret}");
+        // A short line is shown whole, as before.
+        assert_eq!(window("kind: algn", 7, 4), ("kind: algn".to_owned(), 7, 4));
+        assert_eq!(clip("ab", 1000), "ab");
+        assert_eq!(clip(&"é".repeat(2000), 100).chars().count(), 38 * 2 + "…(1924 characters)…".chars().count());
     }
 
     #[test]

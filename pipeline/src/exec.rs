@@ -261,10 +261,22 @@ fn worker(
                 Outcome::Cancelled
             }
             None => {
-                observer.started(&label);
-                let outcome = run_one(plan, ws, node, &inputs, options, observer, &label);
-                observer.finished(&label, &outcome);
-                outcome
+                // A panic (in a stage, or in an observer writing to a closed pipe) must not leave the other
+                // workers waiting for this instance forever: it becomes this instance's failure.
+                let run = std::panic::AssertUnwindSafe(|| {
+                    observer.started(&label);
+                    let outcome = run_one(plan, ws, node, &inputs, options, observer, &label);
+                    observer.finished(&label, &outcome);
+                    outcome
+                });
+                std::panic::catch_unwind(run).unwrap_or_else(|payload| {
+                    let what = payload
+                        .downcast_ref::<&str>()
+                        .map(|s| (*s).to_owned())
+                        .or_else(|| payload.downcast_ref::<String>().cloned())
+                        .unwrap_or_default();
+                    Outcome::Failed(StageError::new(format!("internal error (a panic): {what}")))
+                })
             }
         };
         guard = match state.lock() {

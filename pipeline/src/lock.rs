@@ -153,14 +153,21 @@ pub fn parse(text: &str, display: &str) -> Result<Lock, Diagnostics> {
     match crate::yaml::from_str::<Lock>(&text, source) {
         Ok(lock) if lock.lfd_lock == LOCK_VERSION => Ok(lock),
         Ok(lock) => {
+            let span = text.lines().position(|l| l.starts_with("lfd_lock:")).map(|i| crate::diag::Span {
+                source,
+                line: i as u32 + 1,
+                column: 1,
+                len: "lfd_lock".len() as u32,
+            });
             let d = crate::diag::Diagnostic::new(
-                None,
+                span,
                 format!("`{display}` has lock format {}, this lfd reads {LOCK_VERSION}", lock.lfd_lock),
-            );
+            )
+            .with_hint("rewrite it with this lfd: `lfd run EXP`");
             Err(Diagnostics { sources, items: vec![d] })
         }
         Err(d) => {
-            let d = crate::diag::Diagnostic { message: format!("lock file is invalid: {}", d.message), ..d }
+            let d = crate::diag::Diagnostic::new(d.span, format!("lock file is invalid: {}", d.message))
                 .with_hint("lock files are written by `lfd run`; rerun it instead of editing the file");
             Err(Diagnostics { sources, items: vec![d] })
         }

@@ -861,6 +861,18 @@ impl<'r> Loader<'r> {
                 ),
             }
         }
+        // Counted before anything is expanded, so that a huge product is refused in bounded time and memory.
+        let count = out.iter().try_fold(1usize, |acc, (_, values)| acc.checked_mul(values.len()));
+        if count.is_none_or(|c| c > MAX_VARIANTS) {
+            let sizes = out.iter().map(|(_, v)| v.len().to_string()).collect::<Vec<_>>().join(" × ");
+            let total = count.map_or_else(|| "more than 2^64".to_owned(), |c| c.to_string());
+            self.error(
+                Some(node.span),
+                format!("`matrix` has {sizes} = {total} combinations; at most {MAX_VARIANTS} are allowed"),
+                Some("split the sweep into several experiments, or sweep fewer values".into()),
+            );
+            return Vec::new();
+        }
         out
     }
 
@@ -986,6 +998,9 @@ fn cycle_path(graph: &DiGraph<usize, ()>, nodes: &[NodeIndex], members: &[usize]
         }
     }
 }
+
+/// Most variants one experiment's `matrix` may expand to.
+pub const MAX_VARIANTS: usize = 10_000;
 
 /// Every combination of matrix values, in key order then value order; one empty combination without a matrix.
 fn combinations(matrix: &[(Assignment, Vec<Node>)]) -> Vec<Vec<Assignment>> {

@@ -57,7 +57,8 @@ pub struct StageError {
 
 impl StageError {
     pub fn new(message: impl Into<String>) -> Self {
-        Self { message: message.into(), hint: None, io: false, invalid: false }
+        let message = crate::diag::clip(&message.into(), crate::diag::MAX_MESSAGE_CHARS);
+        Self { message, hint: None, io: false, invalid: false }
     }
 
     /// A path or link the engine refuses to follow.
@@ -77,7 +78,7 @@ impl StageError {
 
     #[must_use]
     pub fn with_hint(mut self, hint: impl Into<String>) -> Self {
-        self.hint = Some(hint.into());
+        self.hint = Some(crate::diag::clip(&hint.into(), crate::diag::MAX_MESSAGE_CHARS));
         self
     }
 }

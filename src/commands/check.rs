@@ -24,17 +24,17 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
     let old = match lock::read(&lock_file) {
         Ok(l) => l,
         Err(d) => {
-            eprintln!("{}", d.render_items());
+            say!("{}", d.render_items());
             return Ok(Code::Invalid);
         }
     };
     if !exp.set.is_empty() {
-        eprintln!("error: `check` compares with the lock file, which `run` writes without `--set`; drop the overrides");
+        say!("error: `check` compares with the lock file, which `run` writes without `--set`; drop the overrides");
         return Ok(Code::Invalid);
     }
     let jobs = match o.jobs {
         Some(0) => {
-            eprintln!("error: `-j` must be at least 1");
+            say!("error: `-j` must be at least 1");
             return Ok(Code::Invalid);
         }
         Some(j) => j,
@@ -43,7 +43,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
     let temp = match o.keep {
         Some(dir) => {
             if std::fs::read_dir(dir).is_ok_and(|mut d| d.next().is_some()) {
-                eprintln!("error: `--keep {}` is not empty; name a new or empty folder", dir.display());
+                say!("error: `--keep {}` is not empty; name a new or empty folder", dir.display());
                 return Ok(Code::Invalid);
             }
             dir.to_path_buf()
@@ -51,7 +51,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
         None => scratch_dir(),
     };
     let scratch = Workspace::new(&temp);
-    eprintln!("checking `{}` against {} from scratch (-j {jobs})", plan.name, lock_file.display());
+    say!("checking `{}` against {} from scratch (-j {jobs})", plan.name, lock_file.display());
     let report =
         execute(&plan, &scratch, &RunOptions { jobs, cancel: Arc::new(AtomicBool::new(false)) }, &Progress::new());
     if !report.succeeded() {
@@ -59,9 +59,9 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
         for node in plan.order() {
             if let pipeline::exec::Outcome::Failed(e) = &report.outcomes[node.index()] {
                 io |= e.io;
-                eprintln!("error: stage `{}` failed: {}", plan.label(node), e.message);
+                say!("error: stage `{}` failed: {}", plan.label(node), e.message);
                 if let Some(h) = &e.hint {
-                    eprintln!("  = hint: {h}");
+                    say!("  = hint: {h}");
                 }
             }
         }
@@ -82,7 +82,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
     let diffs = lock::diff(&old, &new, &order, &plan.tolerances, registry, &blobs);
     let code = print(&plan, &diffs);
     if let Some(dir) = o.keep {
-        eprintln!("outputs kept in {}", dir.display());
+        say!("outputs kept in {}", dir.display());
     } else {
         cleanup(None, &temp);
     }
@@ -93,26 +93,26 @@ fn print(plan: &Plan<'_>, diffs: &[StageDiff]) -> Code {
     let failing: Vec<&StageDiff> = diffs.iter().filter(|d| d.status != "same").collect();
     for d in diffs.iter().filter(|d| d.status == "same" && d.outputs.iter().any(|o| o.difference.is_some())) {
         for o in &d.outputs {
-            println!("ok       {}/{}: {}", d.label, o.output, o.note);
+            out!("ok       {}/{}: {}", d.label, o.output, o.note);
         }
     }
     if failing.is_empty() {
-        println!("`{}`: all {} stages match the lock file", plan.name, diffs.len());
+        out!("`{}`: all {} stages match the lock file", plan.name, diffs.len());
         return Code::Ok;
     }
-    println!("`{}`: first divergence at stage `{}`", plan.name, failing[0].label);
+    out!("`{}`: first divergence at stage `{}`", plan.name, failing[0].label);
     for d in failing {
         if d.status == "differs" {
-            println!("differs  {}", d.label);
+            out!("differs  {}", d.label);
         } else {
-            println!("{:8} {}", d.status, d.label);
+            out!("{:8} {}", d.status, d.label);
         }
         for p in &d.params {
-            println!("           param {p}");
+            out!("           param {p}");
         }
         for o in d.outputs.iter().filter(|o| !o.within_tolerance) {
             let how = o.difference.as_ref().map_or_else(|| o.note.clone(), |x| format!("{}: {}", o.note, x.describe()));
-            println!("           {} ({}): {how}", o.output, o.ty);
+            out!("           {} ({}): {how}", o.output, o.ty);
         }
     }
     Code::Failed

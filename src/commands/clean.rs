@@ -13,7 +13,7 @@ pub fn run(registry: &Registry, ws: &Workspace, experiment: &Path) -> anyhow::Re
     let plan = match pipeline::load(experiment, &[], registry) {
         Ok(p) => p,
         Err(d) => {
-            eprintln!("{d}");
+            say!("{d}");
             return Ok(Code::Invalid);
         }
     };
@@ -34,16 +34,16 @@ pub fn run(registry: &Registry, ws: &Workspace, experiment: &Path) -> anyhow::Re
         (&runs_dir, &|rel: &Path| is_record_name(rel)),
     ] {
         match remove_tree(dir, ours, &mut left) {
-            Ok(true) => eprintln!("removed {}", dir.display()),
+            Ok(true) => say!("removed {}", dir.display()),
             Ok(false) => {}
             Err(e) => {
-                eprintln!("error: cannot remove `{}`: {e}", dir.display());
+                say!("error: cannot remove `{}`: {e}", dir.display());
                 return Ok(if pipeline::fsutil::is_refusal(&e) { Code::Invalid } else { Code::Io });
             }
         }
     }
     if !left.is_empty() {
-        eprintln!("left {} files that lfd did not write, e.g. `{}`", left.len(), left[0].display());
+        say!("left {} files that lfd did not write, e.g. `{}`", left.len(), left[0].display());
     }
     Ok(Code::Ok)
 }

@@ -17,7 +17,7 @@ pub fn run(registry: &Registry, exp: &ExpArgs, format: Format) -> anyhow::Result
         Ok(p) => p,
         Err(code) => return Ok(code),
     };
-    print!("{}", render(&plan, format));
+    out_raw!("{}", render(&plan, format));
     Ok(Code::Ok)
 }
 

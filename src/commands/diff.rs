@@ -59,9 +59,9 @@ pub fn run(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> anyhow::Resu
         Err(message) => {
             let message = message.trim_end();
             if message.starts_with("error:") {
-                eprintln!("{message}");
+                say!("{message}");
             } else {
-                eprintln!("error: {message}");
+                say!("error: {message}");
             }
             return Ok(Code::Invalid);
         }
@@ -71,14 +71,17 @@ pub fn run(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> anyhow::Resu
     let diffs = lock::diff(&old, &new, &order, &tolerances, registry, &blobs);
     let report = build(old_name, &old, new_name, &new, &diffs, registry);
     match o.format {
-        Format::Table => print!("{}", table(&report)),
-        Format::Markdown => print!("{}", markdown(&report)),
-        Format::Json => println!("{}", serde_json::to_string_pretty(&report)?),
+        Format::Table => out_raw!("{}", table(&report)),
+        Format::Markdown => out_raw!("{}", markdown(&report)),
+        Format::Json => out!("{}", serde_json::to_string_pretty(&report)?),
     }
     if let Some(path) = o.html {
         let page = side_by_side(&report, &old, &new, ws);
-        pipeline::fsutil::write_atomic(path, page.as_bytes())?;
-        eprintln!("figures side by side: {}", path.display());
+        if let Err(e) = pipeline::fsutil::write_atomic(path, page.as_bytes()) {
+            say!("error: cannot write `{}`: {e}", path.display());
+            return Ok(Code::Io);
+        }
+        say!("figures side by side: {}", path.display());
     }
     Ok(if report.differs { Code::Failed } else { Code::Ok })
 }

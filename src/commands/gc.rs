@@ -10,11 +10,8 @@ use std::path::{Path, PathBuf};
 
 pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
     if std::fs::symlink_metadata(&ws.root).is_ok_and(|m| m.file_type().is_symlink()) {
-        eprintln!(
-            "error: `{}` is a symbolic link; lfd does not delete through links it did not create",
-            ws.root.display()
-        );
-        eprintln!("  = hint: pass the real folder with `--artifacts`");
+        say!("error: `{}` is a symbolic link; lfd does not delete through links it did not create", ws.root.display());
+        say!("  = hint: pass the real folder with `--artifacts`");
         return Ok(Code::Invalid);
     }
     let mut keys = BTreeSet::new();
@@ -26,7 +23,7 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
             continue;
         };
         let Ok(rec) = serde_json::from_slice::<RunRecord>(&bytes) else {
-            eprintln!("warning: `{}` does not parse; keeping everything", latest.display());
+            say!("warning: `{}` does not parse; keeping everything", latest.display());
             return Ok(Code::Failed);
         };
         for s in rec.stages {
@@ -39,7 +36,7 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
     let scan = match ws.cache.scan() {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("error: cannot scan the cache `{}`: {e}", ws.cache.root().display());
+            say!("error: cannot scan the cache `{}`: {e}", ws.cache.root().display());
             return Ok(if is_refusal(&e) { Code::Invalid } else { Code::Io });
         }
     };
@@ -59,20 +56,20 @@ pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
     for path in &doomed {
         bytes += std::fs::symlink_metadata(path).map_or(0, |m| m.len());
         if dry_run {
-            println!("would remove {}", path.display());
+            out!("would remove {}", path.display());
         } else if let Err(e) = std::fs::remove_file(path) {
-            eprintln!("error: cannot remove `{}`: {e}", path.display());
+            say!("error: cannot remove `{}`: {e}", path.display());
             return Ok(Code::Io);
         }
     }
-    eprintln!(
+    say!(
         "{} {} files ({:.1} KiB)",
         if dry_run { "would remove" } else { "removed" },
         doomed.len(),
         bytes as f64 / 1024.0
     );
     if foreign > 0 {
-        eprintln!("left {foreign} files or links in the cache that are not cache-shaped (lfd did not write them)");
+        say!("left {foreign} files or links in the cache that are not cache-shaped (lfd did not write them)");
     }
     Ok(Code::Ok)
 }

@@ -19,6 +19,8 @@ pub struct Options<'a> {
     pub height: Option<f64>,
     pub tilt: Option<f64>,
     pub out: &'a Path,
+    /// Replace files that already exist.
+    pub force: bool,
 }
 
 pub fn run(o: &Options<'_>) -> anyhow::Result<Code> {
@@ -26,7 +28,7 @@ pub fn run(o: &Options<'_>) -> anyhow::Result<Code> {
         Task::Mouse => {
             let p = MouseParams { demos: o.demos, ..MouseParams::default() };
             if let Err(e) = p.check() {
-                eprintln!("error: {e}");
+                say!("error: {e}");
                 return Ok(Code::Invalid);
             }
             mouse_demos(&p, o.seed)
@@ -40,16 +42,26 @@ pub fn run(o: &Options<'_>) -> anyhow::Result<Code> {
                 ..d
             };
             if let Err(e) = p.check() {
-                eprintln!("error: {e}");
+                say!("error: {e}");
                 return Ok(Code::Invalid);
             }
             obstacle_demos(&p, o.seed)
         }
     };
-    for (i, demo) in demos.iter().enumerate() {
-        let path = o.out.join(format!("demo-{:02}.csv", i + 1));
-        pipeline::fsutil::write_atomic(&path, to_csv(demo).as_bytes())?;
-        eprintln!("wrote {}", path.display());
+    let paths: Vec<_> = (0..demos.len()).map(|i| o.out.join(format!("demo-{:02}.csv", i + 1))).collect();
+    if !o.force
+        && let Some(existing) = paths.iter().find(|p| std::fs::symlink_metadata(p).is_ok())
+    {
+        say!("error: `{}` exists; `generate` does not overwrite files", existing.display());
+        say!("  = hint: pass `--force` to replace them, or choose another `--out`");
+        return Ok(Code::Invalid);
+    }
+    for (demo, path) in demos.iter().zip(&paths) {
+        if let Err(e) = pipeline::fsutil::write_atomic(path, to_csv(demo).as_bytes()) {
+            say!("error: cannot write `{}`: {e}", path.display());
+            return Ok(Code::Io);
+        }
+        say!("wrote {}", path.display());
     }
     Ok(Code::Ok)
 }

@@ -22,7 +22,7 @@ use pipeline::{Plan, Registry};
 /// Loads an experiment, printing every problem on stderr when it is invalid.
 pub fn load<'r>(registry: &'r Registry, exp: &ExpArgs) -> Result<Plan<'r>, Code> {
     pipeline::load_with(&exp.experiment, &exp.set, registry, &exp.allow_read).map_err(|diags| {
-        eprintln!("{diags}");
+        say!("{diags}");
         Code::Invalid
     })
 }

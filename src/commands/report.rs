@@ -15,21 +15,21 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs) -> anyhow::Result
     let rec = match record::latest(ws, &plan.name) {
         Ok(Some(r)) => r,
         Ok(None) => {
-            eprintln!("error: `{}` has not been run yet; run `lfd run {}` first", plan.name, exp.experiment.display());
+            say!("error: `{}` has not been run yet; run `lfd run {}` first", plan.name, exp.experiment.display());
             return Ok(Code::Failed);
         }
         Err(e) => {
-            eprintln!("error: {e}");
+            say!("error: {e}");
             return Ok(Code::Io);
         }
     };
     match write(ws, &plan, &rec) {
         Ok(path) => {
-            println!("{}", path.display());
+            out!("{}", path.display());
             Ok(Code::Ok)
         }
         Err(e) => {
-            eprintln!("error: cannot write the report: {e}");
+            say!("error: cannot write the report: {e}");
             Ok(Code::Io)
         }
     }

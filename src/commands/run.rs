@@ -14,7 +14,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     };
     let jobs = match jobs {
         Some(0) => {
-            eprintln!("error: `-j` must be at least 1");
+            say!("error: `-j` must be at least 1");
             return Ok(Code::Invalid);
         }
         Some(j) => j,
@@ -28,12 +28,12 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
             if cancel.swap(true, Ordering::SeqCst) {
                 std::process::exit(Code::Interrupted as i32);
             }
-            eprintln!("stopping after the running stages finish (Ctrl-C again to stop now)");
+            say!("stopping after the running stages finish (Ctrl-C again to stop now)");
         });
     }
     let started = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis());
     let variants = if plan.variants.len() > 1 { format!(", {} variants", plan.variants.len()) } else { String::new() };
-    eprintln!("running `{}` ({} stages{variants}, -j {jobs})", plan.name, plan.graph.node_count());
+    say!("running `{}` ({} stages{variants}, -j {jobs})", plan.name, plan.graph.node_count());
     // Temp files of runs killed earlier, in this experiment's own folders.
     pipeline::fsutil::sweep_stale_temps(&ws.outputs_dir(&plan.name));
     pipeline::fsutil::sweep_stale_temps(&ws.runs_dir(&plan.name));
@@ -49,15 +49,15 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
             failed = true;
             io_failed |= e.io;
             invalid |= e.invalid;
-            eprintln!("error: stage `{}` failed: {}", plan.label(node), e.message);
+            say!("error: stage `{}` failed: {}", plan.label(node), e.message);
             if let Some(h) = &e.hint {
-                eprintln!("  = hint: {h}");
+                say!("  = hint: {h}");
             }
         }
     }
     let hits = report.outcomes.iter().filter(|o| matches!(o, Outcome::Done(d) if d.hit)).count();
     let ran = report.outcomes.iter().filter(|o| matches!(o, Outcome::Done(d) if !d.hit)).count();
-    eprintln!(
+    say!(
         "{} in {}: {ran} ran, {hits} cached; outputs in {}",
         if report.succeeded() { "done" } else { "stopped" },
         format_duration(report.wall),
@@ -75,19 +75,19 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
         let old = std::fs::read_to_string(&lock_path).ok();
         if old.as_deref() != Some(text.as_str()) {
             if let Err(e) = pipeline::fsutil::write_atomic(&lock_path, text.as_bytes()) {
-                eprintln!("error: cannot write the lock file `{}`: {e}", lock_path.display());
+                say!("error: cannot write the lock file `{}`: {e}", lock_path.display());
                 return Ok(if pipeline::fsutil::is_refusal(&e) { Code::Invalid } else { Code::Io });
             }
-            eprintln!("lock file {} {}", lock_path.display(), if old.is_some() { "updated" } else { "written" });
+            say!("lock file {} {}", lock_path.display(), if old.is_some() { "updated" } else { "written" });
         }
     }
     let page = if saved.is_ok() { super::report::write(ws, &plan, &rec).map(Some) } else { Ok(None) };
     if let Err(e) = &page {
-        eprintln!("error: cannot write the report: {e}");
+        say!("error: cannot write the report: {e}");
         return Ok(if pipeline::fsutil::is_refusal(e) { Code::Invalid } else { Code::Io });
     }
     if let Err(e) = saved {
-        eprintln!("error: cannot write the run record under `{}`: {e}", ws.runs_dir(&plan.name).display());
+        say!("error: cannot write the run record under `{}`: {e}", ws.runs_dir(&plan.name).display());
         return Ok(if pipeline::fsutil::is_refusal(&e) { Code::Invalid } else { Code::Io });
     }
     Ok(if invalid {

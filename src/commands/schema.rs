@@ -4,7 +4,7 @@ use crate::cli::Code;
 use pipeline::Registry;
 
 pub fn run(registry: &Registry) -> anyhow::Result<Code> {
-    println!("{}", text(registry));
+    out!("{}", text(registry));
     Ok(Code::Ok)
 }
 

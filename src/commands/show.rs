@@ -20,7 +20,12 @@ pub fn run(
         match from_run(registry, ws, target, artifact, variant) {
             Ok(b) => b,
             Err((code, message)) => {
-                eprintln!("error: {message}");
+                // Diagnostics arrive rendered (`error: …` with their places); other messages get the prefix here.
+                if message.starts_with("error: ") {
+                    say!("{message}");
+                } else {
+                    say!("error: {message}");
+                }
                 return Ok(code);
             }
         }
@@ -28,7 +33,7 @@ pub fn run(
         match std::fs::read(target) {
             Ok(b) => b,
             Err(e) => {
-                eprintln!("error: cannot read `{}`: {e}", target.display());
+                say!("error: cannot read `{}`: {e}", target.display());
                 return Ok(Code::Io);
             }
         }
@@ -36,13 +41,14 @@ pub fn run(
     let Ok(value) = serde_json::from_slice::<serde_json::Value>(&bytes) else {
         // Not JSON (a figure or a page): pass the bytes through.
         use std::io::Write as _;
-        std::io::stdout().write_all(&bytes)?;
+        // A closed stdout (`| head`) only stops the output.
+        let _ = std::io::stdout().write_all(&bytes);
         return Ok(Code::Ok);
     };
     if summary {
-        print!("{}", summarize(&value));
+        out_raw!("{}", summarize(&value));
     } else {
-        println!("{}", serde_json::to_string_pretty(&value)?);
+        out!("{}", serde_json::to_string_pretty(&value)?);
     }
     Ok(Code::Ok)
 }

@@ -10,25 +10,25 @@ pub fn run(registry: &Registry, only: Option<&str>) -> anyhow::Result<Code> {
         let hint = pipeline::diag::nearest(kind, registry.kinds())
             .map(|n| format!("; did you mean `{n}`?"))
             .unwrap_or_default();
-        eprintln!("error: unknown stage kind `{kind}`{hint}");
+        say!("error: unknown stage kind `{kind}`{hint}");
         return Ok(Code::Invalid);
     }
     for stage in registry.iter().filter(|s| only.is_none_or(|k| k == s.kind())) {
-        println!("{} (v{}): {}", stage.kind(), stage.version(), stage.summary());
+        out!("{} (v{}): {}", stage.kind(), stage.version(), stage.summary());
         for p in stage.inputs() {
-            println!("  input  {:12} {:14} {}", p.name, p.ty, p.doc);
+            out!("  input  {:12} {:14} {}", p.name, p.ty, p.doc);
         }
         for p in stage.outputs() {
-            println!("  output {:12} {:14} {}", p.name, p.ty, p.doc);
+            out!("  output {:12} {:14} {}", p.name, p.ty, p.doc);
         }
         let schema = serde_json::to_value(stage.params_schema()).unwrap_or_default();
         if let Some(props) = schema.get("properties").and_then(|p| p.as_object()) {
             for (name, prop) in props {
                 let doc = prop.get("description").and_then(|d| d.as_str()).unwrap_or("");
-                println!("  param  {name:12} {}", doc.replace('\n', " "));
+                out!("  param  {name:12} {}", doc.replace('\n', " "));
             }
         }
-        println!();
+        out!();
     }
     Ok(Code::Ok)
 }

@@ -13,15 +13,15 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs) -> anyhow::Result
     let stale = lines.iter().filter(|l| !l.up_to_date).count();
     for l in &lines {
         if l.up_to_date {
-            println!("up to date  {}", l.label);
+            out!("up to date  {}", l.label);
         } else {
-            println!("stale       {}: {}", l.label, l.reasons.join("; "));
+            out!("stale       {}: {}", l.label, l.reasons.join("; "));
         }
     }
     if stale == 0 {
-        println!("everything is up to date");
+        out!("everything is up to date");
     } else {
-        println!("{stale} of {} stages would run", lines.len());
+        out!("{stale} of {} stages would run", lines.len());
     }
     Ok(Code::Ok)
 }

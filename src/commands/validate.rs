@@ -10,6 +10,6 @@ pub fn run(registry: &Registry, exp: &ExpArgs) -> anyhow::Result<Code> {
     };
     let variants =
         if plan.variants.len() > 1 { format!(" in {} variants", plan.variants.len()) } else { String::new() };
-    println!("`{}` is valid: {} stage instances{variants}", plan.name, plan.graph.node_count());
+    out!("`{}` is valid: {} stage instances{variants}", plan.name, plan.graph.node_count());
     Ok(Code::Ok)
 }

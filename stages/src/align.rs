@@ -47,6 +47,8 @@ fn default_samples() -> usize {
 
 /// Largest DTW length: the cost matrix holds samples² numbers (5,000² × 8 bytes = 200 MB).
 pub const MAX_DTW_SAMPLES: usize = 5_000;
+/// Most samples per aligned demo (bounds memory: demos × samples rows).
+pub const MAX_SAMPLES: usize = 100_000;
 
 /// How demos are aligned.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -70,8 +72,11 @@ impl TypedStage for Align {
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
-        if !(2..=1_000_000).contains(&p.samples) {
-            errors.push(ParamError::new(&["samples"], format!("`samples` must be in 2..=1000000, got {}", p.samples)));
+        if !(2..=MAX_SAMPLES).contains(&p.samples) {
+            errors.push(ParamError::new(
+                &["samples"],
+                format!("`samples` must be in 2..={MAX_SAMPLES}, got {}", p.samples),
+            ));
         }
         if p.method == Method::Dtw && p.samples > MAX_DTW_SAMPLES {
             errors.push(
@@ -265,6 +270,11 @@ mod tests {
         assert_eq!(Align::validate(&Params { band: Some(3), ..params(Method::Resample) })[0].path, vec!["method"]);
         assert_eq!(Align::validate(&Params { samples: 5_001, ..params(Method::Dtw) })[0].path, vec!["samples"]);
         assert!(Align::validate(&Params { samples: 5_001, ..params(Method::Resample) }).is_empty());
+        assert!(Align::validate(&Params { samples: MAX_SAMPLES, ..params(Method::Resample) }).is_empty());
+        assert_eq!(
+            Align::validate(&Params { samples: MAX_SAMPLES + 1, ..params(Method::Resample) })[0].path,
+            vec!["samples"]
+        );
         assert!(Align::validate(&params(Method::Dtw)).is_empty());
     }
 }

@@ -73,6 +73,10 @@ pub struct ComponentRange {
 
 /// Most components a GMM may have.
 const MAX_COMPONENTS: usize = 100;
+/// Most EM iterations per start.
+const MAX_ITER: usize = 10_000;
+/// Most k-means starts per fit.
+const MAX_RESTARTS: usize = 100;
 
 impl Components {
     fn list(&self) -> Vec<usize> {
@@ -160,11 +164,17 @@ impl TypedStage for Gmm {
         if !(p.tol.is_finite() && p.tol > 0.0) {
             errors.push(ParamError::new(&["tol"], format!("`tol` must be finite and > 0, got {}", p.tol)));
         }
-        if p.max_iter == 0 {
-            errors.push(ParamError::new(&["max_iter"], "`max_iter` must be at least 1"));
+        if !(1..=MAX_ITER).contains(&p.max_iter) {
+            errors.push(ParamError::new(
+                &["max_iter"],
+                format!("`max_iter` must be in 1..={MAX_ITER}, got {}", p.max_iter),
+            ));
         }
-        if p.restarts == 0 {
-            errors.push(ParamError::new(&["restarts"], "`restarts` must be at least 1"));
+        if !(1..=MAX_RESTARTS).contains(&p.restarts) {
+            errors.push(ParamError::new(
+                &["restarts"],
+                format!("`restarts` must be in 1..={MAX_RESTARTS}, got {}", p.restarts),
+            ));
         }
         errors
     }
@@ -379,6 +389,8 @@ mod tests {
         assert_eq!(paths(Params { tol: 0.0, ..base() }), ["tol"]);
         assert_eq!(paths(Params { max_iter: 0, ..base() }), ["max_iter"]);
         assert_eq!(paths(Params { restarts: 0, ..base() }), ["restarts"]);
+        assert_eq!(paths(Params { max_iter: MAX_ITER + 1, ..base() }), ["max_iter"]);
+        assert_eq!(paths(Params { restarts: 1_000_000, ..base() }), ["restarts"]);
         assert!(paths(base()).is_empty());
     }
 }

@@ -65,6 +65,9 @@ pub enum Convention {
     Calinon2007,
 }
 
+/// Most query times (each stores a mean and a covariance per frame).
+pub const MAX_SAMPLES: usize = 100_000;
+
 impl TypedStage for Gmr {
     type Params = Params;
     const KIND: &'static str = "gmr";
@@ -76,8 +79,11 @@ impl TypedStage for Gmr {
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
-        if !(2..=1_000_000).contains(&p.samples) {
-            errors.push(ParamError::new(&["samples"], format!("`samples` must be in 2..=1000000, got {}", p.samples)));
+        if !(2..=MAX_SAMPLES).contains(&p.samples) {
+            errors.push(ParamError::new(
+                &["samples"],
+                format!("`samples` must be in 2..={MAX_SAMPLES}, got {}", p.samples),
+            ));
         }
         for (name, v) in [("start_secs", p.start_secs), ("end_secs", p.end_secs)] {
             if let Some(v) = v
@@ -254,6 +260,7 @@ mod tests {
             queries: None,
         };
         assert_eq!(Gmr::validate(&Params { samples: 1, ..base.clone() })[0].path, ["samples"]);
+        assert_eq!(Gmr::validate(&Params { samples: MAX_SAMPLES + 1, ..base.clone() })[0].path, ["samples"]);
         assert_eq!(Gmr::validate(&Params { start_secs: Some(f64::NAN), ..base.clone() })[0].path, ["start_secs"]);
         assert_eq!(
             Gmr::validate(&Params { start_secs: Some(2.0), end_secs: Some(1.0), ..base.clone() })[0].path,

@@ -218,6 +218,8 @@ impl MouseParams {
         check_range("carry_secs", self.carry_secs, "in (0, 60]", |v| v > 0.0 && v <= 60.0)?;
         check_range("duration_jitter", self.duration_jitter, "in [0, 0.5)", |v| (0.0..0.5).contains(&v))?;
         check_range("curvature", self.curvature, "in [0, 0.5]", |v| (0.0..=0.5).contains(&v))?;
+        let secs = (self.reach_secs + self.dwell_secs + self.carry_secs) * (1.0 + self.duration_jitter);
+        check_budget(self.demos, self.sample_rate_hz, secs)?;
         let reach = max_separation(&self.file_region, &self.bin_region);
         let d = self.min_file_bin_distance;
         if !(d.is_finite() && d >= 0.0 && d < reach) {
@@ -245,6 +247,7 @@ impl ObstacleParams {
         check_range("clearance_jitter", self.clearance_jitter, "in [0, 1]", |v| (0.0..=1.0).contains(&v))?;
         check_range("duration_secs", self.duration_secs, "in (0, 60]", |v| v > 0.0 && v <= 60.0)?;
         check_range("duration_jitter", self.duration_jitter, "in [0, 0.5)", |v| (0.0..0.5).contains(&v))?;
+        check_budget(self.demos, self.sample_rate_hz, self.duration_secs * (1.0 + self.duration_jitter))?;
         if self.noise > self.clearance / 4.0 {
             return Err(invalid("noise", format!("at most `clearance` / 4 = {}", self.clearance / 4.0), &self.noise));
         }
@@ -448,9 +451,14 @@ fn check_range(field: &str, value: f64, requirement: &str, ok: impl Fn(f64) -> b
     if value.is_finite() && ok(value) { Ok(()) } else { Err(invalid(field, requirement, &value)) }
 }
 
+/// Most demos one set may have.
+pub const MAX_DEMOS: usize = 1000;
+/// Most samples a generated set may have in all (demos × rate × longest duration): about 0.5 GB as an artifact.
+pub const MAX_TOTAL_SAMPLES: f64 = 1e6;
+
 fn check_common(demos: usize, rate: f64, noise: f64, noise_max: f64, smoothing: f64) -> Result<(), SynthError> {
-    if demos < 1 {
-        return Err(invalid("demos", "at least 1", &demos));
+    if !(1..=MAX_DEMOS).contains(&demos) {
+        return Err(invalid("demos", format!("in 1..={MAX_DEMOS}"), &demos));
     }
     check_range("sample_rate_hz", rate, "in (0, 10000]", |v| v > 0.0 && v <= 10_000.0)?;
     if noise_max.is_finite() {
@@ -459,6 +467,22 @@ fn check_common(demos: usize, rate: f64, noise: f64, noise_max: f64, smoothing: 
         check_range("noise", noise, "at least 0", |v| v >= 0.0)?;
     }
     check_range("noise_smoothing_secs", smoothing, "in (0, 10]", |v| v > 0.0 && v <= 10.0)
+}
+
+/// Bounds the size of the generated set, so that every accepted input finishes in bounded memory and time.
+fn check_budget(demos: usize, rate: f64, longest_secs: f64) -> Result<(), SynthError> {
+    let total = demos as f64 * (rate * longest_secs + 1.0);
+    if total > MAX_TOTAL_SAMPLES {
+        return Err(invalid(
+            "demos",
+            format!(
+                "small enough that demos × sample_rate_hz × duration stays within {MAX_TOTAL_SAMPLES:.0} samples \
+                 (this set would have up to {total:.0})"
+            ),
+            &demos,
+        ));
+    }
+    Ok(())
 }
 
 fn check_rect(name: &str, r: &Rect) -> Result<(), SynthError> {
@@ -926,6 +950,18 @@ mod tests {
         assert!(mouse_demos(&m, 1).is_empty());
         let o = ObstacleParams { height: -1.0, ..ObstacleParams::default() };
         assert!(obstacle_demos(&o, 1).is_empty());
+    }
+
+    #[test]
+    fn set_size_is_bounded() {
+        let too_many = MouseParams { demos: MAX_DEMOS + 1, ..MouseParams::default() };
+        assert!(too_many.check().unwrap_err().to_string().contains("in 1..=1000"));
+        // 1000 demos at 1 kHz for 2.5 s each is 2.5 million samples: over the budget.
+        let too_long = MouseParams { demos: 1000, sample_rate_hz: 1000.0, ..MouseParams::default() };
+        assert!(too_long.check().unwrap_err().to_string().contains("1000000 samples"), "{:?}", too_long.check());
+        assert!(MouseParams { demos: 100, ..MouseParams::default() }.check().is_ok());
+        let o = ObstacleParams { demos: 1000, sample_rate_hz: 10_000.0, ..ObstacleParams::default() };
+        assert!(o.check().is_err());
     }
 
     #[test]
