@@ -174,3 +174,41 @@ fn diff_against_a_git_revision() {
     let page = std::fs::read_to_string(&html).unwrap();
     assert_eq!(page.matches("<svg").count(), 10, "five figures, old and new");
 }
+
+/// Replaces the first occurrence of `from` in `text` (it must occur).
+fn edit_once(text: &str, from: &str, to: &str) -> String {
+    assert!(text.contains(from), "`{from}` is not in the lock");
+    text.replacen(from, to, 1)
+}
+
+#[test]
+fn every_recorded_field_of_a_lock_is_checked() {
+    let committed = std::fs::read_to_string("experiments/mouse-3.lock").unwrap();
+    let file_hash = "55db33c0ee18d851f35e950795ba0d143cd865f560eab771c8f0ead18b8abd91";
+    let input_hash = "29cc96875ad87a7baff47311775c1fde6230cbe0ec362cc3b501319b19102c7c";
+    let key = "2a7a81fbc2aafaf40e7f79a7f3f3c4e3554c942f14ef3c8e46fe221031775860";
+    let edits: [(&str, &str, &str, &str); 5] = [
+        ("metric value", "reach.bin.distance: 0.01002511782923699", "reach.bin.distance: 0.001", "inline `value`"),
+        ("param", "components: 8", "components: 7", "param components: 7 → 8"),
+        ("cache key", key, &key.replace("2a7a", "3a7a"), "`key` 3a7a"),
+        ("file hash", file_hash, &file_hash.replace("55db", "66db"), "does not follow from the recorded"),
+        ("input hash", input_hash, &input_hash.replace("29cc", "39cc"), "input `demos`"),
+    ];
+    let dir = copy_of("mouse-3");
+    let lock_path = dir.path().join("experiments/mouse-3.lock");
+    for (what, from, to, says) in edits {
+        std::fs::write(&lock_path, edit_once(&committed, from, to)).unwrap();
+        let check = lfd(dir.path(), &["check", "experiments/mouse-3.yaml"]);
+        let out = text(&check.stdout);
+        assert_eq!(check.status.code(), Some(1), "{what}: {out}{}", text(&check.stderr));
+        assert!(out.contains(says), "{what}: check names the field: {out}");
+        // `diff` of the edited lock against the committed one sees the contradiction too.
+        let pristine = dir.path().join("pristine.lock");
+        std::fs::write(&pristine, &committed).unwrap();
+        let diff = lfd(dir.path(), &["diff", lock_path.to_str().unwrap(), pristine.to_str().unwrap()]);
+        let dtext = text(&diff.stdout);
+        assert_eq!(diff.status.code(), Some(1), "{what}: diff: {dtext}");
+    }
+    std::fs::write(&lock_path, &committed).unwrap();
+    assert_eq!(lfd(dir.path(), &["check", "experiments/mouse-3.yaml"]).status.code(), Some(0));
+}

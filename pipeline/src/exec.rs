@@ -115,16 +115,22 @@ pub fn cache_key(
     files: &[(String, ContentHash)],
 ) -> ContentHash {
     let n = &plan.graph[node];
-    let material = KeyMaterial {
-        lfd_cache: 1,
-        kind: n.stage.kind(),
-        version: n.stage.version(),
-        params: &n.params,
-        rng_seed: n.stage.randomized().then_some(n.rng_seed),
-        inputs,
-        files,
-    };
-    ContentHash::of(&serde_json::to_vec(&material).unwrap_or_default())
+    key_of(n.stage.kind(), n.stage.version(), &n.params, n.stage.randomized().then_some(n.rng_seed), inputs, files)
+}
+
+/// The cache key from its material: kind, version, checked params, the RNG seed of a randomized stage, input
+/// hashes in port order, and file hashes in path order. Lock files are checked against it.
+pub fn key_of(
+    kind: &str,
+    version: u32,
+    params: &serde_json::Value,
+    rng_seed: Option<u64>,
+    inputs: &[ContentHash],
+    files: &[(String, ContentHash)],
+) -> ContentHash {
+    let material = KeyMaterial { lfd_cache: 1, kind, version, params, rng_seed, inputs, files };
+    // Serializing plain strings, numbers and JSON values cannot fail.
+    ContentHash::of(&serde_json::to_vec(&material).expect("key material serializes"))
 }
 
 /// Expands the instance's file globs against the experiment folder and reads the files, sorted by path.

@@ -184,6 +184,10 @@ pub struct StageDiff {
     /// `name: old → new` for each changed param.
     pub params: Vec<String>,
     pub outputs: Vec<OutputDiff>,
+    /// Recorded fields that contradict each other or (in a strict comparison) the other side, each naming the
+    /// field: an edited key, param, file or input hash, or an inline value that is not its output's.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fields: Vec<String>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -199,6 +203,16 @@ pub struct OutputDiff {
 /// Fetches an artifact's bytes by hash (from a cache), when available.
 pub type Blobs<'a> = &'a dyn Fn(&ContentHash) -> Option<Vec<u8>>;
 
+/// How two snapshots are compared.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Results: outputs beyond tolerance differ; param and data changes are listed. Each side is also checked
+    /// for fields that contradict each other (`lfd diff`).
+    Results,
+    /// A lock against its recomputation: every recorded field must also agree (`lfd check`).
+    Strict,
+}
+
 /// Compares every stage instance of `old` and `new`. `order` lists labels upstream first (for "first divergence").
 pub fn diff(
     old: &Lock,
@@ -207,7 +221,9 @@ pub fn diff(
     tolerances: &BTreeMap<String, ToleranceSpec>,
     registry: &Registry,
     blobs: Blobs<'_>,
+    mode: Mode,
 ) -> Vec<StageDiff> {
+    let (old_problems, new_problems) = (integrity(old, registry, blobs), integrity(new, registry, blobs));
     let mut labels: Vec<String> =
         order.iter().filter(|l| old.stages.contains_key(*l) || new.stages.contains_key(*l)).cloned().collect();
     for l in old.stages.keys().chain(new.stages.keys()) {
@@ -234,6 +250,18 @@ pub fn diff(
                         continue;
                     };
                     if oa.hash == ob.hash {
+                        // Same bytes, so inline values must agree: one side was edited by hand.
+                        if let (Some(va), Some(vb)) = (&oa.value, &ob.value)
+                            && va != vb
+                        {
+                            outputs.push(OutputDiff {
+                                output: name.clone(),
+                                ty: ob.ty.clone(),
+                                difference: None,
+                                within_tolerance: false,
+                                note: "same hash but a different inline `value` (edited?)".into(),
+                            });
+                        }
                         continue;
                     }
                     let tol = tolerance_for(tolerances, &stage_id, name);
@@ -285,13 +313,22 @@ pub fn diff(
                         note: "output removed".into(),
                     });
                 }
-                let differs = outputs.iter().any(|o| !o.within_tolerance);
+                let mut fields: Vec<String> = [&old_problems, &new_problems]
+                    .iter()
+                    .zip(["old", "new"])
+                    .flat_map(|(p, side)| p.get(&label).into_iter().flatten().map(move |m| format!("{side}: {m}")))
+                    .collect();
+                if mode == Mode::Strict {
+                    fields.extend(strict_fields(a, b, &params, old, new));
+                }
+                let differs = outputs.iter().any(|o| !o.within_tolerance) || !fields.is_empty();
                 out.push(StageDiff {
                     label,
                     status: if differs { "differs" } else { "same" }.into(),
                     key_changed: a.key != b.key,
                     params,
                     outputs,
+                    fields,
                 });
             }
             (Some(_), None) => out.push(StageDiff {
@@ -300,6 +337,7 @@ pub fn diff(
                 key_changed: true,
                 params: vec![],
                 outputs: vec![],
+                fields: vec![],
             }),
             (None, Some(_)) => out.push(StageDiff {
                 label,
@@ -307,10 +345,91 @@ pub fn diff(
                 key_changed: true,
                 params: vec![],
                 outputs: vec![],
+                fields: vec![],
             }),
             (None, None) => {}
         }
     }
+    out
+}
+
+/// Fields of each stage instance that contradict each other: a key that does not follow from the recorded kind,
+/// version, params, files and inputs (an edit by hand), or an inline value that is not its output's bytes (where
+/// those bytes are at hand). Stage kinds this lfd does not know are not checked.
+pub fn integrity(lock: &Lock, registry: &Registry, blobs: Blobs<'_>) -> BTreeMap<String, Vec<String>> {
+    let mut out: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for (label, s) in &lock.stages {
+        let mut problems = Vec::new();
+        if let Some(stage) = registry.get(&s.kind) {
+            let stage_id = label.split(" [").next().unwrap_or(label);
+            let inputs: Option<Vec<ContentHash>> =
+                stage.inputs().iter().map(|p| s.inputs.get(p.name).copied()).collect();
+            let files: Vec<(String, ContentHash)> = s.files.iter().map(|(k, v)| (k.clone(), *v)).collect();
+            match inputs {
+                Some(inputs) if inputs.len() == s.inputs.len() => {
+                    let seed = stage.randomized().then(|| crate::plan::rng_seed(lock.seed, stage_id));
+                    let key = crate::exec::key_of(&s.kind, s.version, &s.params, seed, &inputs, &files);
+                    if key != s.key {
+                        problems.push(format!(
+                            "`key` {} does not follow from the recorded kind, version, params, files and inputs (they give {}); the lock was edited",
+                            s.key.short(),
+                            key.short()
+                        ));
+                    }
+                }
+                _ => problems.push(format!(
+                    "`inputs` [{}] are not the ports of `{}` [{}]",
+                    s.inputs.keys().cloned().collect::<Vec<_>>().join(", "),
+                    s.kind,
+                    stage.inputs().iter().map(|p| p.name).collect::<Vec<_>>().join(", ")
+                )),
+            }
+        }
+        for (name, o) in &s.outputs {
+            let Some(value) = &o.value else { continue };
+            let Some(bytes) = blobs(&o.hash) else { continue };
+            if serde_json::from_slice::<serde_json::Value>(&bytes).ok().as_ref() != Some(value) {
+                problems
+                    .push(format!("`outputs.{name}.value` is not the value of output {} (edited?)", o.hash.short()));
+            }
+        }
+        if !problems.is_empty() {
+            out.insert(label.clone(), problems);
+        }
+    }
+    out
+}
+
+/// Fields that must agree between a lock and its recomputation: kind, version, params. An input hash may differ only where the same
+/// upstream output changed (its own difference is judged, with its tolerance, at that stage).
+fn strict_fields(a: &LockStage, b: &LockStage, params: &[String], old: &Lock, new: &Lock) -> Vec<String> {
+    let mut out = Vec::new();
+    if a.kind != b.kind {
+        out.push(format!("`kind`: {} → {}", a.kind, b.kind));
+    }
+    if a.version != b.version {
+        out.push(format!("`version`: {} → {}", a.version, b.version));
+    }
+    out.extend(params.iter().map(|p| format!("param {p}")));
+    // Data files may change where the outputs stay within tolerance (a CRLF rewrite, a 1e-12 nudge): the outputs
+    // are judged. A file hash edited in the lock is caught by `integrity`, since the key no longer follows.
+    let producer = |lock: &Lock, h: &ContentHash| -> Option<(String, String)> {
+        lock.stages
+            .iter()
+            .find_map(|(l, s)| s.outputs.iter().find(|(_, o)| o.hash == *h).map(|(n, _)| (l.clone(), n.clone())))
+    };
+    for port in a.inputs.keys().chain(b.inputs.keys().filter(|k| !a.inputs.contains_key(*k))) {
+        match (a.inputs.get(port), b.inputs.get(port)) {
+            (Some(x), Some(y)) if x == y => {}
+            (Some(x), Some(y)) if producer(old, x).is_some() && producer(old, x) == producer(new, y) => {}
+            (Some(x), Some(y)) => {
+                out.push(format!("input `{port}`: {} → {}, not explained by an upstream output", x.short(), y.short()));
+            }
+            _ => out.push(format!("input `{port}` is not on both sides")),
+        }
+    }
+    // Keys are not compared: `integrity` proves each side's key follows from its fields, so a different key
+    // comes from a field judged above (or from a data file, judged through the outputs).
     out
 }
 

@@ -79,7 +79,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
     let blobs = |h: &pipeline::hash::ContentHash| {
         scratch.cache.object(h).ok().flatten().or_else(|| ws.cache.object(h).ok().flatten())
     };
-    let diffs = lock::diff(&old, &new, &order, &plan.tolerances, registry, &blobs);
+    let diffs = lock::diff(&old, &new, &order, &plan.tolerances, registry, &blobs, lock::Mode::Strict);
     let code = print(&plan, &diffs);
     if let Some(dir) = o.keep {
         say!("outputs kept in {}", dir.display());
@@ -107,8 +107,8 @@ fn print(plan: &Plan<'_>, diffs: &[StageDiff]) -> Code {
         } else {
             out!("{:8} {}", d.status, d.label);
         }
-        for p in &d.params {
-            out!("           param {p}");
+        for f in &d.fields {
+            out!("           {f}");
         }
         for o in d.outputs.iter().filter(|o| !o.within_tolerance) {
             let how = o.difference.as_ref().map_or_else(|| o.note.clone(), |x| format!("{}: {}", o.note, x.describe()));

@@ -68,7 +68,7 @@ pub fn run(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> anyhow::Resu
     };
     let (old_name, old, new_name, new, tolerances, order) = resolved;
     let blobs = |h: &pipeline::hash::ContentHash| ws.cache.object(h).ok().flatten();
-    let diffs = lock::diff(&old, &new, &order, &tolerances, registry, &blobs);
+    let diffs = lock::diff(&old, &new, &order, &tolerances, registry, &blobs, lock::Mode::Results);
     let report = build(old_name, &old, new_name, &new, &diffs, registry);
     match o.format {
         Format::Table => out_raw!("{}", table(&report)),
@@ -188,6 +188,14 @@ fn build(
                 output: String::new(),
                 status: d.status.clone(),
                 detail: String::new(),
+            });
+        }
+        for f in &d.fields {
+            artifacts.push(ArtifactRow {
+                stage: d.label.clone(),
+                output: String::new(),
+                status: "differs".into(),
+                detail: f.clone(),
             });
         }
         for o in &d.outputs {
