@@ -51,7 +51,7 @@ pub struct ExpArgs {
 pub enum Command {
     /// Run an experiment: stages in dependency order, cached by content, independent ones in parallel.
     #[command(
-        after_help = "Example:\n  lfd run experiments/mouse-3.yaml\n  lfd run experiments/mouse-3.yaml --set align.samples=150 -j 1"
+        after_help = "Example:\n  lfd run experiments/mouse-3.yaml\n  lfd run experiments/mouse-3.yaml --set params.samples=300 -j 1"
     )]
     Run {
         #[command(flatten)]
@@ -67,7 +67,7 @@ pub enum Command {
         exp: ExpArgs,
     },
     /// Which stages are up to date, and why the others would rerun.
-    #[command(after_help = "Example:\n  lfd status experiments/mouse-3.yaml --set align.samples=150")]
+    #[command(after_help = "Example:\n  lfd status experiments/mouse-3.yaml --set params.samples=300")]
     Status {
         #[command(flatten)]
         exp: ExpArgs,
@@ -118,7 +118,7 @@ pub enum Command {
     },
     /// Compare two snapshots (lock files, run records, or experiments' latest runs), or a lock at a git revision with the working tree.
     #[command(
-        after_help = "Exit 0 when no artifact differs beyond tolerance, 1 otherwise.\n\nExample:\n  lfd diff --rev main experiments/mouse-3.yaml --format markdown\n  lfd diff experiments/mouse-3.lock experiments/mouse-4.lock\n  lfd diff experiments/mouse-3.yaml experiments/mouse-4.yaml --html /tmp/side-by-side.html"
+        after_help = "Exit 0 when no artifact differs beyond tolerance, 1 otherwise.\n\nExample:\n  lfd diff --rev main experiments/mouse-3.yaml --format markdown\n  lfd diff experiments/mouse-3.lock experiments/mouse-4.lock\n  lfd run experiments/mouse-4.yaml\n  lfd diff experiments/mouse-3.yaml experiments/mouse-4.yaml --html /tmp/side-by-side.html"
     )]
     Diff {
         /// Old snapshot: `.lock`, run record `.json`, or experiment `.yaml` (its latest run; with `--rev`, its lock).

@@ -290,6 +290,13 @@ fn gc_keeps_what_the_latest_run_uses_and_clean_removes_outputs() {
     let dir = project();
     assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
     assert_eq!(lfd(dir.path(), &["run", "exp.yaml", "--set", "aligned.samples=70"]).status.code(), Some(0));
+    // Each configuration keeps its latest run: nothing is garbage yet.
+    let dry = lfd(dir.path(), &["gc", "--dry-run"]);
+    assert_eq!(stdout(&dry).lines().count(), 0, "{}", stdout(&dry));
+    assert_eq!(lfd(dir.path(), &["clean", "exp.yaml"]).status.code(), Some(0));
+    assert!(!dir.path().join("artifacts/demo").exists() && !dir.path().join("artifacts/runs/demo").exists());
+    assert!(dir.path().join("artifacts/demo@aligned.samples=70").exists(), "clean removes one configuration");
+    assert!(dir.path().join("artifacts/.cache").exists(), "clean leaves the shared cache");
     let dry = lfd(dir.path(), &["gc", "--dry-run"]);
     assert_eq!(stdout(&dry).lines().count(), 3, "the 60-sample `aligned` entry and its two blobs: {}", stdout(&dry));
     assert_eq!(lfd(dir.path(), &["gc"]).status.code(), Some(0));
@@ -297,9 +304,6 @@ fn gc_keeps_what_the_latest_run_uses_and_clean_removes_outputs() {
     assert!(!stderr(&rerun).contains("ran "), "everything the latest run used survives gc: {}", stderr(&rerun));
     let back = lfd(dir.path(), &["run", "exp.yaml", "-j", "1"]);
     assert!(stderr(&back).contains("ran     aligned"), "{}", stderr(&back));
-    assert_eq!(lfd(dir.path(), &["clean", "exp.yaml"]).status.code(), Some(0));
-    assert!(!dir.path().join("artifacts/demo").exists() && !dir.path().join("artifacts/runs/demo").exists());
-    assert!(dir.path().join("artifacts/.cache").exists(), "clean leaves the shared cache");
 }
 
 #[test]
@@ -331,7 +335,12 @@ fn diff_of_two_runs_shows_param_changes_and_differing_artifacts() {
     let first = dir.path().join("first.json");
     std::fs::copy(dir.path().join("artifacts/runs/demo/latest.json"), &first).unwrap();
     assert_eq!(lfd(dir.path(), &["run", "exp.yaml", "--set", "aligned.band=10"]).status.code(), Some(0));
-    let out = lfd(dir.path(), &["diff", "first.json", "artifacts/runs/demo/latest.json"]);
+    // A run with overrides has its own record folder, named by them; the committed configuration's is untouched.
+    assert_eq!(
+        std::fs::read(dir.path().join("artifacts/runs/demo/latest.json")).unwrap(),
+        std::fs::read(&first).unwrap()
+    );
+    let out = lfd(dir.path(), &["diff", "first.json", "artifacts/runs/demo@aligned.band=10/latest.json"]);
     assert_eq!(out.status.code(), Some(1));
     let table = stdout(&out);
     assert!(table.contains("aligned: band: 20 → 10"), "{table}");

@@ -208,3 +208,69 @@ fn closed_output_pipes_never_hang_or_panic() {
     std::fs::write(dir.path().join("data/demo-02.csv"), "t,x,y\n0,1\n").unwrap();
     assert_eq!(with_closed_pipes(dir.path(), &["run", "exp.yaml", "-j", "2"]), Some(1));
 }
+
+fn samples_in(path: &std::path::Path) -> usize {
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    v["demos"][0]["time_secs"].as_array().unwrap().len()
+}
+
+#[test]
+fn runs_with_different_overrides_never_mix_and_a_failed_run_leaves_no_stale_outputs() {
+    let dir = project();
+    for _ in 0..3 {
+        let spawn = |set: &str| {
+            std::process::Command::new(env!("CARGO_BIN_EXE_lfd"))
+                .args(["run", "exp.yaml", "-j", "1", "--set", set])
+                .current_dir(dir.path())
+                .env_remove("LFD_ARTIFACTS")
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .unwrap()
+        };
+        let (mut a, mut b) = (spawn("aligned.samples=50"), spawn("aligned.samples=70"));
+        assert!(a.wait().unwrap().success() && b.wait().unwrap().success());
+        assert_eq!(samples_in(&dir.path().join("artifacts/demo@aligned.samples=50/aligned/demos.json")), 50);
+        assert_eq!(samples_in(&dir.path().join("artifacts/demo@aligned.samples=70/aligned/demos.json")), 70);
+        assert!(!dir.path().join("artifacts/demo").exists(), "the committed configuration's folder is untouched");
+    }
+    // A run that fails removes the outputs of the stages it could not finish, instead of leaving older ones.
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    assert!(dir.path().join("artifacts/demo/aligned/demos.json").exists());
+    std::fs::write(dir.path().join("data/demo-02.csv"), "t,x,y\n0,1\n").unwrap();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(1));
+    assert!(!dir.path().join("artifacts/demo/aligned/demos.json").exists());
+    assert!(!dir.path().join("artifacts/demo/demos/demos.json").exists());
+}
+
+#[test]
+fn status_reports_a_corrupt_run_record() {
+    let dir = project();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    std::fs::write(dir.path().join("artifacts/runs/demo/latest.json"), "{ trunc").unwrap();
+    let out = lfd(dir.path(), &["status", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("run record is unreadable"), "{}", stderr(&out));
+    assert!(!stdout(&out).contains("everything is up to date"), "{}", stdout(&out));
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    assert_eq!(lfd(dir.path(), &["status", "exp.yaml"]).status.code(), Some(0));
+}
+
+#[test]
+fn run_racing_clean_never_fails() {
+    let dir = project();
+    for _ in 0..10 {
+        let mut run = std::process::Command::new(env!("CARGO_BIN_EXE_lfd"))
+            .args(["run", "exp.yaml", "-j", "2"])
+            .current_dir(dir.path())
+            .env_remove("LFD_ARTIFACTS")
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let clean = lfd(dir.path(), &["clean", "exp.yaml"]);
+        assert!(matches!(clean.status.code(), Some(0)), "{}", stderr(&clean));
+        let status = run.wait().unwrap();
+        let mut err = String::new();
+        std::io::Read::read_to_string(run.stderr.as_mut().unwrap(), &mut err).unwrap();
+        assert_eq!(status.code(), Some(0), "{err}");
+    }
+}

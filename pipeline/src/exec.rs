@@ -429,10 +429,33 @@ fn run_one(
     publish(plan, ws, node, done)
 }
 
+/// Removes the published outputs of instances that did not finish in this run (failed, skipped, cancelled), so
+/// that the browsable folder never mixes this run's outputs with an older run's. Only lfd's own output files
+/// (named by the ports) are removed, only regular files, and no link is followed.
+pub fn unpublish_unfinished(plan: &Plan<'_>, ws: &Workspace, report: &Report) {
+    let base = ws.outputs_dir(&plan.output_name());
+    for node in plan.order() {
+        if matches!(report.outcomes[node.index()], Outcome::Done(_)) {
+            continue;
+        }
+        for dir in plan.output_dirs(node) {
+            if crate::fsutil::ensure_dir_exists_real(&ws.root, &base.join(&dir)).is_err() {
+                continue;
+            }
+            for port in plan.graph[node].stage.outputs() {
+                let path = base.join(&dir).join(format!("{}.{}", port.name, port.ext));
+                if std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_file()) {
+                    let _ = std::fs::remove_file(&path);
+                }
+            }
+        }
+    }
+}
+
 /// Copies outputs into the browsable folder (atomically, skipping files that already hold the same bytes).
 fn publish(plan: &Plan<'_>, ws: &Workspace, node: NodeIndex, done: Done) -> Outcome {
     let n = &plan.graph[node];
-    let base = ws.outputs_dir(&plan.name);
+    let base = ws.outputs_dir(&plan.output_name());
     for dir in plan.output_dirs(node) {
         for (port, blob) in n.stage.outputs().iter().zip(&done.blobs) {
             let path = base.join(&dir).join(format!("{}.{}", port.name, port.ext));

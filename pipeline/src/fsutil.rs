@@ -68,6 +68,22 @@ pub fn ensure_dir(root: &Path, dir: &Path) -> io::Result<()> {
     Ok(())
 }
 
+/// Whether `dir` exists as a real folder inside `root` with no link from `root` down (nothing is created).
+pub fn ensure_dir_exists_real(root: &Path, dir: &Path) -> io::Result<()> {
+    let rel = dir.strip_prefix(root).map_err(|_| refused(dir, "is not inside the folder lfd writes to"))?;
+    check_real_dir(root)?;
+    let mut cur = root.to_path_buf();
+    for comp in rel.components() {
+        match comp {
+            Component::Normal(c) => cur.push(c),
+            Component::CurDir => continue,
+            _ => return Err(refused(dir, "leaves the folder lfd writes to")),
+        }
+        check_real_dir(&cur)?;
+    }
+    Ok(())
+}
+
 fn check_real_dir(path: &Path) -> io::Result<()> {
     let meta = fs::symlink_metadata(path)?;
     if meta.file_type().is_symlink() {
@@ -84,8 +100,14 @@ fn check_real_dir(path: &Path) -> io::Result<()> {
 /// not followed.
 pub fn write_atomic_in(root: &Path, path: &Path, bytes: &[u8]) -> io::Result<()> {
     let dir = parent(path);
-    ensure_dir(root, &dir)?;
-    write_temp_and_rename(&dir, path, bytes)
+    // A concurrent `lfd clean` may remove a folder that has just been made and is still empty; make it again.
+    let mut tries = 0;
+    loop {
+        match ensure_dir(root, &dir).and_then(|()| write_temp_and_rename(&dir, path, bytes)) {
+            Err(e) if e.kind() == io::ErrorKind::NotFound && tries < 5 => tries += 1,
+            other => return other,
+        }
+    }
 }
 
 /// Writes `bytes` to `path` atomically, in a folder the user named (the lock file beside the experiment,

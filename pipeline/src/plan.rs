@@ -62,6 +62,17 @@ impl Plan<'_> {
         self.graph.node_indices().collect()
     }
 
+    /// The folder name of this configuration's outputs and run records: the experiment's name for the committed
+    /// configuration, `NAME@OVERRIDES` for a run with `--set` (so that it never replaces or mixes with the
+    /// committed results).
+    pub fn output_name(&self) -> String {
+        if self.overrides.is_empty() {
+            self.name.clone()
+        } else {
+            format!("{}@{}", self.name, folder_name(&self.overrides.join(",")))
+        }
+    }
+
     /// Folders (relative to the experiment's output folder) where an instance's outputs are shown.
     pub fn output_dirs(&self, node: NodeIndex) -> Vec<PathBuf> {
         let n = &self.graph[node];

@@ -154,9 +154,10 @@ fn input_records(plan: &Plan<'_>, node: NodeIndex, hashes: &[ContentHash]) -> Ve
         .collect()
 }
 
-/// Writes the record as `runs/<experiment>/<start>-<pid>.json` and `latest.json`, atomically.
-pub fn save(ws: &Workspace, record: &RunRecord) -> std::io::Result<PathBuf> {
-    let dir = ws.runs_dir(&record.experiment);
+/// Writes the record as `runs/<folder>/<start>-<pid>.json` and `latest.json`, atomically; `folder` is the
+/// configuration's [`Plan::output_name`].
+pub fn save(ws: &Workspace, folder: &str, record: &RunRecord) -> std::io::Result<PathBuf> {
+    let dir = ws.runs_dir(folder);
     let json = serde_json::to_vec_pretty(record).map_err(std::io::Error::other)?;
     let path = dir.join(format!("{}-{}.json", record.started_unix_ms, std::process::id()));
     write_atomic_in(&ws.root, &path, &json)?;
@@ -186,7 +187,8 @@ pub struct StageStatus {
 
 /// Works out, without running anything, which stages would be recomputed.
 pub fn status(plan: &Plan<'_>, ws: &Workspace) -> Vec<StageStatus> {
-    let last = latest(ws, &plan.name).ok().flatten();
+    // A configuration never run with these overrides is compared with the committed configuration's latest run.
+    let last = latest(ws, &plan.output_name()).ok().flatten().or_else(|| latest(ws, &plan.name).ok().flatten());
     let mut outputs: BTreeMap<usize, Vec<ContentHash>> = BTreeMap::new();
     let mut out = Vec::new();
     for node in plan.order() {

@@ -27,8 +27,8 @@ pub fn run(registry: &Registry, ws: &Workspace, experiment: &Path) -> anyhow::Re
         }
     }
     let mut left = Vec::new();
-    let out_dir = ws.outputs_dir(&plan.name);
-    let runs_dir = ws.runs_dir(&plan.name);
+    let out_dir = ws.outputs_dir(&plan.output_name());
+    let runs_dir = ws.runs_dir(&plan.output_name());
     for (dir, ours) in [
         (&out_dir, &(|rel: &Path| outputs.contains(rel)) as &dyn Fn(&Path) -> bool),
         (&runs_dir, &|rel: &Path| is_record_name(rel)),

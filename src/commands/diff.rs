@@ -147,7 +147,7 @@ fn resolve(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> Result<Resol
             }
             Some("yaml" | "yml") => {
                 let plan = pipeline::load(p, &[], registry).map_err(|d| d.to_string())?;
-                let rec = pipeline::record::latest(ws, &plan.name)?
+                let rec = pipeline::record::latest(ws, &plan.output_name())?
                     .ok_or_else(|| format!("`{}` has not been run yet", plan.name))?;
                 Ok(lock::from_record(&rec, &ws.cache, registry))
             }

@@ -12,7 +12,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs) -> anyhow::Result
         Ok(p) => p,
         Err(code) => return Ok(code),
     };
-    let rec = match record::latest(ws, &plan.name) {
+    let rec = match record::latest(ws, &plan.output_name()) {
         Ok(Some(r)) => r,
         Ok(None) => {
             say!("error: `{}` has not been run yet; run `lfd run {}` first", plan.name, exp.experiment.display());
@@ -38,7 +38,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs) -> anyhow::Result
 /// Writes `artifacts/<experiment>/report.html` for a run record.
 pub fn write(ws: &Workspace, plan: &Plan<'_>, rec: &RunRecord) -> std::io::Result<PathBuf> {
     let html = render(ws, plan, rec);
-    let path = ws.outputs_dir(&plan.name).join("report.html");
+    let path = ws.outputs_dir(&plan.output_name()).join("report.html");
     pipeline::fsutil::write_atomic_in(&ws.root, &path, html.as_bytes())?;
     Ok(path)
 }

@@ -35,12 +35,13 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     let variants = if plan.variants.len() > 1 { format!(", {} variants", plan.variants.len()) } else { String::new() };
     say!("running `{}` ({} stages{variants}, -j {jobs})", plan.name, plan.graph.node_count());
     // Temp files of runs killed earlier, in this experiment's own folders.
-    pipeline::fsutil::sweep_stale_temps(&ws.outputs_dir(&plan.name));
-    pipeline::fsutil::sweep_stale_temps(&ws.runs_dir(&plan.name));
+    pipeline::fsutil::sweep_stale_temps(&ws.outputs_dir(&plan.output_name()));
+    pipeline::fsutil::sweep_stale_temps(&ws.runs_dir(&plan.output_name()));
     let progress = Progress::new();
     let report = execute(&plan, ws, &RunOptions { jobs, cancel: Arc::clone(&cancel) }, &progress);
+    pipeline::exec::unpublish_unfinished(&plan, ws, &report);
     let rec = record::build(&plan, &report, jobs, started);
-    let saved = record::save(ws, &rec);
+    let saved = record::save(ws, &plan.output_name(), &rec);
     let mut failed = false;
     let mut io_failed = false;
     let mut invalid = false;
@@ -61,7 +62,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
         "{} in {}: {ran} ran, {hits} cached; outputs in {}",
         if report.succeeded() { "done" } else { "stopped" },
         format_duration(report.wall),
-        ws.outputs_dir(&plan.name).display()
+        ws.outputs_dir(&plan.output_name()).display()
     );
     if report.succeeded() && exp.set.is_empty() {
         let lock_path = pipeline::lock::lock_path(&exp.experiment);
@@ -87,7 +88,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
         return Ok(if pipeline::fsutil::is_refusal(e) { Code::Invalid } else { Code::Io });
     }
     if let Err(e) = saved {
-        say!("error: cannot write the run record under `{}`: {e}", ws.runs_dir(&plan.name).display());
+        say!("error: cannot write the run record under `{}`: {e}", ws.runs_dir(&plan.output_name()).display());
         return Ok(if pipeline::fsutil::is_refusal(&e) { Code::Invalid } else { Code::Io });
     }
     Ok(if invalid {

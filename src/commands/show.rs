@@ -65,7 +65,7 @@ fn from_run(
         return Err((Code::Invalid, "name the artifact: `lfd show EXP STAGE[/OUTPUT]`".into()));
     };
     let (stage, output) = artifact.split_once('/').map_or((artifact, None), |(s, o)| (s, Some(o)));
-    let rec = record::latest(ws, &plan.name).map_err(|e| (Code::Io, e))?.ok_or_else(|| {
+    let rec = record::latest(ws, &plan.output_name()).map_err(|e| (Code::Io, e))?.ok_or_else(|| {
         (Code::Failed, format!("`{}` has not been run yet; run `lfd run {}` first", plan.name, file.display()))
     })?;
     let mut candidates = rec.stages.iter().filter(|s| s.stage == stage).peekable();
