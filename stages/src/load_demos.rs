@@ -292,9 +292,11 @@ fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), St
         },
     };
     let mut row = Vec::with_capacity(headers.len());
+    let mut lines = LineCounter::default();
     for record in reader.records() {
-        let record = record.map_err(|e| csv_error(path, &e))?;
-        let line = record.position().map_or(0, csv::Position::line);
+        let record = record.map_err(|e| csv_error(path, &e, &file.bytes))?;
+        // Lines counted by `\n` in the bytes, so CRLF files (Python's `csv.writer` default) count right too.
+        let line = lines.line_at(&file.bytes, record.position().map_or(0, csv::Position::byte));
         row.clear();
         for (value, name) in record.iter().zip(&headers) {
             let v: f64 = value.parse().map_err(|_| {
@@ -353,10 +355,33 @@ fn check_quaternion(path: &str, line: u64, prefix: &str, q: &[f64]) -> Result<()
     Ok(())
 }
 
-fn csv_error(path: &str, e: &csv::Error) -> StageError {
+/// 1-based line numbers of byte offsets, counted incrementally (offsets only grow while reading).
+#[derive(Default)]
+struct LineCounter {
+    byte: usize,
+    newlines: u64,
+}
+
+impl LineCounter {
+    fn line_at(&mut self, bytes: &[u8], byte: u64) -> u64 {
+        let mut byte = (byte as usize).min(bytes.len());
+        // With CRLF the reader may place a record at the `\n` that ends the line before it.
+        while byte < bytes.len() && matches!(bytes[byte], b'\r' | b'\n') {
+            byte += 1;
+        }
+        if byte < self.byte {
+            *self = Self::default();
+        }
+        self.newlines += memchr::memchr_iter(b'\n', &bytes[self.byte..byte]).count() as u64;
+        self.byte = byte;
+        self.newlines + 1
+    }
+}
+
+fn csv_error(path: &str, e: &csv::Error, bytes: &[u8]) -> StageError {
     match e.kind() {
         csv::ErrorKind::UnequalLengths { pos, expected_len, len } => {
-            let line = pos.as_ref().map_or(0, csv::Position::line);
+            let line = LineCounter::default().line_at(bytes, pos.as_ref().map_or(0, csv::Position::byte));
             StageError::new(format!("`{path}` line {line}: row has {len} fields, the header has {expected_len}"))
                 .with_hint("every row needs one value per column")
         }
@@ -414,6 +439,16 @@ mod tests {
         };
         let c = crate::task_constraints::constraints(&d, &p).unwrap();
         assert_eq!(c.frames[1].demos[0][1], vec![0.0, -1.0]);
+    }
+
+    #[test]
+    fn crlf_files_count_lines_like_lf_files() {
+        assert_eq!(err("t,x,y\r\n0,1,2\r\n1,abc,2\r\n"), "`d.csv` line 3, column `x`: `abc` is not a number");
+        assert_eq!(err("t,x,y\r\n0,1,2\r\n1,2\r\n"), "`d.csv` line 3: row has 2 fields, the header has 3");
+        assert_eq!(
+            err("t,x,y\r\n\r\n0,1,2\r\n0,1,2\r\n"),
+            "`d.csv` line 4, column `t`: time 0 does not increase (previous 0)"
+        );
     }
 
     #[test]

@@ -55,16 +55,8 @@ impl TypedStage for LoadGmm {
     const OUTPUTS: &'static [Port] = &[Port { name: "model", ty: GMM_SET, ext: "json", doc: "one GMM per frame" }];
 
     fn validate(p: &Params) -> Vec<ParamError> {
-        if p.file.trim().is_empty() {
-            vec![ParamError::new(&["file"], "`file` is empty")]
-        } else if p.file.starts_with('/') {
-            vec![
-                ParamError::new(&["file"], "`file` must be relative to the experiment file")
-                    .with_hint("so that the experiment runs on any machine"),
-            ]
-        } else {
-            Vec::new()
-        }
+        // Absolute paths and paths leaving the project are refused by the engine, for every stage that reads files.
+        if p.file.trim().is_empty() { vec![ParamError::new(&["file"], "`file` is empty")] } else { Vec::new() }
     }
 
     fn files(p: &Params) -> Vec<String> {
@@ -142,7 +134,7 @@ mod tests {
     #[test]
     fn rejected_params() {
         assert_eq!(LoadGmm::validate(&Params { file: " ".into() })[0].path, ["file"]);
-        assert_eq!(LoadGmm::validate(&Params { file: "/abs/m.json".into() })[0].path, ["file"]);
+        assert!(LoadGmm::validate(&Params { file: "models/m.json".into() }).is_empty());
     }
 }
 
