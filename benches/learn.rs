@@ -16,8 +16,8 @@ fn data() -> DMatrix<f64> {
     let demos = mouse_demos(&MouseParams { demos: 7, ..MouseParams::default() }, 42);
     let mut rows = Vec::new();
     for d in &demos {
-        let ee: Vec<Vec<f64>> = d.ee.iter().map(|p| p.to_vec()).collect();
-        for (k, p) in resample(&d.time_secs, &ee, 200).into_iter().enumerate() {
+        let ee: stages::types::Rows = d.ee.iter().collect();
+        for (k, p) in resample(&d.time_secs, &ee, 200).iter().enumerate() {
             rows.push([k as f64 / 199.0, p[0], p[1]]);
         }
     }

@@ -122,7 +122,8 @@ impl Cache {
     pub fn put(&self, mut entry: Entry, blobs: &[&[u8]]) -> io::Result<Entry> {
         for (out, bytes) in entry.outputs.iter().zip(blobs) {
             let path = self.object_path(&out.hash);
-            let ok = fs::read(&path).is_ok_and(|b| ContentHash::of(&b) == out.hash);
+            // Hashed in pieces: a large blob already present is not read into memory a second time.
+            let ok = fs::File::open(&path).and_then(ContentHash::of_reader).is_ok_and(|h| h == out.hash);
             if !ok {
                 write_atomic_in(&self.guard, &path, bytes)?;
                 sweep_shard(&path);

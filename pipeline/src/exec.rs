@@ -176,10 +176,12 @@ pub fn read_files(plan: &Plan<'_>, node: NodeIndex) -> Result<Vec<FileInput>, St
             .with_hint("paths are relative to the experiment file's folder"));
         }
         for path in matched {
-            let bytes =
-                std::fs::read(&path).map_err(|e| StageError::io(format!("cannot read `{}`: {e}", path.display())))?;
+            // Hashed in pieces: a file larger than memory is never held whole by the engine.
+            let hash = std::fs::File::open(&path)
+                .and_then(ContentHash::of_reader)
+                .map_err(|e| StageError::io(format!("cannot read `{}`: {e}", path.display())))?;
             let rel = path.strip_prefix(&plan.base_dir).unwrap_or(&path).to_string_lossy().replace('\\', "/");
-            files.push(FileInput { path: rel, bytes });
+            files.push(FileInput::on_disk(rel, path, hash));
         }
     }
     Ok(files)
@@ -323,8 +325,7 @@ fn run_one(
         Ok(f) => f,
         Err(e) => return Outcome::Failed(e),
     };
-    let file_hashes: Vec<(String, ContentHash)> =
-        files.iter().map(|f| (f.path.clone(), ContentHash::of(&f.bytes))).collect();
+    let file_hashes: Vec<(String, ContentHash)> = files.iter().map(|f| (f.path.clone(), f.hash)).collect();
     let input_hashes: Vec<ContentHash> = inputs.iter().map(|i| i.0).collect();
     let key = cache_key(plan, node, &input_hashes, &file_hashes);
     match ws.cache.get(&key) {
@@ -457,11 +458,12 @@ fn publish(plan: &Plan<'_>, ws: &Workspace, node: NodeIndex, done: Done) -> Outc
     let n = &plan.graph[node];
     let base = ws.outputs_dir(&plan.output_name());
     for dir in plan.output_dirs(node) {
-        for (port, blob) in n.stage.outputs().iter().zip(&done.blobs) {
+        for ((port, blob), out) in n.stage.outputs().iter().zip(&done.blobs).zip(&done.outputs) {
             let path = base.join(&dir).join(format!("{}.{}", port.name, port.ext));
+            // Files that already hold these bytes are left alone (compared by size, then by hash in pieces).
             let same = std::fs::symlink_metadata(&path)
                 .is_ok_and(|m| m.file_type().is_file() && m.len() == blob.len() as u64)
-                && std::fs::read(&path).is_ok_and(|b| b == **blob);
+                && std::fs::File::open(&path).and_then(ContentHash::of_reader).is_ok_and(|h| h == out.hash);
             if same {
                 continue;
             }

@@ -210,7 +210,7 @@ pub fn status(plan: &Plan<'_>, ws: &Workspace) -> Vec<StageStatus> {
             }
         }
         let files = match read_files(plan, node) {
-            Ok(f) => f.iter().map(|f| (f.path.clone(), ContentHash::of(&f.bytes))).collect::<Vec<_>>(),
+            Ok(f) => f.iter().map(|f| (f.path.clone(), f.hash)).collect::<Vec<_>>(),
             Err(e) => {
                 reasons.push(e.message);
                 Vec::new()

@@ -1,5 +1,6 @@
 //! The contract between the engine and a stage kind: ports, params checking, and a pure `run`. No algorithm here.
 
+use crate::hash::ContentHash;
 use schemars::Schema;
 use serde::de::DeserializeOwned;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -83,12 +84,91 @@ impl StageError {
     }
 }
 
-/// A file a stage asked for (by a glob in its params), read by the engine.
+/// A file a stage asked for (by a glob in its params). The engine found it, checked where it leads and hashed it
+/// (streaming); the stage reads it through [`FileInput::open`] in pieces, so a file larger than memory never has
+/// to be held whole. A reader that reaches the end checks that the bytes still hash as they did for the cache key.
 #[derive(Clone, Debug)]
 pub struct FileInput {
     /// Path as written relative to the experiment's folder, with `/` separators.
     pub path: String,
-    pub bytes: Vec<u8>,
+    /// Content hash, part of the stage's cache key.
+    pub hash: ContentHash,
+    source: Source,
+}
+
+#[derive(Clone, Debug)]
+enum Source {
+    /// A file on disk (resolved path), read when the stage asks.
+    Disk(std::path::PathBuf),
+    /// Bytes in memory (tests, and callers without a filesystem).
+    Memory(std::sync::Arc<[u8]>),
+}
+
+impl FileInput {
+    /// A file held in memory.
+    pub fn from_bytes(path: impl Into<String>, bytes: impl Into<Vec<u8>>) -> Self {
+        let bytes: Vec<u8> = bytes.into();
+        Self { path: path.into(), hash: ContentHash::of(&bytes), source: Source::Memory(bytes.into()) }
+    }
+
+    /// A file on disk whose bytes hashed to `hash` (the engine's constructor).
+    pub fn on_disk(path: impl Into<String>, real: std::path::PathBuf, hash: ContentHash) -> Self {
+        Self { path: path.into(), hash, source: Source::Disk(real) }
+    }
+
+    /// A reader over the file's bytes. Reading to the end fails if the bytes no longer hash to [`Self::hash`]
+    /// (the file changed after the engine hashed it).
+    pub fn open(&self) -> Result<Box<dyn std::io::Read + '_>, StageError> {
+        match &self.source {
+            Source::Memory(b) => Ok(Box::new(&b[..])),
+            Source::Disk(real) => {
+                let f = std::fs::File::open(real)
+                    .map_err(|e| StageError::io(format!("cannot read `{}`: {e}", self.path)))?;
+                Ok(Box::new(Verified {
+                    inner: std::io::BufReader::with_capacity(1 << 16, f),
+                    hasher: blake3::Hasher::new(),
+                    want: self.hash,
+                    path: &self.path,
+                }))
+            }
+        }
+    }
+
+    /// The whole file in memory (for small files such as a model).
+    pub fn read_all(&self) -> Result<Vec<u8>, StageError> {
+        let mut out = Vec::new();
+        std::io::Read::read_to_end(&mut self.open()?, &mut out)
+            .map_err(|e| StageError::io(format!("cannot read `{}`: {e}", self.path)))?;
+        Ok(out)
+    }
+}
+
+/// A reader that hashes what passes through and fails at the end if the hash is not the expected one.
+struct Verified<'a, R> {
+    inner: R,
+    hasher: blake3::Hasher,
+    want: ContentHash,
+    path: &'a str,
+}
+
+impl<R: std::io::Read> std::io::Read for Verified<'_, R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        if n == 0 && buf.is_empty() {
+            return Ok(0);
+        }
+        if n == 0 {
+            if ContentHash(*self.hasher.finalize().as_bytes()) != self.want {
+                return Err(std::io::Error::other(format!(
+                    "`{}` changed while lfd was reading it; run again",
+                    self.path
+                )));
+            }
+            return Ok(0);
+        }
+        self.hasher.update(&buf[..n]);
+        Ok(n)
+    }
 }
 
 /// Everything a stage run may look at. The engine fills it; the stage never touches the filesystem.

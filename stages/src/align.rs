@@ -16,7 +16,7 @@
 
 use crate::algo::dtw::{dtw, resample, warp_onto_reference};
 use crate::typed::{TypedStage, json};
-use crate::types::{ALIGN_REPORT, AlignReport, AlignedDemo, DEMOS, Demo, Demos};
+use crate::types::{ALIGN_REPORT, AlignReport, AlignedDemo, DEMOS, Demo, Demos, Rows};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -48,7 +48,7 @@ fn default_samples() -> usize {
 /// Largest DTW length: the cost matrix holds samples² numbers (5,000² × 8 bytes = 200 MB).
 pub const MAX_DTW_SAMPLES: usize = 5_000;
 /// Most samples per aligned demo (bounds memory: demos × samples rows).
-pub const MAX_SAMPLES: usize = 100_000;
+pub const MAX_SAMPLES: usize = 20_000;
 
 /// How demos are aligned.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -146,19 +146,15 @@ pub fn align(demos: &Demos, p: &Params) -> Result<(Demos, AlignReport), StageErr
             for (k, d) in resampled.iter().enumerate() {
                 let warp = dtw(&resampled[r].ee, &d.ee, p.band);
                 report.demos[k].dtw_cost = warp.cost;
-                let warp_all = |v: &Vec<Vec<f64>>| {
-                    if v.is_empty() { Vec::new() } else { warp_onto_reference(&warp, v, n) }
+                let warp_all = |v: &Rows| {
+                    if v.is_empty() { Rows::default() } else { warp_onto_reference(&warp, v, n) }
                 };
                 out.push(Demo {
                     name: d.name.clone(),
                     time_secs: Vec::new(),
                     ee: warp_all(&d.ee),
                     ee_orientation: warp_all(&d.ee_orientation),
-                    joints: if d.joints.first().is_some_and(Vec::is_empty) {
-                        vec![Vec::new(); n]
-                    } else {
-                        warp_all(&d.joints)
-                    },
+                    joints: if d.joints.width() == 0 { Rows::empty_rows(n) } else { warp_all(&d.joints) },
                     objects: d.objects.iter().map(warp_all).collect(),
                     object_orientations: d.object_orientations.iter().map(warp_all).collect(),
                 });
@@ -180,15 +176,15 @@ fn median_duration_index(demos: &[Demo]) -> usize {
 }
 
 fn resample_demo(d: &Demo, n: usize) -> Demo {
-    let rs = |v: &Vec<Vec<f64>>| {
-        if v.is_empty() { Vec::new() } else { resample(&d.time_secs, v, n) }
+    let rs = |v: &Rows| {
+        if v.is_empty() { Rows::default() } else { resample(&d.time_secs, v, n) }
     };
     Demo {
         name: d.name.clone(),
         time_secs: Vec::new(),
         ee: rs(&d.ee),
         ee_orientation: rs(&d.ee_orientation),
-        joints: if d.joints.first().is_some_and(Vec::is_empty) { vec![Vec::new(); n] } else { rs(&d.joints) },
+        joints: if d.joints.width() == 0 { Rows::empty_rows(n) } else { rs(&d.joints) },
         objects: d.objects.iter().map(rs).collect(),
         object_orientations: d.object_orientations.iter().map(rs).collect(),
     }
@@ -199,14 +195,14 @@ fn normalize_orientations(d: &mut Demo, orientation: crate::types::Orientation) 
     if orientation != crate::types::Orientation::Quaternion {
         return;
     }
-    let fix = |q: &mut Vec<f64>| {
+    let fix = |q: &mut [f64]| {
         let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
         if norm > 0.0 {
             q.iter_mut().for_each(|v| *v /= norm);
         }
     };
-    d.ee_orientation.iter_mut().for_each(fix);
-    d.object_orientations.iter_mut().flatten().for_each(fix);
+    d.ee_orientation.for_each_mut(fix);
+    d.object_orientations.iter_mut().for_each(|o| o.for_each_mut(fix));
 }
 
 #[cfg(test)]
@@ -218,9 +214,9 @@ mod tests {
         Demo {
             name: name.into(),
             time_secs: t.to_vec(),
-            ee: x.iter().map(|v| vec![*v, 0.0]).collect(),
-            ee_orientation: vec![],
-            joints: vec![vec![]; t.len()],
+            ee: x.iter().map(|v| [*v, 0.0]).collect(),
+            ee_orientation: Rows::default(),
+            joints: Rows::empty_rows(t.len()),
             objects: vec![],
             object_orientations: vec![],
         }

@@ -66,7 +66,7 @@ pub enum Convention {
 }
 
 /// Most query times (each stores a mean and a covariance per frame).
-pub const MAX_SAMPLES: usize = 100_000;
+pub const MAX_SAMPLES: usize = 20_000;
 
 impl TypedStage for Gmr {
     type Params = Params;

@@ -15,6 +15,7 @@ mod reproduce;
 mod synth_demos;
 mod task_constraints;
 
+pub use load_demos::load as load_demo_files;
 pub use typed::TypedStage;
 
 use pipeline::Registry;

@@ -17,10 +17,11 @@
 //! ```
 
 use crate::typed::{TypedStage, json};
-use crate::types::{DEMOS, Demo, Demos, Orientation};
+use crate::types::{DEMOS, Demo, Demos, Orientation, Rows};
 use pipeline::{FileInput, ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use std::io::Read as _;
 
 pub struct LoadDemos;
 
@@ -258,21 +259,25 @@ fn orientation_columns(
 
 fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), StageError> {
     let path = file.path.as_str();
-    if file.bytes.iter().all(u8::is_ascii_whitespace) {
-        return Err(StageError::new(format!("`{path}` is empty"))
-            .with_hint("a demo file needs a header row and at least two samples"));
-    }
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .flexible(false)
-        .trim(csv::Trim::All)
-        .from_reader(file.bytes.as_slice());
+    let empty = || {
+        StageError::new(format!("`{path}` is empty"))
+            .with_hint("a demo file needs a header row and at least two samples")
+    };
+    // Read in pieces: a log larger than memory is never held whole, only its numbers (8 bytes each).
+    let mut reader =
+        csv::ReaderBuilder::new().has_headers(true).flexible(false).trim(csv::Trim::All).from_reader(file.open()?);
     let headers: Vec<String> = reader
         .headers()
-        .map_err(|e| StageError::new(format!("`{path}` line 1: cannot read the header: {e}")))?
+        .map_err(|e| match e.kind() {
+            csv::ErrorKind::Io(_) => StageError::io(format!("`{path}`: {e}")),
+            _ => StageError::new(format!("`{path}` line 1: cannot read the header: {e}")),
+        })?
         .iter()
         .map(str::to_owned)
         .collect();
+    if headers.iter().all(String::is_empty) {
+        return Err(empty());
+    }
     if let Some(dup) = headers.iter().enumerate().find(|(i, h)| headers[..*i].contains(h)) {
         return Err(StageError::new(format!("`{path}` line 1: column `{}` appears twice", dup.1)));
     }
@@ -280,31 +285,40 @@ fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), St
     let mut demo = Demo {
         name: path.to_owned(),
         time_secs: Vec::new(),
-        ee: Vec::new(),
-        ee_orientation: Vec::new(),
-        joints: Vec::new(),
-        objects: vec![Vec::new(); layout.objects.len()],
+        ee: Rows::new(layout.dims),
+        ee_orientation: Rows::new(layout.ee_orientation.len()),
+        joints: Rows::new(layout.joints.len()),
+        objects: layout.objects.iter().map(|o| Rows::new(o.position.len())).collect(),
         // Objects without orientation columns keep no lists (the end effector may still have one).
         object_orientations: if layout.objects.iter().any(|o| !o.orientation.is_empty()) {
-            vec![Vec::new(); layout.objects.len()]
+            layout.objects.iter().map(|o| Rows::new(o.orientation.len())).collect()
         } else {
             Vec::new()
         },
     };
     let mut row = Vec::with_capacity(headers.len());
-    let mut lines = LineCounter::default();
-    for record in reader.records() {
-        let record = record.map_err(|e| csv_error(path, &e, &file.bytes))?;
-        // Lines counted by `\n` in the bytes, so CRLF files (Python's `csv.writer` default) count right too.
-        let line = lines.line_at(&file.bytes, record.position().map_or(0, csv::Position::byte));
+    let mut pick = Vec::with_capacity(headers.len());
+    let mut record = csv::StringRecord::new();
+    loop {
+        match reader.read_record(&mut record) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => return Err(csv_error(file, &e)),
+        }
+        // The line is worked out only for a message (it takes a second pass over the file).
+        let byte = record.position().map_or(0, csv::Position::byte);
+        let line = || line_of(file, byte);
         row.clear();
         for (value, name) in record.iter().zip(&headers) {
             let v: f64 = value.parse().map_err(|_| {
-                StageError::new(format!("`{path}` line {line}, column `{name}`: `{value}` is not a number"))
+                StageError::new(format!("`{path}` line {}, column `{name}`: `{value}` is not a number", line()))
             })?;
             if !v.is_finite() {
-                return Err(StageError::new(format!("`{path}` line {line}, column `{name}`: `{value}` is not finite"))
-                    .with_hint("remove or interpolate the sample; demos must not contain NaN or infinity"));
+                return Err(StageError::new(format!(
+                    "`{path}` line {}, column `{name}`: `{value}` is not finite",
+                    line()
+                ))
+                .with_hint("remove or interpolate the sample; demos must not contain NaN or infinity"));
             }
             row.push(v);
         }
@@ -313,26 +327,30 @@ fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), St
             && !(t > prev)
         {
             return Err(StageError::new(format!(
-                "`{path}` line {line}, column `t`: time {t} does not increase (previous {prev})"
+                "`{path}` line {}, column `t`: time {t} does not increase (previous {prev})",
+                line()
             ))
             .with_hint("samples must be in time order without repeats"));
         }
         demo.time_secs.push(t);
-        demo.ee.push(layout.ee.iter().map(|&c| row[c]).collect());
+        demo.ee.push(take(&mut pick, &row, layout.ee.iter().copied()));
         if !layout.ee_orientation.is_empty() {
-            let q: Vec<f64> = layout.ee_orientation.iter().map(|&c| row[c]).collect();
-            check_quaternion(path, line, "", &q)?;
+            let q = take(&mut pick, &row, layout.ee_orientation.iter().copied());
+            check_quaternion(path, &line, "", q)?;
             demo.ee_orientation.push(q);
         }
-        demo.joints.push(layout.joints.iter().map(|(_, c)| row[*c]).collect());
+        demo.joints.push(take(&mut pick, &row, layout.joints.iter().map(|(_, c)| *c)));
         for (k, o) in layout.objects.iter().enumerate() {
-            demo.objects[k].push(o.position.iter().map(|&c| row[c]).collect());
+            demo.objects[k].push(take(&mut pick, &row, o.position.iter().copied()));
             if !o.orientation.is_empty() {
-                let q: Vec<f64> = o.orientation.iter().map(|&c| row[c]).collect();
-                check_quaternion(path, line, &format!("{}.", o.name), &q)?;
+                let q = take(&mut pick, &row, o.orientation.iter().copied());
+                check_quaternion(path, &line, &format!("{}.", o.name), q)?;
                 demo.object_orientations[k].push(q);
             }
         }
+    }
+    if demo.is_empty() && headers.len() <= 1 && headers.iter().all(String::is_empty) {
+        return Err(empty());
     }
     if demo.len() < min_samples {
         return Err(StageError::new(format!(
@@ -343,48 +361,51 @@ fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), St
     Ok((layout, demo))
 }
 
-fn check_quaternion(path: &str, line: u64, prefix: &str, q: &[f64]) -> Result<(), StageError> {
+/// The values of `row` at `cols`, in a reused buffer.
+fn take<'a>(buf: &'a mut Vec<f64>, row: &[f64], cols: impl Iterator<Item = usize>) -> &'a [f64] {
+    buf.clear();
+    buf.extend(cols.map(|c| row[c]));
+    buf
+}
+
+fn check_quaternion(path: &str, line: &dyn Fn() -> u64, prefix: &str, q: &[f64]) -> Result<(), StageError> {
     if q.len() == 4 {
         let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
         if (norm - 1.0).abs() > 1e-3 {
             return Err(StageError::new(format!(
-                "`{path}` line {line}: quaternion `{prefix}qw..{prefix}qz` has norm {norm:.6}, not 1"
+                "`{path}` line {}: quaternion `{prefix}qw..{prefix}qz` has norm {norm:.6}, not 1",
+                line()
             )));
         }
     }
     Ok(())
 }
 
-/// 1-based line numbers of byte offsets, counted incrementally (offsets only grow while reading).
-#[derive(Default)]
-struct LineCounter {
-    byte: usize,
-    newlines: u64,
-}
-
-impl LineCounter {
-    fn line_at(&mut self, bytes: &[u8], byte: u64) -> u64 {
-        let mut byte = (byte as usize).min(bytes.len());
-        // With CRLF the reader may place a record at the `\n` that ends the line before it.
-        while byte < bytes.len() && matches!(bytes[byte], b'\r' | b'\n') {
-            byte += 1;
+/// The 1-based line of the record that starts at byte `byte`, counting `\n` (so CRLF files, Python's
+/// `csv.writer` default, count like LF files). With CRLF the reader may place a record at the `\n` that ends the
+/// line before it, so line breaks right at `byte` count too. A second pass over the file, for messages only.
+fn line_of(file: &FileInput, byte: u64) -> u64 {
+    let Ok(reader) = file.open() else { return 0 };
+    let mut newlines = 0u64;
+    for (at, b) in std::io::BufReader::new(reader).bytes().enumerate() {
+        let Ok(b) = b else { break };
+        if at as u64 >= byte && !matches!(b, b'\r' | b'\n') {
+            break;
         }
-        if byte < self.byte {
-            *self = Self::default();
-        }
-        self.newlines += memchr::memchr_iter(b'\n', &bytes[self.byte..byte]).count() as u64;
-        self.byte = byte;
-        self.newlines + 1
+        newlines += u64::from(b == b'\n');
     }
+    newlines + 1
 }
 
-fn csv_error(path: &str, e: &csv::Error, bytes: &[u8]) -> StageError {
+fn csv_error(file: &FileInput, e: &csv::Error) -> StageError {
+    let path = &file.path;
     match e.kind() {
         csv::ErrorKind::UnequalLengths { pos, expected_len, len } => {
-            let line = LineCounter::default().line_at(bytes, pos.as_ref().map_or(0, csv::Position::byte));
+            let line = line_of(file, pos.as_ref().map_or(0, csv::Position::byte));
             StageError::new(format!("`{path}` line {line}: row has {len} fields, the header has {expected_len}"))
                 .with_hint("every row needs one value per column")
         }
+        csv::ErrorKind::Io(_) => StageError::io(format!("`{path}`: {e}")),
         _ => StageError::new(format!("`{path}`: {e}")),
     }
 }
@@ -394,7 +415,7 @@ mod tests {
     use super::*;
 
     fn file(path: &str, text: &str) -> FileInput {
-        FileInput { path: path.into(), bytes: text.as_bytes().to_vec() }
+        FileInput::from_bytes(path, text.as_bytes())
     }
 
     fn err(text: &str) -> String {

@@ -65,7 +65,7 @@ impl TypedStage for LoadGmm {
 
     fn compute(_p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
         let file = ctx.files.first().ok_or_else(|| StageError::new("no model file was given"))?;
-        Ok(vec![json(&parse(&file.path, &file.bytes)?)?])
+        Ok(vec![json(&parse(&file.path, &file.read_all()?)?)?])
     }
 }
 

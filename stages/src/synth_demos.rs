@@ -11,7 +11,7 @@
 
 use crate::algo::synth::{MouseParams, ObstacleParams, SynthDemo, mouse_demos, obstacle_demos};
 use crate::typed::{TypedStage, json};
-use crate::types::{DEMOS, Demo, Demos, Orientation};
+use crate::types::{DEMOS, Demo, Demos, Orientation, Rows};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -82,10 +82,10 @@ pub fn to_demos(raw: &[SynthDemo]) -> Demos {
             .map(|(i, d)| Demo {
                 name: format!("demo-{:02}", i + 1),
                 time_secs: d.time_secs.clone(),
-                ee: d.ee.iter().map(|p| p.to_vec()).collect(),
-                ee_orientation: vec![],
-                joints: vec![vec![]; d.time_secs.len()],
-                objects: d.objects.iter().map(|o| o.1.iter().map(|p| p.to_vec()).collect()).collect(),
+                ee: d.ee.iter().collect(),
+                ee_orientation: Rows::default(),
+                joints: Rows::empty_rows(d.time_secs.len()),
+                objects: d.objects.iter().map(|o| o.1.iter().collect()).collect(),
                 object_orientations: vec![],
             })
             .collect(),

@@ -122,7 +122,7 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
             .iter()
             .map(|d| d.ee.iter().map(|x| x.iter().zip(&d.ee[0]).map(|(a, b)| a - b).collect()).collect())
             .collect();
-        let origins = demos.demos.iter().map(|d| d.ee[0].clone()).collect();
+        let origins = demos.demos.iter().map(|d| d.ee[0].to_vec()).collect();
         frames.push(FrameConstraint { name: "start".into(), demos: demos_y, origins });
     }
     for name in names {
@@ -136,7 +136,7 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
                 ys.push(in_frame(demos, d, h, at, &d.ee[t]));
             }
             per_demo.push(ys);
-            origins.push(d.objects[h][0].clone());
+            origins.push(d.objects[h][0].to_vec());
         }
         frames.push(FrameConstraint { name, demos: per_demo, origins });
     }
@@ -144,7 +144,7 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
         dims: demos.dims,
         time_secs: first.time_secs.clone(),
         frames,
-        demos_ee: demos.demos.iter().map(|d| d.ee.clone()).collect(),
+        demos_ee: demos.demos.iter().map(|d| d.ee.to_vecs()).collect(),
     })
 }
 
@@ -191,11 +191,15 @@ mod tests {
             demos: vec![Demo {
                 name: "d".into(),
                 time_secs: vec![0.0, 1.0],
-                ee: vec![vec![1.0, 1.0], vec![3.0, 1.0]],
-                ee_orientation: if orientation == Orientation::None { vec![] } else { vec![vec![0.0]; 2] },
-                joints: vec![vec![]; 2],
-                objects: vec![vec![vec![1.0, 0.0], vec![5.0, 5.0]]],
-                object_orientations: if orientation == Orientation::None { vec![] } else { vec![vec![vec![angle]; 2]] },
+                ee: vec![vec![1.0, 1.0], vec![3.0, 1.0]].into(),
+                ee_orientation: if orientation == Orientation::None { vec![] } else { vec![vec![0.0]; 2] }.into(),
+                joints: vec![vec![]; 2].into(),
+                objects: vec![vec![vec![1.0, 0.0], vec![5.0, 5.0]].into()],
+                object_orientations: if orientation == Orientation::None {
+                    vec![]
+                } else {
+                    vec![vec![vec![angle]; 2].into()]
+                },
             }],
         }
     }

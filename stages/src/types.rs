@@ -54,15 +54,178 @@ pub struct Demo {
     /// Time of each sample in seconds, strictly increasing.
     pub time_secs: Vec<f64>,
     /// End-effector position per sample (`dims` numbers).
-    pub ee: Vec<Vec<f64>>,
+    pub ee: Rows,
     /// End-effector orientation per sample (empty when the layout has none).
-    pub ee_orientation: Vec<Vec<f64>>,
+    pub ee_orientation: Rows,
     /// Joint angles in radians per sample (`joint_names.len()` numbers).
-    pub joints: Vec<Vec<f64>>,
+    pub joints: Rows,
     /// Per object (in `object_names` order): its position per sample.
-    pub objects: Vec<Vec<Vec<f64>>>,
+    pub objects: Vec<Rows>,
     /// Per object: its orientation per sample (empty when the layout has none).
-    pub object_orientations: Vec<Vec<Vec<f64>>>,
+    pub object_orientations: Vec<Rows>,
+}
+
+/// Rows of equally many numbers, stored flat (one allocation, 8 bytes a number, so a 10⁷-sample log stays
+/// small), indexed and iterated as slices, and written in JSON as a list of lists exactly as `Vec<Vec<f64>>` is.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Rows {
+    width: usize,
+    len: usize,
+    data: Vec<f64>,
+}
+
+impl Rows {
+    /// No rows yet, each to hold `width` numbers.
+    pub fn new(width: usize) -> Self {
+        Self { width, len: 0, data: Vec::new() }
+    }
+
+    /// `len` rows of width 0 (a demo without joints still has one empty joint row per sample).
+    pub fn empty_rows(len: usize) -> Self {
+        Self { width: 0, len, data: Vec::new() }
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Numbers per row.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Appends a row; its length must be the width (the first row sets the width of an empty `Rows`).
+    pub fn push(&mut self, row: &[f64]) {
+        if self.len == 0 && self.data.is_empty() {
+            self.width = row.len();
+        }
+        assert_eq!(row.len(), self.width, "row of {} numbers in rows of width {}", row.len(), self.width);
+        self.data.extend_from_slice(row);
+        self.len += 1;
+    }
+
+    pub fn get(&self, i: usize) -> Option<&[f64]> {
+        (i < self.len).then(|| &self.data[i * self.width..(i + 1) * self.width])
+    }
+
+    pub fn first(&self) -> Option<&[f64]> {
+        self.get(0)
+    }
+
+    pub fn last(&self) -> Option<&[f64]> {
+        self.len.checked_sub(1).and_then(|i| self.get(i))
+    }
+
+    pub fn iter(&self) -> impl ExactSizeIterator<Item = &[f64]> + '_ {
+        (0..self.len).map(|i| &self.data[i * self.width..(i + 1) * self.width])
+    }
+
+    /// Applies `f` to every row in place.
+    pub fn for_each_mut(&mut self, mut f: impl FnMut(&mut [f64])) {
+        if self.width > 0 {
+            self.data.chunks_exact_mut(self.width).for_each(&mut f);
+        }
+    }
+
+    /// The rows as nested vectors (for code written over `Vec<Vec<f64>>`).
+    pub fn to_vecs(&self) -> Vec<Vec<f64>> {
+        self.iter().map(<[f64]>::to_vec).collect()
+    }
+}
+
+impl std::ops::Index<usize> for Rows {
+    type Output = [f64];
+    fn index(&self, i: usize) -> &[f64] {
+        assert!(i < self.len, "row {i} of {}", self.len);
+        &self.data[i * self.width..(i + 1) * self.width]
+    }
+}
+
+impl From<Vec<Vec<f64>>> for Rows {
+    fn from(rows: Vec<Vec<f64>>) -> Self {
+        rows.iter().collect()
+    }
+}
+
+impl<R: AsRef<[f64]>> FromIterator<R> for Rows {
+    fn from_iter<I: IntoIterator<Item = R>>(iter: I) -> Self {
+        let mut rows = Rows::default();
+        for r in iter {
+            rows.push(r.as_ref());
+        }
+        rows
+    }
+}
+
+impl Serialize for Rows {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeSeq;
+        let mut seq = s.serialize_seq(Some(self.len))?;
+        for row in self.iter() {
+            seq.serialize_element(row)?;
+        }
+        seq.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for Rows {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Outer;
+        impl<'de> serde::de::Visitor<'de> for Outer {
+            type Value = Rows;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a list of equally long lists of numbers")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Rows, A::Error> {
+                let mut rows = Rows::default();
+                let mut width = None;
+                while let Some(()) = seq.next_element_seed(Row { rows: &mut rows, width: &mut width })? {}
+                Ok(rows)
+            }
+        }
+        /// One inner list, appended straight into the flat storage.
+        struct Row<'a> {
+            rows: &'a mut Rows,
+            width: &'a mut Option<usize>,
+        }
+        impl<'de> serde::de::DeserializeSeed<'de> for Row<'_> {
+            type Value = ();
+            fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+                d.deserialize_seq(self)
+            }
+        }
+        impl<'de> serde::de::Visitor<'de> for Row<'_> {
+            type Value = ();
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a list of numbers")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+                let before = self.rows.data.len();
+                while let Some(v) = seq.next_element::<f64>()? {
+                    self.rows.data.push(v);
+                }
+                let n = self.rows.data.len() - before;
+                match *self.width {
+                    None => *self.width = Some(n),
+                    Some(w) if w == n => {}
+                    Some(w) => {
+                        return Err(serde::de::Error::custom(format!(
+                            "row {} has {n} numbers, the rows before it {w}",
+                            self.rows.len
+                        )));
+                    }
+                }
+                self.rows.width = n;
+                self.rows.len += 1;
+                Ok(())
+            }
+        }
+        d.deserialize_seq(Outer)
+    }
 }
 
 impl Demo {

@@ -1,12 +1,15 @@
 //! Time alignment: linear resampling onto a normalized time axis and dynamic time warping. Pure: no IO.
 
+use crate::types::Rows;
+
 /// Linearly resamples `values` (sample-major, any width), taken at `times`, to `n` samples evenly spaced from the
 /// first to the last time. `times` must be strictly increasing and as long as `values`.
-pub fn resample(times: &[f64], values: &[Vec<f64>], n: usize) -> Vec<Vec<f64>> {
+pub fn resample(times: &[f64], values: &Rows, n: usize) -> Rows {
     assert_eq!(times.len(), values.len(), "resample: one time per sample");
     assert!(times.len() >= 2 && n >= 2, "resample: need at least two samples in and out");
     let (t0, t1) = (times[0], times[times.len() - 1]);
-    let mut out = Vec::with_capacity(n);
+    let mut out = Rows::new(values.width());
+    let mut row = vec![0.0; values.width()];
     let mut j = 0;
     for k in 0..n {
         let t = if k == n - 1 { t1 } else { t0 + (t1 - t0) * k as f64 / (n - 1) as f64 };
@@ -15,7 +18,10 @@ pub fn resample(times: &[f64], values: &[Vec<f64>], n: usize) -> Vec<Vec<f64>> {
         }
         let (ta, tb) = (times[j], times[j + 1]);
         let w = ((t - ta) / (tb - ta)).clamp(0.0, 1.0);
-        out.push(values[j].iter().zip(&values[j + 1]).map(|(a, b)| a + w * (b - a)).collect());
+        for ((r, a), b) in row.iter_mut().zip(&values[j]).zip(&values[j + 1]) {
+            *r = a + w * (b - a);
+        }
+        out.push(&row);
     }
     out
 }
@@ -32,7 +38,7 @@ pub struct Warp {
 /// Dynamic time warping of `seq` against `reference` with Euclidean local cost
 /// D(i,j) = ‖`r_i` − `s_j`‖ + min(D(i−1,j), D(i,j−1), D(i−1,j−1)), optionally inside the Sakoe–Chiba band |i − j| ≤ `band`
 /// (the band is widened to the length difference so a path always exists). Ties prefer the diagonal, then the reference step.
-pub fn dtw(reference: &[Vec<f64>], seq: &[Vec<f64>], band: Option<usize>) -> Warp {
+pub fn dtw(reference: &Rows, seq: &Rows, band: Option<usize>) -> Warp {
     let (n, m) = (reference.len(), seq.len());
     assert!(n > 0 && m > 0, "dtw: empty sequence");
     let band = band.map_or(usize::MAX, |b| b.max(n.abs_diff(m)));
@@ -76,8 +82,8 @@ pub fn dtw(reference: &[Vec<f64>], seq: &[Vec<f64>], band: Option<usize>) -> War
 }
 
 /// For each reference index, the mean of the sequence samples matched to it: the sequence on the reference's clock.
-pub fn warp_onto_reference(warp: &Warp, seq: &[Vec<f64>], reference_len: usize) -> Vec<Vec<f64>> {
-    let width = seq.first().map_or(0, Vec::len);
+pub fn warp_onto_reference(warp: &Warp, seq: &Rows, reference_len: usize) -> Rows {
+    let width = seq.width();
     let mut sums = vec![vec![0.0; width]; reference_len];
     let mut counts = vec![0usize; reference_len];
     for &(i, j) in &warp.path {
@@ -90,7 +96,7 @@ pub fn warp_onto_reference(warp: &Warp, seq: &[Vec<f64>], reference_len: usize) 
         let c = (*c).max(1) as f64;
         s.iter_mut().for_each(|x| *x /= c);
     }
-    sums
+    sums.iter().collect()
 }
 
 fn dist(a: &[f64], b: &[f64]) -> f64 {
@@ -101,8 +107,8 @@ fn dist(a: &[f64], b: &[f64]) -> f64 {
 mod tests {
     use super::*;
 
-    fn col(xs: &[f64]) -> Vec<Vec<f64>> {
-        xs.iter().map(|x| vec![*x]).collect()
+    fn col(xs: &[f64]) -> Rows {
+        xs.iter().map(|x| [*x]).collect()
     }
 
     #[test]
