@@ -179,6 +179,15 @@ fn cases() -> Vec<Case> {
             ),
             "exp.yaml:4:",
         ),
+        base_with(
+            "matrix of 10^6",
+            "seed: 5",
+            &format!(
+                "seed: 5\nmatrix:\n  gmm.components: [{l}]\n  gmm.restarts: [{l}]\n",
+                l = (1..=1000).map(|i| i.to_string()).collect::<Vec<_>>().join(",")
+            ),
+            "exp.yaml:4:",
+        ),
         base_with("bad tolerance key", "seed: 5", "seed: 5\ntolerances: { nosuch/out: { abs: 1 } }", "exp.yaml:3:"),
         base_with("components range", "components: 2", "components: { min: 5, max: 2 }", "exp.yaml:18:"),
         base_with("restarts 10^6", "components: 2 }", "components: 2, restarts: 1000000 }", "exp.yaml:18:"),
@@ -324,6 +333,21 @@ fn cases() -> Vec<Case> {
             name: "generate demos 10^8",
             args: vec!["generate", "mouse", "--out", "gen", "--demos", "100000000"],
             ..yaml("", BASE, "demos")
+        },
+        #[cfg(target_os = "linux")]
+        Case {
+            name: "generate into a file",
+            args: vec!["generate", "mouse", "--out", "/proc/version", "--force"],
+            code: 3,
+            ..yaml("", BASE, "/proc/version")
+        },
+        #[cfg(target_os = "linux")]
+        Case {
+            name: "diff html into /proc",
+            setup: Some(write_lock),
+            args: vec!["diff", "exp.lock", "exp.lock", "--html", "/proc/x.html"],
+            code: 3,
+            ..yaml("", BASE, "/proc/x.html")
         },
         Case { name: "jobs zero", args: vec!["run", "exp.yaml", "-j", "0"], ..yaml("", BASE, "-j") },
         Case { name: "unknown flag", args: vec!["run", "exp.yaml", "--nosuch"], ..yaml("", BASE, "--nosuch") },

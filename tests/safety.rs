@@ -274,3 +274,23 @@ fn run_racing_clean_never_fails() {
         assert_eq!(status.code(), Some(0), "{err}");
     }
 }
+
+#[test]
+fn a_run_sweeps_the_stale_temp_files_of_killed_runs_in_its_own_folders() {
+    let dir = project();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let dead = ".lfd-tmp-4294967295-0-demos.json";
+    let planted =
+        [dir.path().join("artifacts/demo/demos").join(dead), dir.path().join("artifacts/runs/demo").join(dead)];
+    for p in &planted {
+        std::fs::write(p, "half").unwrap();
+    }
+    // A live writer's temp file (this process) is not stale and stays.
+    let live = dir.path().join("artifacts/demo").join(format!(".lfd-tmp-{}-0-x.json", std::process::id()));
+    std::fs::write(&live, "writing").unwrap();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    for p in &planted {
+        assert!(!p.exists(), "{}", p.display());
+    }
+    assert!(live.exists());
+}
