@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./schema.json
 # Load three demonstrations of the mouse task and put them on a common time base.
 name: align-mouse-3
 description: Mouse task (start → file → bin), three demos, time-aligned by DTW

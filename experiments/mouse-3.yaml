@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./schema.json
 # Mouse task, three demonstrations: learn start → file → bin and reproduce it for new positions.
 name: mouse-3
 description: Mouse task with 3 demos; reproduction for a new start, file and bin

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./schema.json
 # Mouse task, four demonstrations: learn start → file → bin and reproduce it for new positions.
 name: mouse-4
 description: Mouse task with 4 demos; reproduction for a new start, file and bin

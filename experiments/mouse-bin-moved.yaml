@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./schema.json
 # Mouse task: the bin is moved at the very last step; the end of the trajectory jumps to follow it.
 name: mouse-bin-moved
 description: The bin moves from (0.85, 0.8) to (0.8, 0.45) near the end of the motion

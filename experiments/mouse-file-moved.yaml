@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./schema.json
 # Mouse task: the file is moved while the pointer is on its way to it, and the trajectory adapts.
 name: mouse-file-moved
 description: The file moves from (0.5, 0.5) to (0.45, 0.25) at t = 0.5 s, before it is reached

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./schema.json
 # Mouse task: how the number of GMM components changes the reproduction (K = 2 vs K = 3, and K = 8).
 name: mouse-k-sweep
 description: A sweep over gmm.components; upstream stages are shared

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./schema.json
 # Obstacle avoidance: pass over an obstacle to reach a goal, learned from demos over obstacles of three heights,
 # reproduced for a new height and tilt.
 name: obstacle

@@ -26,9 +26,11 @@ pub enum Code {
     after_help = "Exit codes: 0 success, 1 a stage failed (or check/diff found a difference), 2 invalid experiment or usage, 3 file I/O error, 130 interrupted.\n\nExample:\n  lfd run experiments/mouse-3.yaml\n  lfd status experiments/mouse-3.yaml"
 )]
 pub struct Cli {
-    /// Folder for outputs, run records and the cache (default `artifacts`, or $`LFD_ARTIFACTS`).
-    #[arg(long, global = true, env = "LFD_ARTIFACTS", default_value = "artifacts")]
-    pub artifacts: PathBuf,
+    /// Folder for outputs, run records and the cache (or $`LFD_ARTIFACTS`). Default: `artifacts/` in the project
+    /// root, the nearest folder above the experiment (or the current folder) holding `.git` or `lfd.toml`; without
+    /// one, the current folder when the experiment is inside it, else the experiment's folder.
+    #[arg(long, global = true, env = "LFD_ARTIFACTS")]
+    pub artifacts: Option<PathBuf>,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -181,6 +183,29 @@ pub enum Command {
     Schema,
 }
 
+/// The artifacts folder: given, or `artifacts/` in the project root of the command's experiment (so that results
+/// do not depend on the folder lfd is started from), written relative to the current folder where it can be.
+fn artifacts_dir(cli: &Cli) -> PathBuf {
+    if let Some(dir) = &cli.artifacts {
+        return dir.clone();
+    }
+    let is_yaml = |p: &std::path::Path| p.extension().is_some_and(|e| e == "yaml" || e == "yml");
+    let experiment = match &cli.command {
+        Command::Run { exp, .. }
+        | Command::Validate { exp }
+        | Command::Status { exp }
+        | Command::Dag { exp, .. }
+        | Command::Report { exp }
+        | Command::Check { exp, .. } => Some(exp.experiment.clone()),
+        Command::Show { target, .. } => Some(target.clone()).filter(|t| is_yaml(t)),
+        Command::Diff { a, .. } => Some(a.clone()).filter(|t| is_yaml(t)),
+        Command::Clean { experiment } => Some(experiment.clone()),
+        _ => None,
+    };
+    let root = experiment.and_then(|e| pipeline::paths::project_root(&e)).or_else(pipeline::paths::current_root);
+    root.map_or_else(|| PathBuf::from("artifacts"), |r| pipeline::paths::relative_to_cwd(&r).join("artifacts"))
+}
+
 /// Parses arguments and runs the command.
 pub fn run() -> anyhow::Result<Code> {
     let cli = match Cli::try_parse() {
@@ -191,7 +216,7 @@ pub fn run() -> anyhow::Result<Code> {
         }
     };
     let registry = stages::registry();
-    let ws = pipeline::exec::Workspace::new(&cli.artifacts);
+    let ws = pipeline::exec::Workspace::new(artifacts_dir(&cli));
     match cli.command {
         Command::Run { exp, jobs } => crate::commands::run::run(&registry, &ws, &exp, jobs),
         Command::Validate { exp } => crate::commands::validate::run(&registry, &exp),

@@ -294,3 +294,27 @@ fn a_run_sweeps_the_stale_temp_files_of_killed_runs_in_its_own_folders() {
     }
     assert!(live.exists());
 }
+
+#[test]
+fn results_do_not_depend_on_the_folder_lfd_is_started_from() {
+    let project = project();
+    std::fs::write(project.path().join("lfd.toml"), "").unwrap();
+    std::fs::create_dir(project.path().join("experiments")).unwrap();
+    std::fs::rename(project.path().join("exp.yaml"), project.path().join("experiments/exp.yaml")).unwrap();
+    let exp = std::fs::read_to_string(project.path().join("experiments/exp.yaml")).unwrap();
+    std::fs::write(project.path().join("experiments/exp.yaml"), exp.replace("data/*.csv", "../data/*.csv")).unwrap();
+    let elsewhere = tempfile::tempdir().unwrap();
+    let file = project.path().join("experiments/exp.yaml");
+    let file = file.to_str().unwrap();
+    let out = lfd(elsewhere.path(), &["run", file]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(project.path().join("artifacts/demo/aligned/demos.json").exists(), "outputs go to the project root");
+    assert!(!elsewhere.path().join("artifacts").exists(), "nothing is written where lfd was started");
+    // From the project's subfolder and from elsewhere, the same results are found.
+    for cwd in [elsewhere.path(), &project.path().join("experiments"), project.path()] {
+        let show = lfd(cwd, &["show", file, "aligned/demos", "--summary"]);
+        assert_eq!(show.status.code(), Some(0), "from {}: {}", cwd.display(), stderr(&show));
+        let status = lfd(cwd, &["status", file]);
+        assert!(stdout(&status).contains("everything is up to date"), "from {}: {}", cwd.display(), stdout(&status));
+    }
+}

@@ -8,18 +8,46 @@ use std::path::{Component, Path, PathBuf};
 pub const ROOT_MARKERS: &[&str] = &[".git", "lfd.toml"];
 
 /// The project root of an experiment file: the nearest folder at or above the experiment's folder holding one of
-/// [`ROOT_MARKERS`], else the experiment's folder. Canonical (links resolved); `None` when the folder does not exist.
+/// [`ROOT_MARKERS`]; without one, the current folder when the experiment lies inside it, else the experiment's
+/// folder. Canonical (links resolved); `None` when the folder does not exist.
 pub fn project_root(experiment: &Path) -> Option<PathBuf> {
     let dir = experiment.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or_else(|| Path::new("."));
     let dir = dir.canonicalize().ok()?;
-    let mut cur = Some(dir.as_path());
-    while let Some(d) = cur {
-        if ROOT_MARKERS.iter().any(|m| d.join(m).exists()) {
-            return Some(d.to_path_buf());
-        }
-        cur = d.parent();
+    if let Some(marked) = marked_ancestor(&dir) {
+        return Some(marked);
     }
-    Some(dir)
+    let cwd = std::env::current_dir().ok().and_then(|c| c.canonicalize().ok());
+    Some(cwd.filter(|c| dir.starts_with(c)).unwrap_or(dir))
+}
+
+/// The project root for a command without an experiment: the nearest marked folder at or above the current one,
+/// else the current folder.
+pub fn current_root() -> Option<PathBuf> {
+    let cwd = std::env::current_dir().ok()?.canonicalize().ok()?;
+    Some(marked_ancestor(&cwd).unwrap_or(cwd))
+}
+
+fn marked_ancestor(dir: &Path) -> Option<PathBuf> {
+    dir.ancestors().find(|d| ROOT_MARKERS.iter().any(|m| d.join(m).exists())).map(Path::to_path_buf)
+}
+
+/// `path` relative to the current folder where it is inside it or above it (for messages and stable snapshots),
+/// else `path` itself.
+pub fn relative_to_cwd(path: &Path) -> PathBuf {
+    let Some(cwd) = std::env::current_dir().ok().and_then(|c| c.canonicalize().ok()) else {
+        return path.to_path_buf();
+    };
+    if let Ok(rel) = path.strip_prefix(&cwd) {
+        return rel.to_path_buf();
+    }
+    if let Ok(up) = cwd.strip_prefix(path) {
+        let mut rel = PathBuf::new();
+        for _ in up.components() {
+            rel.push("..");
+        }
+        return rel;
+    }
+    path.to_path_buf()
 }
 
 /// Why a file pattern written in an experiment is refused before anything is read, if it is.

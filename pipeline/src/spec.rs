@@ -66,6 +66,7 @@ pub fn known_keys<T: JsonSchema>() -> Vec<String> {
 /// The JSON Schema of experiment files, with each stage kind's params spelled out.
 pub fn experiment_schema(registry: &crate::stage::Registry) -> serde_json::Value {
     let mut schema = serde_json::to_value(schemars::schema_for!(ExperimentSpec)).unwrap_or_default();
+    let mut hoisted = serde_json::Map::new();
     let variants: Vec<serde_json::Value> = registry
         .iter()
         .map(|stage| {
@@ -82,7 +83,17 @@ pub fn experiment_schema(registry: &crate::stage::Registry) -> serde_json::Value
             let mut params = serde_json::to_value(stage.params_schema()).unwrap_or_default();
             if let Some(obj) = params.as_object_mut() {
                 obj.remove("$schema");
+                // A stage's own definitions move to the root, named `KIND.NAME`, so that every `$ref` resolves
+                // in a standard validator.
+                if let Some(serde_json::Value::Object(defs)) = obj.remove("$defs") {
+                    for (name, mut def) in defs {
+                        retarget_refs(&mut def, stage.kind());
+                        hoisted.insert(format!("{}.{name}", stage.kind()), def);
+                    }
+                }
             }
+            retarget_refs(&mut params, stage.kind());
+            allow_param_refs(&mut params);
             serde_json::json!({
                 "type": "object",
                 "description": stage.summary(),
@@ -104,8 +115,68 @@ pub fn experiment_schema(registry: &crate::stage::Registry) -> serde_json::Value
             "additionalProperties": {"oneOf": variants},
         });
     }
+    if let Some(list) = schema.pointer_mut("/properties/matrix/additionalProperties").and_then(|l| l.as_object_mut()) {
+        list.insert("minItems".into(), 1.into());
+    }
     if let Some(defs) = schema.get_mut("$defs").and_then(|d| d.as_object_mut()) {
         defs.remove("StageSpec");
+        for def in hoisted.values_mut() {
+            allow_param_refs(def);
+        }
+        defs.extend(hoisted);
     }
     schema
+}
+
+/// A whole value written as `${params.NAME}`: the loader substitutes it before checking, so the schema accepts it
+/// wherever a value of any type may stand.
+fn param_ref_schema() -> serde_json::Value {
+    serde_json::json!({
+        "type": "string",
+        "pattern": "^\\s*\\$\\{params\\.[^}]+\\}\\s*$",
+        "description": "a shared value, `${params.NAME}`"
+    })
+}
+
+/// Rewrites `#/$defs/X` to `#/$defs/KIND.X` (the stage's definitions are hoisted to the root under that name).
+fn retarget_refs(v: &mut serde_json::Value, kind: &str) {
+    match v {
+        serde_json::Value::Object(map) => {
+            if let Some(serde_json::Value::String(r)) = map.get_mut("$ref")
+                && let Some(name) = r.strip_prefix("#/$defs/")
+            {
+                *r = format!("#/$defs/{kind}.{name}");
+            }
+            map.values_mut().for_each(|x| retarget_refs(x, kind));
+        }
+        serde_json::Value::Array(items) => items.iter_mut().for_each(|x| retarget_refs(x, kind)),
+        _ => {}
+    }
+}
+
+/// Lets every property, list item and map value of a params schema also be a `${params.NAME}` reference.
+fn allow_param_refs(v: &mut serde_json::Value) {
+    let Some(map) = v.as_object_mut() else { return };
+    let wrap = |s: &mut serde_json::Value| {
+        allow_param_refs(s);
+        if s.is_object() {
+            let inner = std::mem::take(s);
+            *s = serde_json::json!({ "anyOf": [inner, param_ref_schema()] });
+        }
+    };
+    if let Some(serde_json::Value::Object(props)) = map.get_mut("properties") {
+        props.values_mut().for_each(wrap);
+    }
+    for key in ["items", "additionalProperties"] {
+        if let Some(s) = map.get_mut(key)
+            && s.is_object()
+        {
+            wrap(s);
+        }
+    }
+    for key in ["anyOf", "oneOf", "allOf"] {
+        if let Some(serde_json::Value::Array(items)) = map.get_mut(key) {
+            items.iter_mut().for_each(allow_param_refs);
+        }
+    }
 }
