@@ -74,6 +74,22 @@ pub enum Command {
         #[command(flatten)]
         exp: ExpArgs,
     },
+    /// A sweep as a table: one row per variant, its matrix values and the metrics of its latest run.
+    #[command(
+        after_help = "Example:\n  lfd run experiments/mouse-k-sweep.yaml\n  lfd table experiments/mouse-k-sweep.yaml --format markdown"
+    )]
+    Table {
+        #[command(flatten)]
+        exp: ExpArgs,
+        #[arg(long, value_enum, default_value = "table")]
+        format: crate::commands::table::Format,
+    },
+    /// The run history of an experiment: time, git commit, overrides, status; newest first.
+    #[command(after_help = "Example:\n  lfd runs experiments/mouse-3.yaml")]
+    Runs {
+        #[command(flatten)]
+        exp: ExpArgs,
+    },
     /// Print the stage graph as text, Mermaid or DOT.
     #[command(after_help = "Example:\n  lfd dag experiments/mouse-3.yaml --format mermaid")]
     Dag {
@@ -196,7 +212,9 @@ fn artifacts_dir(cli: &Cli) -> PathBuf {
         | Command::Status { exp }
         | Command::Dag { exp, .. }
         | Command::Report { exp }
-        | Command::Check { exp, .. } => Some(exp.experiment.clone()),
+        | Command::Check { exp, .. }
+        | Command::Table { exp, .. }
+        | Command::Runs { exp } => Some(exp.experiment.clone()),
         Command::Show { target, .. } => Some(target.clone()).filter(|t| is_yaml(t)),
         Command::Diff { a, .. } => Some(a.clone()).filter(|t| is_yaml(t)),
         Command::Clean { experiment } => Some(experiment.clone()),
@@ -222,6 +240,8 @@ pub fn run() -> anyhow::Result<Code> {
         Command::Validate { exp } => crate::commands::validate::run(&registry, &exp),
         Command::Status { exp } => crate::commands::status::run(&registry, &ws, &exp),
         Command::Dag { exp, format } => crate::commands::dag::run(&registry, &exp, format),
+        Command::Table { exp, format } => crate::commands::table::run(&registry, &ws, &exp, format),
+        Command::Runs { exp } => crate::commands::runs::run(&registry, &ws, &exp),
         Command::Show { target, artifact, variant, summary } => {
             crate::commands::show::run(&registry, &ws, &target, artifact.as_deref(), variant.as_deref(), summary)
         }

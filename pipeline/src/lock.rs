@@ -41,6 +41,9 @@ pub struct LockStage {
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub inputs: BTreeMap<String, ContentHash>,
     pub outputs: BTreeMap<String, LockOutput>,
+    /// The experiment seed of this instance where a `seed` override or matrix value changed it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -83,6 +86,7 @@ pub fn from_report(plan: &Plan<'_>, report: &Report, registry: &Registry) -> Loc
                 files: d.files.iter().cloned().collect(),
                 inputs,
                 outputs,
+                seed: (n.seed != plan.seed).then_some(n.seed),
             },
         );
     }
@@ -117,6 +121,7 @@ pub fn from_record(rec: &RunRecord, cache: &Cache, registry: &Registry) -> Lock 
                 files: s.files.iter().cloned().collect(),
                 inputs: s.inputs.iter().map(|i| (i.port.clone(), i.hash)).collect(),
                 outputs,
+                seed: s.seed,
             },
         );
     }
@@ -367,7 +372,7 @@ pub fn integrity(lock: &Lock, registry: &Registry, blobs: Blobs<'_>) -> BTreeMap
             let files: Vec<(String, ContentHash)> = s.files.iter().map(|(k, v)| (k.clone(), *v)).collect();
             match inputs {
                 Some(inputs) if inputs.len() == s.inputs.len() => {
-                    let seed = stage.randomized().then(|| crate::plan::rng_seed(lock.seed, stage_id));
+                    let seed = stage.randomized().then(|| crate::plan::rng_seed(s.seed.unwrap_or(lock.seed), stage_id));
                     let key = crate::exec::key_of(&s.kind, s.version, &s.params, seed, &inputs, &files);
                     if key != s.key {
                         problems.push(format!(
@@ -482,7 +487,8 @@ pub fn metrics(lock: &Lock, registry: &Registry) -> BTreeMap<String, f64> {
     out
 }
 
-fn flatten(v: &serde_json::Value, path: &str, out: &mut BTreeMap<String, f64>) {
+/// Every number in `v`, keyed by its path under `path` (`a.b[2]`).
+pub fn flatten(v: &serde_json::Value, path: &str, out: &mut BTreeMap<String, f64>) {
     match v {
         serde_json::Value::Number(n) => {
             if let Some(x) = n.as_f64() {

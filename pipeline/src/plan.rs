@@ -51,6 +51,8 @@ pub struct PlanNode<'r> {
     /// Per input port, in the order of the kind's inputs: the upstream instance and its output index.
     pub inputs: Vec<(NodeIndex, usize)>,
     pub rng_seed: u64,
+    /// The experiment seed `rng_seed` derives from (the file's, or a `seed` override or matrix value).
+    pub seed: u64,
     /// Indices into [`Plan::variants`] that use this instance.
     pub variants: Vec<usize>,
 }
@@ -169,7 +171,7 @@ pub fn load_with<'r>(
 }
 
 /// What makes two stage instances the same: stage id, checked params, and upstream instances.
-type Identity = (String, String, Vec<(NodeIndex, usize)>);
+type Identity = (String, String, Vec<(NodeIndex, usize)>, Option<u64>);
 
 struct Loader<'r> {
     registry: &'r Registry,
@@ -310,9 +312,7 @@ impl<'r> Loader<'r> {
                 let mut pnode = rs.params.clone();
                 let before = self.diags.len();
                 self.substitute(&mut pnode, &params);
-                if self.diags.len() == before {
-                    self.check_params(rs, stage, &pnode);
-                }
+                self.check_params_around_unresolved(rs, stage, pnode, self.diags.len() > before);
             }
             return None;
         };
@@ -337,7 +337,7 @@ impl<'r> Loader<'r> {
         for a in sets.iter().chain(matrix.iter().map(|(a, _)| a)) {
             self.check_assignment_target(a, &params, &raw);
         }
-        for a in sets.iter().filter(|a| a.path[0] == "params") {
+        for a in sets.iter().filter(|a| a.path.len() > 1 && a.path[0] == "params") {
             set_param(&mut params, &a.path[1..], a.value.clone());
         }
         let mut plan = Plan {
@@ -356,7 +356,7 @@ impl<'r> Loader<'r> {
         let mut interned: BTreeMap<Identity, NodeIndex> = BTreeMap::new();
         for (vi, values) in combinations(&matrix).into_iter().enumerate() {
             let mut vparams = params.clone();
-            for a in values.iter().filter(|a| a.path[0] == "params") {
+            for a in values.iter().filter(|a| a.path.len() > 1 && a.path[0] == "params") {
                 set_param(&mut vparams, &a.path[1..], a.value.clone());
             }
             if vi == 0 {
@@ -372,6 +372,17 @@ impl<'r> Loader<'r> {
                 values: values.iter().map(|a| (a.path.join("."), a.value.to_json())).collect(),
                 stages: BTreeMap::new(),
             };
+            // `--set seed=N` or a `seed` matrix: this variant's randomness derives from that seed.
+            let vseed = sets
+                .iter()
+                .chain(values.iter())
+                .filter(|a| a.path == ["seed"])
+                .filter_map(|a| match a.value.value {
+                    Value::Int(i) if i >= 0 => Some(i as u64),
+                    _ => None,
+                })
+                .next_back()
+                .unwrap_or(seed);
             for &si in &order {
                 let rs = &raw[si];
                 let Some((kind, _)) = rs.kind else { continue };
@@ -380,9 +391,12 @@ impl<'r> Loader<'r> {
                 let before = self.diags.len();
                 self.substitute(&mut pnode, &vparams);
                 if self.diags.len() > before {
-                    continue; // Checking a value whose reference failed would only repeat the problem.
+                    // The failed reference is reported; the other params are still checked, so that every
+                    // problem shows in one pass.
+                    self.check_params_around_unresolved(rs, stage, pnode, true);
+                    continue;
                 }
-                for a in sets.iter().chain(values.iter()).filter(|a| a.path[0] == rs.id.name) {
+                for a in sets.iter().chain(values.iter()).filter(|a| a.path.len() > 1 && a.path[0] == rs.id.name) {
                     set_node(&mut pnode, &a.path[1..], a.value.clone());
                 }
                 let Some(checked) = self.check_params(rs, stage, &pnode) else { continue };
@@ -406,7 +420,9 @@ impl<'r> Loader<'r> {
                 if inputs.len() != stage.inputs().len() {
                     continue; // An upstream failed to check; its errors are reported.
                 }
-                let ident = (rs.id.name.clone(), checked.to_string(), inputs.clone());
+                // Randomized instances with different seeds are different instances; deterministic ones are shared.
+                let seed_part = if stage.randomized() { Some(vseed) } else { None };
+                let ident = (rs.id.name.clone(), checked.to_string(), inputs.clone(), seed_part);
                 let index = match interned.get(&ident) {
                     Some(&i) => i,
                     None => {
@@ -415,7 +431,8 @@ impl<'r> Loader<'r> {
                             stage,
                             params: checked,
                             inputs: inputs.clone(),
-                            rng_seed: rng_seed(seed, &rs.id.name),
+                            rng_seed: rng_seed(vseed, &rs.id.name),
+                            seed: vseed,
                             variants: Vec::new(),
                         });
                         for &(up, _) in &inputs {
@@ -431,6 +448,36 @@ impl<'r> Loader<'r> {
             plan.variants.push(variant);
         }
         Some(plan)
+    }
+
+    /// Checks a stage's params; when some `${params.X}` failed to resolve, those params are left out (their
+    /// problem is reported already) and errors about them are dropped, so the others are still checked.
+    fn check_params_around_unresolved(&mut self, rs: &RawStage, stage: &dyn Stage, mut pnode: Node, unresolved: bool) {
+        if !unresolved {
+            self.check_params(rs, stage, &pnode);
+            return;
+        }
+        let Value::Map(entries) = &mut pnode.value else { return };
+        let removed: Vec<String> =
+            entries.iter().filter(|(_, v)| has_reference(v)).map(|(k, _)| k.name.clone()).collect();
+        entries.retain(|(k, _)| !removed.contains(&k.name));
+        if let Err(errors) = stage.check(pnode.to_json()) {
+            for e in errors {
+                let about_removed = e.path.first().is_some_and(|p| removed.contains(p))
+                    || removed.iter().any(|r| e.message.contains(&format!("`{r}`")));
+                if about_removed {
+                    continue;
+                }
+                let span = if e.path.is_empty() {
+                    rs.params.span
+                } else if e.on_key {
+                    pnode.key_span_at(e.path.iter().map(String::as_str))
+                } else {
+                    pnode.span_at(e.path.iter().map(String::as_str))
+                };
+                self.error(Some(span), format!("stage `{}`: {}", rs.id.name, e.message), e.hint);
+            }
+        }
     }
 
     /// Runs the kind's params check and turns its errors into diagnostics at the offending values.
@@ -804,10 +851,10 @@ impl<'r> Loader<'r> {
         };
         let path: Vec<String> = path.trim().split('.').map(str::to_owned).collect();
         let path_span = Span { len: path.join(".").chars().count().max(1) as u32, ..whole };
-        if path.len() < 2 || path.iter().any(String::is_empty) {
+        if (path.len() < 2 && path != ["seed"]) || path.iter().any(String::is_empty) {
             self.error(
                 Some(path_span),
-                format!("`--set` path `{}` must be `STAGE.PARAM` or `params.NAME`", path.join(".")),
+                format!("`--set` path `{}` must be `STAGE.PARAM`, `params.NAME` or `seed`", path.join(".")),
                 None,
             );
             return None;
@@ -847,10 +894,10 @@ impl<'r> Loader<'r> {
         };
         for (k, v) in entries {
             let path: Vec<String> = k.name.split('.').map(str::to_owned).collect();
-            if path.len() < 2 || path.iter().any(String::is_empty) {
+            if (path.len() < 2 && path != ["seed"]) || path.iter().any(String::is_empty) {
                 self.error(
                     Some(k.span),
-                    format!("matrix key `{}` must be `STAGE.PARAM` or `params.NAME`", k.name),
+                    format!("matrix key `{}` must be `STAGE.PARAM`, `params.NAME` or `seed`", k.name),
                     None,
                 );
                 continue;
@@ -889,7 +936,15 @@ impl<'r> Loader<'r> {
 
     fn check_assignment_target(&mut self, a: &Assignment, params: &[(Key, Node)], raw: &[RawStage]) {
         let head = a.path[0].as_str();
-        if head == "params" {
+        if a.path == ["seed"] {
+            if !matches!(a.value.value, Value::Int(i) if i >= 0) {
+                self.error(
+                    Some(a.value.span),
+                    format!("`seed` must be a non-negative integer, got {}", a.value.type_name()),
+                    Some("e.g. `--set seed=5` or `matrix: { seed: [1, 2, 3] }`".into()),
+                );
+            }
+        } else if head == "params" {
             let name = &a.path[1];
             if !params.iter().any(|(k, _)| &k.name == name) {
                 let hint = match nearest(name, params.iter().map(|(k, _)| k.name.as_str())) {
@@ -1007,6 +1062,16 @@ fn cycle_path(graph: &DiGraph<usize, ()>, nodes: &[NodeIndex], members: &[usize]
                 return path;
             }
         }
+    }
+}
+
+/// Whether a node still holds an unresolved `${…}` reference.
+fn has_reference(node: &Node) -> bool {
+    match &node.value {
+        Value::Str(s) => s.contains("${"),
+        Value::Seq(items) => items.iter().any(has_reference),
+        Value::Map(entries) => entries.iter().any(|(_, v)| has_reference(v)),
+        _ => false,
     }
 }
 

@@ -25,6 +25,9 @@ pub struct RunRecord {
     pub status: String,
     pub wall_ms: f64,
     pub stages: Vec<StageRecord>,
+    /// The git commit checked out where the experiment lives, when it is in a git work tree.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub git_commit: Option<String>,
 }
 
 /// One stage instance in a run record.
@@ -49,6 +52,9 @@ pub struct StageRecord {
     pub output_dirs: Vec<String>,
     pub duration_ms: f64,
     pub error: Option<String>,
+    /// The experiment seed of this instance where a `seed` override or matrix value changed it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
 }
 
 impl StageRecord {
@@ -92,6 +98,7 @@ pub fn build(plan: &Plan<'_>, report: &Report, jobs: usize, started_unix_ms: u12
                 output_dirs: plan.output_dirs(node).iter().map(|d| d.to_string_lossy().replace('\\', "/")).collect(),
                 duration_ms: 0.0,
                 error: None,
+                seed: (n.seed != plan.seed).then_some(n.seed),
             };
             match &report.outcomes[node.index()] {
                 Outcome::Done(d) => {
@@ -133,6 +140,7 @@ pub fn build(plan: &Plan<'_>, report: &Report, jobs: usize, started_unix_ms: u12
         status: status.into(),
         wall_ms: report.wall.as_secs_f64() * 1e3,
         stages,
+        git_commit: None,
     }
 }
 

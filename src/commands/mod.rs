@@ -10,10 +10,12 @@ pub mod gc;
 pub mod generate;
 pub mod report;
 pub mod run;
+pub mod runs;
 pub mod schema;
 pub mod show;
 pub mod stages;
 pub mod status;
+pub mod table;
 pub mod validate;
 
 use crate::cli::{Code, ExpArgs};

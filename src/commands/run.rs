@@ -40,7 +40,8 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     let progress = Progress::new();
     let report = execute(&plan, ws, &RunOptions { jobs, cancel: Arc::clone(&cancel) }, &progress);
     pipeline::exec::unpublish_unfinished(&plan, ws, &report);
-    let rec = record::build(&plan, &report, jobs, started);
+    let mut rec = record::build(&plan, &report, jobs, started);
+    rec.git_commit = git_head(&exp.experiment);
     let saved = record::save(ws, &plan.output_name(), &rec);
     let mut failed = false;
     let mut io_failed = false;
@@ -102,4 +103,19 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     } else {
         Code::Ok
     })
+}
+
+/// The commit checked out in the experiment's git work tree, if it is in one (for the run history).
+fn git_head(experiment: &std::path::Path) -> Option<String> {
+    let dir = experiment.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or_else(|| std::path::Path::new("."));
+    let out = std::process::Command::new("git")
+        .args(["rev-parse", "--verify", "--quiet", "HEAD"])
+        .current_dir(dir)
+        .stderr(std::process::Stdio::null())
+        .output()
+        .ok()?;
+    let text = String::from_utf8(out.stdout).ok()?;
+    let commit = text.trim();
+    (out.status.success() && commit.len() >= 7 && commit.bytes().all(|b| b.is_ascii_hexdigit()))
+        .then(|| commit.to_owned())
 }

@@ -55,12 +55,28 @@ pub struct Params {
 }
 
 /// A number of components, a list of candidates, or an inclusive range `{ min: 2, max: 6 }`.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, JsonSchema)]
 #[serde(untagged)]
 pub enum Components {
     One(usize),
     Candidates(Vec<usize>),
     Range(ComponentRange),
+}
+
+impl<'de> Deserialize<'de> for Components {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        const FORMS: &str =
+            "`components` is a number (`3`), a list of candidates (`[2, 3, 4]`) or a range (`{ min: 2, max: 6 }`)";
+        let v = serde_json::Value::deserialize(d)?;
+        let parsed = match &v {
+            serde_json::Value::Number(_) => serde_json::from_value(v).map(Self::One),
+            serde_json::Value::Array(_) => serde_json::from_value(v).map(Self::Candidates),
+            serde_json::Value::Object(_) => serde_json::from_value(v).map(Self::Range),
+            _ => return Err(D::Error::custom(format!("got {v}; {FORMS}"))),
+        };
+        parsed.map_err(|e| D::Error::custom(format!("{e}; {FORMS}")))
+    }
 }
 
 /// An inclusive range of candidate numbers of components.
@@ -312,6 +328,16 @@ mod tests {
             origins: vec![vec![0.0, 0.0]; demos],
         };
         Constraints { dims: 2, time_secs: time, frames: vec![frame], demos_ee: vec![] }
+    }
+
+    #[test]
+    fn components_in_a_wrong_form_say_which_forms_are_accepted() {
+        for bad in [serde_json::json!("abc"), serde_json::json!([2, "x"]), serde_json::json!({ "min": 2 })] {
+            let e = serde_json::from_value::<Components>(bad.clone()).unwrap_err().to_string();
+            assert!(e.contains("a range (`{ min: 2, max: 6 }`)"), "{bad}: {e}");
+            assert!(!e.contains("untagged"), "{e}");
+        }
+        assert_eq!(serde_json::from_value::<Components>(serde_json::json!(3)).unwrap(), Components::One(3));
     }
 
     #[test]

@@ -48,14 +48,57 @@ pub struct Params {
     pub reach_tolerance: Option<f64>,
 }
 
-/// Where an object is during reproduction.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+/// Where an object is during reproduction: `[x, y]`, `{ position: [x, y], angle: 0.3 }`, or a list of moves.
+#[derive(Clone, Debug, PartialEq, Serialize, JsonSchema)]
 #[serde(untagged)]
 pub enum ObjectSpec {
     /// Fixed position.
     Position(Vec<f64>),
+    /// Fixed pose: position and rotation for the whole motion.
+    Pose(Pose),
     /// Poses taking effect at given times (the first applies from the start).
     Moves(Vec<Move>),
+}
+
+/// A fixed object pose.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Pose {
+    pub position: Vec<f64>,
+    /// Rotation of the object in radians (2-D; default 0).
+    #[serde(default)]
+    pub angle: f64,
+    /// Rotation of the object as a unit quaternion `[w, x, y, z]` (3-D; default none).
+    #[serde(default)]
+    pub quaternion: Option<[f64; 4]>,
+}
+
+/// The forms an object may be written in, for messages.
+const OBJECT_FORMS: &str = "an object is a position `[0.5, 0.5]`, a pose `{ position: [0.5, 0.5], angle: 0.3 }` \
+     (or `quaternion: [w, x, y, z]` in 3-D), or a list of moves `[{ at_secs: 0, position: [0.5, 0.5] }, { at_secs: 1.2, position: [0.4, 0.2] }]`";
+
+impl<'de> Deserialize<'de> for ObjectSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let v = serde_json::Value::deserialize(d)?;
+        let fail = |what: &str, e: Option<serde_json::Error>| {
+            let why = e.map(|e| format!(" ({e})")).unwrap_or_default();
+            D::Error::custom(format!("{what}{why}; {OBJECT_FORMS}"))
+        };
+        match &v {
+            serde_json::Value::Array(items) if items.iter().all(serde_json::Value::is_number) => {
+                serde_json::from_value(v).map(Self::Position).map_err(|e| fail("not a position", Some(e)))
+            }
+            serde_json::Value::Array(items) if items.iter().all(serde_json::Value::is_object) => {
+                serde_json::from_value(v).map(Self::Moves).map_err(|e| fail("not a list of moves", Some(e)))
+            }
+            serde_json::Value::Array(_) => Err(fail("a list that mixes numbers and moves", None)),
+            serde_json::Value::Object(_) => {
+                serde_json::from_value(v).map(Self::Pose).map_err(|e| fail("not a pose", Some(e)))
+            }
+            _ => Err(fail("not an object position", None)),
+        }
+    }
 }
 
 /// An object pose from `at_secs` on.
@@ -79,6 +122,12 @@ impl ObjectSpec {
             Self::Position(p) => {
                 vec![Move { at_secs: f64::NEG_INFINITY, position: p.clone(), angle: 0.0, quaternion: None }]
             }
+            Self::Pose(p) => vec![Move {
+                at_secs: f64::NEG_INFINITY,
+                position: p.position.clone(),
+                angle: p.angle,
+                quaternion: p.quaternion,
+            }],
             Self::Moves(m) => m.clone(),
         }
     }
@@ -128,6 +177,26 @@ impl TypedStage for Reproduce {
             if moves.windows(2).any(|w| !(w[1].at_secs > w[0].at_secs)) {
                 errors.push(ParamError::new(&["objects", name], format!("object `{name}`: `at_secs` must increase")));
             }
+        }
+        // Every position must have the workspace's dimension, known here already: 2 or 3, the same for all.
+        let mut dims: Vec<(String, Vec<String>, usize)> = Vec::new();
+        if let Some(s) = &p.start {
+            dims.push(("`start`".into(), vec!["start".into()], s.len()));
+        }
+        for (name, spec) in &p.objects {
+            for m in spec.moves() {
+                dims.push((format!("object `{name}`"), vec!["objects".into(), name.clone()], m.position.len()));
+            }
+        }
+        if let Some((what, path, n)) = dims.iter().find(|(_, _, n)| !(2..=3).contains(n)) {
+            let path: Vec<&str> = path.iter().map(String::as_str).collect();
+            errors.push(ParamError::new(&path, format!("{what} has {n} coordinates; positions are 2-D or 3-D")));
+        } else if let Some((what, path, n)) = dims.iter().find(|(_, _, n)| *n != dims[0].2) {
+            let path: Vec<&str> = path.iter().map(String::as_str).collect();
+            errors.push(
+                ParamError::new(&path, format!("{what} has {n} coordinates but {} has {}", dims[0].0, dims[0].2))
+                    .with_hint("all positions of one reproduction live in the same 2-D or 3-D workspace"),
+            );
         }
         if let Some(t) = p.reach_tolerance
             && !(t.is_finite() && t > 0.0)
@@ -398,6 +467,36 @@ mod tests {
         assert!(traj.mean[0].iter().zip(expect).all(|(a, b)| (a - b).abs() < 1e-12), "{:?}", traj.mean[0]);
         // Variances along the object's x and y swap in the world.
         assert!((traj.covariance[0][0][0] - 2.0).abs() < 1e-12 && (traj.covariance[0][1][1] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn objects_are_written_as_positions_poses_or_moves_and_bad_forms_say_which_are_accepted() {
+        let pose: ObjectSpec =
+            serde_json::from_value(serde_json::json!({ "position": [0.5, 0.5], "angle": 0.3 })).unwrap();
+        let moves: ObjectSpec =
+            serde_json::from_value(serde_json::json!([{ "at_secs": 0.0, "position": [0.5, 0.5], "angle": 0.3 }]))
+                .unwrap();
+        assert_eq!(pose.moves()[0].position, moves.moves()[0].position);
+        assert_eq!(pose.moves()[0].angle, 0.3);
+        // A pose applies from the start, as a plain position does.
+        assert_eq!(pose.moves()[0].at_secs, f64::NEG_INFINITY);
+        for bad in
+            [serde_json::json!("left"), serde_json::json!([0.5, { "x": 1 }]), serde_json::json!({ "pos": [1, 2] })]
+        {
+            let e = serde_json::from_value::<ObjectSpec>(bad.clone()).unwrap_err().to_string();
+            assert!(e.contains("a pose `{ position: [0.5, 0.5], angle: 0.3 }`"), "{bad}: {e}");
+            assert!(!e.contains("untagged"), "{e}");
+        }
+    }
+
+    #[test]
+    fn positions_must_share_one_dimension() {
+        let mut p = params(ObjectSpec::Position(vec![0.5]));
+        assert!(Reproduce::validate(&p)[0].message.contains("has 1 coordinates"), "{:?}", Reproduce::validate(&p));
+        p = params(ObjectSpec::Position(vec![0.5, 0.5, 0.5]));
+        p.start = Some(vec![0.1, 0.2]);
+        let e = &Reproduce::validate(&p)[0];
+        assert!(e.message.contains("has 3 coordinates but `start` has 2"), "{}", e.message);
     }
 
     #[test]

@@ -1,0 +1,107 @@
+//! Conventions users bring from DVC, Snakemake and Hydra: the seed as an override and a sweep dimension,
+//! a comparison table of a sweep, and the run history.
+
+mod common;
+use common::{lfd, stderr, stdout};
+
+const SEEDED: &str = "\
+name: seeded
+seed: 1
+stages:
+  demos:
+    kind: synth_demos
+    params: { task: mouse, mouse: { demos: 3 } }
+  aligned:
+    kind: align
+    inputs: { demos: demos/demos }
+    params: { samples: 30, method: resample }
+";
+
+fn project(text: &str) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("exp.yaml"), text).unwrap();
+    dir
+}
+
+#[test]
+fn the_seed_is_an_override_and_a_sweep_dimension() {
+    let dir = project(&format!("{SEEDED}matrix:\n  seed: [1, 2, 3]\n"));
+    let out = lfd(dir.path(), &["run", "exp.yaml", "-j", "2"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let demos =
+        |v: &str| std::fs::read(dir.path().join(format!("artifacts/seeded/seed={v}/demos/demos.json"))).unwrap();
+    assert_ne!(demos("1"), demos("2"), "each seed draws its own demos");
+    assert_ne!(demos("2"), demos("3"));
+    // The variant with the file's seed is the plain run's demos.
+    let plain = project(SEEDED);
+    assert_eq!(lfd(plain.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    assert_eq!(std::fs::read(plain.path().join("artifacts/seeded/demos/demos.json")).unwrap(), demos("1"));
+    // `--set seed=2` equals the sweep's `seed=2` variant, and the lock of the sweep checks.
+    let set = lfd(plain.path(), &["run", "exp.yaml", "--set", "seed=2"]);
+    assert_eq!(set.status.code(), Some(0), "{}", stderr(&set));
+    assert_eq!(std::fs::read(plain.path().join("artifacts/seeded@seed=2/demos/demos.json")).unwrap(), demos("2"));
+    let check = lfd(dir.path(), &["check", "exp.yaml"]);
+    assert_eq!(check.status.code(), Some(0), "{}", stdout(&check));
+    // A bad seed is refused at its place.
+    for bad in ["seed=-1", "seed=abc"] {
+        let out = lfd(plain.path(), &["validate", "exp.yaml", "--set", bad]);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        assert!(stderr(&out).contains("--> --set:1:6"), "{bad}: {}", stderr(&out));
+    }
+}
+
+const SWEEP: &str = "\
+name: sweep
+seed: 3
+stages:
+  demos:
+    kind: synth_demos
+    params: { task: mouse, mouse: { demos: 4 } }
+  aligned:
+    kind: align
+    inputs: { demos: demos/demos }
+    params: { samples: 60, method: resample }
+  constraints:
+    kind: task_constraints
+    inputs: { demos: aligned/demos }
+    params: { objects: [file, bin] }
+  gmm:
+    kind: gmm
+    inputs: { constraints: constraints/constraints }
+    params: { components: 3 }
+  gmr:
+    kind: gmr
+    inputs: { model: gmm/model }
+    params: { samples: 60 }
+  reproduction:
+    kind: reproduce
+    inputs: { regression: gmr/regression }
+    params: { start: [0.15, 0.3], objects: { file: [0.5, 0.5], bin: [0.85, 0.8] } }
+matrix:
+  seed: [1, 2]
+  gmm.components: [2, 3]
+";
+
+#[test]
+fn a_sweep_reads_as_a_table_and_runs_have_a_history() {
+    let dir = project(SWEEP);
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let csv = lfd(dir.path(), &["table", "exp.yaml", "--format", "csv"]);
+    assert_eq!(csv.status.code(), Some(0), "{}", stderr(&csv));
+    let text = stdout(&csv);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 5, "a header and one row per variant: {text}");
+    assert!(lines[0].starts_with("seed,gmm.components,reproduction/metrics."), "{}", lines[0]);
+    assert!(lines[1].starts_with("1,2,") && lines[4].starts_with("2,3,"), "{text}");
+    // Every row has every metric, and the metrics differ between variants.
+    assert!(lines.iter().all(|l| l.split(',').count() == lines[0].split(',').count()));
+    assert_ne!(lines[1].split_once(",2,").unwrap().1, lines[3].split_once(",2,").unwrap().1);
+    let md = stdout(&lfd(dir.path(), &["table", "exp.yaml", "--format", "markdown"]));
+    assert!(md.starts_with("| seed | gmm.components |"), "{md}");
+    // The history lists both runs, the override run with its override.
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml", "--set", "aligned.samples=50"]).status.code(), Some(0));
+    let runs = stdout(&lfd(dir.path(), &["runs", "exp.yaml"]));
+    assert_eq!(runs.lines().count(), 3, "{runs}");
+    assert!(runs.lines().nth(1).unwrap().contains("aligned.samples=50"), "newest first: {runs}");
+}
