@@ -16,6 +16,9 @@ pub fn run(
     summary: bool,
 ) -> anyhow::Result<Code> {
     let is_experiment = target.extension().is_some_and(|e| e == "yaml" || e == "yml");
+    if is_experiment && artifact.is_none() {
+        return Ok(list(registry, ws, target));
+    }
     let bytes = if is_experiment {
         match from_run(registry, ws, target, artifact, variant) {
             Ok(b) => b,
@@ -102,6 +105,36 @@ fn from_run(
     ws.cache.object(&out.hash).map_err(|e| (Code::Io, e))?.ok_or_else(|| {
         (Code::Failed, format!("`{stage}/{}` is no longer in the cache; rerun the experiment", out.name))
     })
+}
+
+/// Without an artifact: every stage instance of the latest run with its result and outputs.
+fn list(registry: &Registry, ws: &Workspace, file: &Path) -> Code {
+    let plan = match pipeline::load(file, &[], registry) {
+        Ok(p) => p,
+        Err(d) => {
+            say!("{d}");
+            return Code::Invalid;
+        }
+    };
+    let rec = match record::latest(ws, &plan.output_name()) {
+        Ok(Some(r)) => r,
+        Ok(None) => {
+            say!("error: `{}` has not been run yet; run `lfd run {}` first", plan.name, file.display());
+            return Code::Failed;
+        }
+        Err(e) => {
+            say!("error: {e}");
+            return Code::Io;
+        }
+    };
+    for s in &rec.stages {
+        out!("{} ({}, {})", s.label(), s.kind, s.result.replace("done-hit", "cached").replace("done-miss", "ran"));
+        for o in &s.outputs {
+            out!("  {:<32} {:<14} {:>10} bytes", format!("{}/{}", s.stage, o.name), o.ty, o.size);
+        }
+    }
+    say!("show one with `lfd show {} STAGE/OUTPUT` (add `--summary` for its shape)", file.display());
+    Code::Ok
 }
 
 /// Keys, array shapes and number ranges of a JSON value.

@@ -21,6 +21,7 @@ use crate::types::{DEMOS, Demo, Demos, Orientation, Rows};
 use pipeline::{FileInput, ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::io::Read as _;
 
 pub struct LoadDemos;
@@ -34,6 +35,34 @@ pub struct Params {
     /// Fewest samples a demo may have (default 2).
     #[serde(default = "default_min_samples")]
     pub min_samples: usize,
+    /// Columns of the files under other names, as `lfd name: file name`, e.g. `{ t: stamp, x: pos_x, "file.x": obj_x }`
+    /// (default none).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub columns: BTreeMap<String, String>,
+    /// File columns to leave out (not even parsed), e.g. `[battery, note]` (default none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ignore: Vec<String>,
+    /// What a sample whose time repeats the previous sample's does: `error` (default), `first` (keep the earlier
+    /// sample, drop this one) or `last` (this one replaces the earlier). A time that goes back is always an error.
+    #[serde(default, skip_serializing_if = "RepeatedTimes::is_default")]
+    pub repeated_times: RepeatedTimes,
+}
+
+/// The rule for samples with a repeated time stamp.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RepeatedTimes {
+    #[default]
+    Error,
+    First,
+    Last,
+}
+
+impl RepeatedTimes {
+    #[allow(clippy::trivially_copy_pass_by_ref)] // `skip_serializing_if` passes a reference.
+    fn is_default(&self) -> bool {
+        *self == Self::Error
+    }
 }
 
 fn default_min_samples() -> usize {
@@ -53,6 +82,20 @@ impl TypedStage for LoadDemos {
         if p.files.trim().is_empty() {
             errors.push(ParamError::new(&["files"], "`files` is empty").with_hint("give a glob such as `data/*.csv`"));
         }
+        for (ours, theirs) in &p.columns {
+            if ours.trim().is_empty() || theirs.trim().is_empty() {
+                errors.push(ParamError::new(&["columns"], "`columns` maps non-empty names: `lfd name: file name`"));
+            }
+            if p.ignore.contains(theirs) {
+                errors.push(ParamError::new(
+                    &["columns", ours],
+                    format!("column `{theirs}` is both mapped (to `{ours}`) and in `ignore`"),
+                ));
+            }
+        }
+        if p.ignore.iter().any(|c| c.trim().is_empty()) {
+            errors.push(ParamError::new(&["ignore"], "`ignore` lists non-empty column names"));
+        }
         if p.min_samples < 2 {
             errors.push(ParamError::new(
                 &["min_samples"],
@@ -67,16 +110,28 @@ impl TypedStage for LoadDemos {
     }
 
     fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
-        let demos = load(ctx.files, p.min_samples)?;
+        let demos = load_with(ctx.files, &p)?;
         Ok(vec![json(&demos)?])
     }
 }
 
-/// Parses every file and checks they share one layout.
+/// Parses every file with the default column convention and checks they share one layout.
 pub fn load(files: &[FileInput], min_samples: usize) -> Result<Demos, StageError> {
+    let p = Params {
+        files: String::new(),
+        min_samples,
+        columns: BTreeMap::new(),
+        ignore: Vec::new(),
+        repeated_times: RepeatedTimes::Error,
+    };
+    load_with(files, &p)
+}
+
+/// Parses every file (columns renamed and ignored as `p` says) and checks they share one layout.
+pub fn load_with(files: &[FileInput], p: &Params) -> Result<Demos, StageError> {
     let mut out: Option<(Layout, String, Demos)> = None;
     for file in files {
-        let (layout, demo) = parse_file(file, min_samples)?;
+        let (layout, demo) = parse_file(file, p)?;
         match &mut out {
             None => {
                 let demos = Demos {
@@ -165,7 +220,7 @@ fn layout(path: &str, headers: &[String]) -> Result<Layout, StageError> {
     let mut joints = Vec::new();
     let mut objects: Vec<ObjectColumns> = Vec::new();
     for (i, h) in headers.iter().enumerate() {
-        if used.contains(&i) {
+        if used.contains(&i) || h.is_empty() {
             continue;
         }
         if let Some(name) = h.strip_prefix("j.") {
@@ -257,7 +312,8 @@ fn orientation_columns(
     }
 }
 
-fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), StageError> {
+fn parse_file(file: &FileInput, p: &Params) -> Result<(Layout, Demo), StageError> {
+    let min_samples = p.min_samples;
     let path = file.path.as_str();
     let empty = || {
         StageError::new(format!("`{path}` is empty"))
@@ -266,7 +322,7 @@ fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), St
     // Read in pieces: a log larger than memory is never held whole, only its numbers (8 bytes each).
     let mut reader =
         csv::ReaderBuilder::new().has_headers(true).flexible(false).trim(csv::Trim::All).from_reader(file.open()?);
-    let headers: Vec<String> = reader
+    let mut headers: Vec<String> = reader
         .headers()
         .map_err(|e| match e.kind() {
             csv::ErrorKind::Io(_) => StageError::io(format!("`{path}`: {e}")),
@@ -278,7 +334,22 @@ fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), St
     if headers.iter().all(String::is_empty) {
         return Err(empty());
     }
-    if let Some(dup) = headers.iter().enumerate().find(|(i, h)| headers[..*i].contains(h)) {
+    // Ignored columns are left out before anything else; mapped ones take lfd's names.
+    let keep: Vec<bool> = headers.iter().map(|h| !p.ignore.contains(h)).collect();
+    for (ours, theirs) in &p.columns {
+        match headers.iter().position(|h| h == theirs) {
+            Some(i) => headers[i].clone_from(ours),
+            None => {
+                return Err(StageError::new(format!(
+                    "`{path}` line 1: column `{theirs}` (mapped to `{ours}` by `columns`) is missing"
+                ))
+                .with_hint(format!("the file's columns are: {}", headers.join(", "))));
+            }
+        }
+    }
+    let headers: Vec<String> =
+        headers.into_iter().zip(&keep).map(|(h, k)| if *k { h } else { String::new() }).collect();
+    if let Some(dup) = headers.iter().enumerate().find(|(i, h)| !h.is_empty() && headers[..*i].contains(h)) {
         return Err(StageError::new(format!("`{path}` line 1: column `{}` appears twice", dup.1)));
     }
     let layout = layout(path, &headers)?;
@@ -309,7 +380,11 @@ fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), St
         let byte = record.position().map_or(0, csv::Position::byte);
         let line = || line_of(file, byte);
         row.clear();
-        for (value, name) in record.iter().zip(&headers) {
+        for ((value, name), kept) in record.iter().zip(&headers).zip(&keep) {
+            if !kept {
+                row.push(0.0); // Never read: ignored columns are in no layout.
+                continue;
+            }
             let v: f64 = value.parse().map_err(|_| {
                 StageError::new(format!("`{path}` line {}, column `{name}`: `{value}` is not a number", line()))
             })?;
@@ -326,11 +401,21 @@ fn parse_file(file: &FileInput, min_samples: usize) -> Result<(Layout, Demo), St
         if let Some(&prev) = demo.time_secs.last()
             && !(t > prev)
         {
-            return Err(StageError::new(format!(
-                "`{path}` line {}, column `t`: time {t} does not increase (previous {prev})",
-                line()
-            ))
-            .with_hint("samples must be in time order without repeats"));
+            match p.repeated_times {
+                RepeatedTimes::First if t == prev => continue,
+                RepeatedTimes::Last if t == prev => demo.drop_last(),
+                _ => {
+                    return Err(StageError::new(format!(
+                        "`{path}` line {}, column `t`: time {t} does not increase (previous {prev})",
+                        line()
+                    ))
+                    .with_hint(if t == prev {
+                        "samples must be in time order; for logs with repeated stamps set `repeated_times: first` or `last`"
+                    } else {
+                        "samples must be in time order"
+                    }));
+                }
+            }
         }
         demo.time_secs.push(t);
         demo.ee.push(take(&mut pick, &row, layout.ee.iter().copied()));
@@ -462,6 +547,47 @@ mod tests {
         assert_eq!(c.frames[1].demos[0][1], vec![0.0, -1.0]);
     }
 
+    fn with(text: &str, extra: &serde_json::Value) -> Result<Demos, StageError> {
+        let mut params = serde_json::json!({ "files": "d.csv" });
+        params.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
+        let p: Params = serde_json::from_value(params).unwrap();
+        load_with(&[file("d.csv", text)], &p)
+    }
+
+    #[test]
+    fn columns_are_mapped_and_ignored_by_name() {
+        let text = "stamp,pos_x,pos_y,battery,note\n0,1,2,0.9,ok\n0.1,1.5,2.5,0.8,fine\n";
+        let d = with(text, &serde_json::json!({ "columns": { "t": "stamp", "x": "pos_x", "y": "pos_y" }, "ignore": ["battery", "note"] }))
+            .unwrap();
+        assert_eq!(d.demos[0].time_secs, [0.0, 0.1]);
+        assert_eq!(&d.demos[0].ee[1], &[1.5, 2.5]);
+        let e = with(text, &serde_json::json!({ "columns": { "t": "time" } })).unwrap_err().message;
+        assert_eq!(e, "`d.csv` line 1: column `time` (mapped to `t` by `columns`) is missing");
+        // Without `ignore`, an unknown column is still an error.
+        let e =
+            with(text, &serde_json::json!({ "columns": { "t": "stamp", "x": "pos_x", "y": "pos_y" } })).unwrap_err();
+        assert!(e.message.contains("unknown column `battery`"), "{}", e.message);
+    }
+
+    #[test]
+    fn repeated_time_stamps_follow_the_declared_rule() {
+        let text = "t,x,y\n0,1,1\n0.1,2,2\n0.1,3,3\n0.2,4,4\n";
+        assert!(
+            err(text).contains("for logs with repeated stamps set `repeated_times: first` or `last`") || {
+                let e = load(&[file("d.csv", text)], 2).unwrap_err();
+                e.hint.unwrap_or_default().contains("repeated_times")
+            }
+        );
+        let first = with(text, &serde_json::json!({ "repeated_times": "first" })).unwrap();
+        assert_eq!(first.demos[0].ee.iter().map(|p| p[0]).collect::<Vec<_>>(), [1.0, 2.0, 4.0]);
+        let last = with(text, &serde_json::json!({ "repeated_times": "last" })).unwrap();
+        assert_eq!(last.demos[0].ee.iter().map(|p| p[0]).collect::<Vec<_>>(), [1.0, 3.0, 4.0]);
+        assert_eq!(last.demos[0].time_secs, [0.0, 0.1, 0.2]);
+        // Going back in time is an error under every rule.
+        let back = "t,x,y\n0,1,1\n0.2,2,2\n0.1,3,3\n";
+        assert!(with(back, &serde_json::json!({ "repeated_times": "last" })).is_err());
+    }
+
     #[test]
     fn crlf_files_count_lines_like_lf_files() {
         assert_eq!(err("t,x,y\r\n0,1,2\r\n1,abc,2\r\n"), "`d.csv` line 3, column `x`: `abc` is not a number");
@@ -513,9 +639,24 @@ mod tests {
 
     #[test]
     fn rejected_params() {
-        let bad = |files: &str, min: usize| LoadDemos::validate(&Params { files: files.into(), min_samples: min });
+        let base = |files: &str, min: usize| Params {
+            files: files.into(),
+            min_samples: min,
+            columns: BTreeMap::new(),
+            ignore: vec![],
+            repeated_times: RepeatedTimes::Error,
+        };
+        let bad = |files: &str, min: usize| LoadDemos::validate(&base(files, min));
         assert_eq!(bad("", 2)[0].path, vec!["files"]);
         assert_eq!(bad("a.csv", 1)[0].path, vec!["min_samples"]);
         assert!(bad("a.csv", 2).is_empty());
+        let both = Params {
+            columns: BTreeMap::from([("x".into(), "px".into())]),
+            ignore: vec!["px".into()],
+            ..base("a.csv", 2)
+        };
+        assert_eq!(LoadDemos::validate(&both)[0].path, vec!["columns", "x"]);
+        let empty = Params { ignore: vec![" ".into()], ..base("a.csv", 2) };
+        assert_eq!(LoadDemos::validate(&empty)[0].path, vec!["ignore"]);
     }
 }

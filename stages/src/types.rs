@@ -108,6 +108,14 @@ impl Rows {
         self.len += 1;
     }
 
+    /// Removes the last row, if any.
+    pub fn pop(&mut self) {
+        if self.len > 0 {
+            self.len -= 1;
+            self.data.truncate(self.len * self.width);
+        }
+    }
+
     pub fn get(&self, i: usize) -> Option<&[f64]> {
         (i < self.len).then(|| &self.data[i * self.width..(i + 1) * self.width])
     }
@@ -235,6 +243,16 @@ impl Demo {
 
     pub fn is_empty(&self) -> bool {
         self.time_secs.is_empty()
+    }
+
+    /// Removes the last sample (every per-sample list shrinks by one).
+    pub fn drop_last(&mut self) {
+        self.time_secs.pop();
+        self.ee.pop();
+        self.ee_orientation.pop();
+        self.joints.pop();
+        self.objects.iter_mut().for_each(Rows::pop);
+        self.object_orientations.iter_mut().for_each(Rows::pop);
     }
 
     /// Duration in seconds.
