@@ -80,6 +80,9 @@ impl Observer for Progress {
             }
             Outcome::Done(d) => format!("  ran     {label}  ({})", format_duration(d.duration)),
             Outcome::Failed(_) => format!("  FAILED  {label}"),
+            Outcome::CheckFailed(..) => {
+                format!("  FAILED  {label}  (its outputs are kept for the figures and the report)")
+            }
             Outcome::Skipped(up) => format!("  skipped {label} (upstream `{up}` did not finish)"),
             Outcome::Cancelled => format!("  stopped {label}"),
         };

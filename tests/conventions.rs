@@ -105,3 +105,30 @@ fn a_sweep_reads_as_a_table_and_runs_have_a_history() {
     assert_eq!(runs.lines().count(), 3, "{runs}");
     assert!(runs.lines().nth(1).unwrap().contains("aligned.samples=50"), "newest first: {runs}");
 }
+
+#[test]
+fn a_reproduction_that_misses_its_target_still_gets_its_figures_and_the_report_says_so() {
+    let dir = common::project();
+    let mouse = std::fs::read_to_string("experiments/mouse-3.yaml").unwrap();
+    let exp = mouse.replace("data/mouse-3/*.csv", "data/*.csv").replace("components: 8", "components: 6");
+    std::fs::write(dir.path().join("miss.yaml"), exp).unwrap();
+    let out = lfd(dir.path(), &["run", "miss.yaml", "-j", "1"]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("FAILED  reproduction  (its outputs are kept"), "{err}");
+    assert!(err.contains("ran     figures"), "{err}");
+    let base = dir.path().join("artifacts/mouse-3");
+    assert!(base.join("figures/reproduction.svg").exists(), "the missed trajectory is drawn");
+    assert!(base.join("reproduction/trajectory.json").exists());
+    let report = std::fs::read_to_string(base.join("report.html")).unwrap();
+    assert!(report.contains("check-failed") && report.contains("misses `start`"), "the report marks the failure");
+    assert!(!dir.path().join("miss.lock").exists(), "a failed run writes no lock file");
+    // The failed check is never cached: a rerun checks again (and fails again); the figures are cached.
+    let again = lfd(dir.path(), &["run", "miss.yaml", "-j", "1"]);
+    assert_eq!(again.status.code(), Some(1));
+    assert!(
+        stderr(&again).contains("FAILED  reproduction") && stderr(&again).contains("cached  figures"),
+        "{}",
+        stderr(&again)
+    );
+}

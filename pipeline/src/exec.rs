@@ -63,6 +63,9 @@ impl Observer for Quiet {}
 pub enum Outcome {
     Done(Done),
     Failed(StageError),
+    /// The stage computed its outputs but a check on them failed: they are published and feed downstream
+    /// stages (figures of a missed reach), never cached; the run fails.
+    CheckFailed(Done, StageError),
     /// An upstream stage failed (named).
     Skipped(String),
     Cancelled,
@@ -249,7 +252,7 @@ fn worker(
         let mut inputs = Vec::with_capacity(n.inputs.len());
         for &(up, out) in &n.inputs {
             match &guard.outcomes[up.index()] {
-                Some(Outcome::Done(d)) => {
+                Some(Outcome::Done(d) | Outcome::CheckFailed(d, _)) => {
                     inputs.push((d.outputs[out].hash, Arc::clone(&d.blobs[out])));
                 }
                 _ => upstream_failed = Some(plan.label(up)),
@@ -364,7 +367,24 @@ fn run_one(
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| n.stage.run(&ctx)));
     let blobs = match result {
         Ok(Ok(b)) => b,
-        Ok(Err(e)) => return Outcome::Failed(e),
+        Ok(Err(mut e)) => match e.outputs.take() {
+            Some(blobs) if blobs.len() == n.stage.outputs().len() => {
+                let done = Done {
+                    key,
+                    hit: false,
+                    duration: started.elapsed(),
+                    inputs: input_hashes,
+                    files: file_hashes,
+                    outputs: output_refs(n.stage.outputs(), &blobs),
+                    blobs: blobs.into_iter().map(Arc::new).collect(),
+                };
+                return match publish(plan, ws, node, done) {
+                    Outcome::Done(d) => Outcome::CheckFailed(d, e),
+                    other => other,
+                };
+            }
+            _ => return Outcome::Failed(e),
+        },
         Err(panic) => {
             let what = panic
                 .downcast_ref::<&str>()
@@ -386,18 +406,7 @@ fn run_one(
             n.stage.outputs().len()
         )));
     }
-    let outputs: Vec<OutputRef> = n
-        .stage
-        .outputs()
-        .iter()
-        .zip(&blobs)
-        .map(|(p, b)| OutputRef {
-            name: p.name.to_owned(),
-            ty: p.ty.to_owned(),
-            hash: ContentHash::of(b),
-            size: b.len() as u64,
-        })
-        .collect();
+    let outputs = output_refs(n.stage.outputs(), &blobs);
     let duration = started.elapsed();
     let entry = Entry {
         key,
@@ -430,13 +439,26 @@ fn run_one(
     publish(plan, ws, node, done)
 }
 
+fn output_refs(ports: &[crate::stage::Port], blobs: &[Vec<u8>]) -> Vec<OutputRef> {
+    ports
+        .iter()
+        .zip(blobs)
+        .map(|(p, b)| OutputRef {
+            name: p.name.to_owned(),
+            ty: p.ty.to_owned(),
+            hash: ContentHash::of(b),
+            size: b.len() as u64,
+        })
+        .collect()
+}
+
 /// Removes the published outputs of instances that did not finish in this run (failed, skipped, cancelled), so
 /// that the browsable folder never mixes this run's outputs with an older run's. Only lfd's own output files
 /// (named by the ports) are removed, only regular files, and no link is followed.
 pub fn unpublish_unfinished(plan: &Plan<'_>, ws: &Workspace, report: &Report) {
     let base = ws.outputs_dir(&plan.output_name());
     for node in plan.order() {
-        if matches!(report.outcomes[node.index()], Outcome::Done(_)) {
+        if matches!(report.outcomes[node.index()], Outcome::Done(_) | Outcome::CheckFailed(..)) {
             continue;
         }
         for dir in plan.output_dirs(node) {

@@ -42,7 +42,7 @@ pub struct StageRecord {
     /// Variant names that use this instance (empty name without a matrix).
     pub variants: Vec<String>,
     pub params: serde_json::Value,
-    /// `done-hit`, `done-miss`, `failed`, `skipped`, `cancelled`.
+    /// `done-hit`, `done-miss`, `failed`, `check-failed` (outputs kept, not cached), `skipped`, `cancelled`.
     pub result: String,
     pub key: Option<ContentHash>,
     pub inputs: Vec<InputRecord>,
@@ -112,6 +112,15 @@ pub fn build(plan: &Plan<'_>, report: &Report, jobs: usize, started_unix_ms: u12
                 Outcome::Failed(e) => {
                     rec.result = "failed".into();
                     rec.error = Some(e.message.clone());
+                }
+                Outcome::CheckFailed(d, e) => {
+                    // The outputs are recorded (the report draws them) but carry no cache key: nothing is cached.
+                    rec.result = "check-failed".into();
+                    rec.error = Some(e.message.clone());
+                    rec.inputs = input_records(plan, node, &d.inputs);
+                    rec.files.clone_from(&d.files);
+                    rec.outputs.clone_from(&d.outputs);
+                    rec.duration_ms = d.duration.as_secs_f64() * 1e3;
                 }
                 Outcome::Skipped(up) => {
                     rec.result = "skipped".into();

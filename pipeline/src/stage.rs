@@ -54,12 +54,22 @@ pub struct StageError {
     /// The workspace or the experiment's files are not acceptable (exit code 2): a path leaving the project,
     /// a planted or dangling link.
     pub invalid: bool,
+    /// Outputs the stage computed before a check on them failed (a reproduction that misses its target): they are
+    /// published and passed downstream, so what can be drawn is drawn, but never cached and the run still fails.
+    pub outputs: Option<Vec<Vec<u8>>>,
 }
 
 impl StageError {
     pub fn new(message: impl Into<String>) -> Self {
         let message = crate::diag::clip(&message.into(), crate::diag::MAX_MESSAGE_CHARS);
-        Self { message, hint: None, io: false, invalid: false }
+        Self { message, hint: None, io: false, invalid: false, outputs: None }
+    }
+
+    /// The stage's outputs are complete but failed a check: keep them for downstream stages and the report.
+    #[must_use]
+    pub fn with_outputs(mut self, outputs: Vec<Vec<u8>>) -> Self {
+        self.outputs = Some(outputs);
+        self
     }
 
     /// A path or link the engine refuses to follow.

@@ -57,7 +57,9 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
     if !report.succeeded() {
         let mut io = false;
         for node in plan.order() {
-            if let pipeline::exec::Outcome::Failed(e) = &report.outcomes[node.index()] {
+            if let pipeline::exec::Outcome::Failed(e) | pipeline::exec::Outcome::CheckFailed(_, e) =
+                &report.outcomes[node.index()]
+            {
                 io |= e.io;
                 say!("error: stage `{}` failed: {}", plan.label(node), e.message);
                 if let Some(h) = &e.hint {

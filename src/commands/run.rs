@@ -47,7 +47,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     let mut io_failed = false;
     let mut invalid = false;
     for node in plan.order() {
-        if let Outcome::Failed(e) = &report.outcomes[node.index()] {
+        if let Outcome::Failed(e) | Outcome::CheckFailed(_, e) = &report.outcomes[node.index()] {
             failed = true;
             io_failed |= e.io;
             invalid |= e.invalid;

@@ -209,7 +209,12 @@ impl TypedStage for Reproduce {
     fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
         let set: GmrSet = ctx.input(0)?;
         let (traj, metrics) = reproduce(&set, &p)?;
-        Ok(vec![json(&traj)?, json(&metrics)?])
+        let outputs = vec![json(&traj)?, json(&metrics)?];
+        // A missed target fails the stage, but its trajectory is kept so that the figures show what went wrong.
+        match check_reach(&set, &metrics, &p) {
+            Ok(()) => Ok(outputs),
+            Err(e) => Err(e.with_outputs(outputs)),
+        }
     }
 }
 
@@ -307,20 +312,24 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
         frames: set.frames.iter().zip(origins).map(|(f, origin)| FramePath { name: f.name.clone(), origin }).collect(),
     };
     let metrics = measure(set, &traj);
-    if let Some(tol) = p.reach_tolerance {
-        for f in &set.frames {
-            let d = metrics.values[&format!("reach.{}.distance", f.name)];
-            if !(d <= tol) {
-                let at = metrics.values[&format!("reach.{}.at_secs", f.name)];
-                return Err(StageError::new(format!(
-                    "the reproduction misses `{}` by {d:.4} at t = {at:.2} s, more than `reach_tolerance` = {tol}",
-                    f.name
-                ))
-                .with_hint("the target may be outside what the demos cover; try fewer components or more demos"));
-            }
+    Ok((traj, metrics))
+}
+
+/// With `reach_tolerance`: fails naming the first frame the reproduction misses by more.
+pub fn check_reach(set: &GmrSet, metrics: &Metrics, p: &Params) -> Result<(), StageError> {
+    let Some(tol) = p.reach_tolerance else { return Ok(()) };
+    for f in &set.frames {
+        let d = metrics.values[&format!("reach.{}.distance", f.name)];
+        if !(d <= tol) {
+            let at = metrics.values[&format!("reach.{}.at_secs", f.name)];
+            return Err(StageError::new(format!(
+                "the reproduction misses `{}` by {d:.4} at t = {at:.2} s, more than `reach_tolerance` = {tol}",
+                f.name
+            ))
+            .with_hint("the target may be outside what the demos cover; try fewer components or more demos"));
         }
     }
-    Ok((traj, metrics))
+    Ok(())
 }
 
 fn pose_at(moves: &[Move], t: f64) -> &Move {
@@ -437,7 +446,8 @@ mod tests {
         assert_eq!(reproduce(&set(), &p).unwrap_err().message, "no position for object `b`");
         let mut far = params(ObjectSpec::Position(vec![1.0, 0.0]));
         far.reach_tolerance = Some(1e-9);
-        assert!(reproduce(&set(), &far).unwrap_err().message.starts_with("the reproduction misses"));
+        let (_, metrics) = reproduce(&set(), &far).unwrap();
+        assert!(check_reach(&set(), &metrics, &far).unwrap_err().message.starts_with("the reproduction misses"));
     }
 
     #[test]
