@@ -184,20 +184,28 @@ fn edit_once(text: &str, from: &str, to: &str) -> String {
 #[test]
 fn every_recorded_field_of_a_lock_is_checked() {
     let committed = std::fs::read_to_string("experiments/mouse-3.lock").unwrap();
-    let file_hash = "55db33c0ee18d851f35e950795ba0d143cd865f560eab771c8f0ead18b8abd91";
-    let input_hash = "29cc96875ad87a7baff47311775c1fde6230cbe0ec362cc3b501319b19102c7c";
-    let key = "2a7a81fbc2aafaf40e7f79a7f3f3c4e3554c942f14ef3c8e46fe221031775860";
-    let edits: [(&str, &str, &str, &str); 5] = [
-        ("metric value", "reach.bin.distance: 0.01002511782923699", "reach.bin.distance: 0.001", "inline `value`"),
-        ("param", "components: 8", "components: 7", "param components: 7 → 8"),
-        ("cache key", key, &key.replace("2a7a", "3a7a"), "`key` 3a7a"),
-        ("file hash", file_hash, &file_hash.replace("55db", "66db"), "does not follow from the recorded"),
-        ("input hash", input_hash, &input_hash.replace("29cc", "39cc"), "input `demos`"),
+    // The fields to edit, read from the committed lock: a metric value, the gmm key, a file hash, an input hash.
+    let value_after = |prefix: &str| -> String {
+        let line = committed.lines().find(|l| l.trim_start().starts_with(prefix)).expect(prefix);
+        line.trim_start()[prefix.len()..].trim().to_owned()
+    };
+    let metric = format!("reach.bin.distance: {}", value_after("reach.bin.distance:"));
+    let gmm_block = &committed[committed.find("\n  gmm:\n").expect("gmm block")..];
+    let key = gmm_block.lines().find_map(|l| l.trim_start().strip_prefix("key: ")).expect("gmm key").to_owned();
+    let file_hash = value_after("data/mouse-3/demo-01.csv:");
+    let input_hash = value_after("demos: ");
+    let flip = |h: &str| format!("{}{}", if h.starts_with('0') { '1' } else { '0' }, &h[1..]);
+    let edits: [(&str, &str, String, &str); 5] = [
+        ("metric value", &metric, "reach.bin.distance: 0.001".into(), "inline `value`"),
+        ("param", "components: 8", "components: 7".into(), "param components: 7 → 8"),
+        ("cache key", &key, flip(&key), "does not follow from the recorded"),
+        ("file hash", &file_hash, flip(&file_hash), "does not follow from the recorded"),
+        ("input hash", &input_hash, flip(&input_hash), "input `demos`"),
     ];
     let dir = copy_of("mouse-3");
     let lock_path = dir.path().join("experiments/mouse-3.lock");
     for (what, from, to, says) in edits {
-        std::fs::write(&lock_path, edit_once(&committed, from, to)).unwrap();
+        std::fs::write(&lock_path, edit_once(&committed, from, &to)).unwrap();
         let check = lfd(dir.path(), &["check", "experiments/mouse-3.yaml"]);
         let out = text(&check.stdout);
         assert_eq!(check.status.code(), Some(1), "{what}: {out}{}", text(&check.stderr));

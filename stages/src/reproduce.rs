@@ -7,8 +7,10 @@
 //! from that step on (the file moved mid-motion, the bin moved at the last step).
 //!
 //! Metrics: for each frame, the time its constraint is tightest (smallest trace of Σ̂_h: when the demos agree the
-//! object is reached) and the distance from the reproduction to the object then; path length; mean squared jerk.
-//! With `reach_tolerance` the stage fails when any such distance is larger.
+//! object is reached) and, then, the distance from the reproduction to what the frame itself predicts,
+//! o_h + R_h ŷ_h (`reach.NAME.distance`: the point of the object the demos pass, which need not be its origin),
+//! and to the object's origin (`reach.NAME.to_origin`); path length; mean squared jerk.
+//! With `reach_tolerance` the stage fails when any `reach.NAME.distance` is larger.
 //!
 //! ```yaml
 //! reproduction:
@@ -136,7 +138,8 @@ impl ObjectSpec {
 impl TypedStage for Reproduce {
     type Params = Params;
     const KIND: &'static str = "reproduce";
-    const VERSION: u32 = 1;
+    // 2: reach is measured against the frame's own prediction (`reach.NAME.to_origin` keeps the old measure).
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str =
         "Trajectory for new (and moving) object positions: product of the frames' GMR Gaussians";
     const INPUTS: &'static [Port] =
@@ -287,6 +290,7 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
     let mut mean = Vec::with_capacity(n);
     let mut covariance = Vec::with_capacity(n);
     let mut origins: Vec<Vec<Vec<f64>>> = vec![Vec::with_capacity(n); set.frames.len()];
+    let mut targets: Vec<Vec<Vec<f64>>> = vec![Vec::with_capacity(n); set.frames.len()];
     for (i, &t) in set.time_secs.iter().enumerate() {
         let mut factors = Vec::with_capacity(set.frames.len());
         for (h, f) in set.frames.iter().enumerate() {
@@ -295,7 +299,9 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
             let y = DVector::from_column_slice(&f.means[i]);
             let s = DMatrix::from_fn(dims, dims, |a, b| f.covariances[i][a][b]);
             let o = DVector::from_column_slice(&m.position);
-            factors.push((o + &r * y, &r * s * r.transpose()));
+            let target = o + &r * y;
+            targets[h].push(target.as_slice().to_vec());
+            factors.push((target, &r * s * r.transpose()));
             origins[h].push(m.position.clone());
         }
         let (mu, sigma) = product_of_gaussians(&factors).map_err(|e| {
@@ -311,7 +317,7 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
         covariance,
         frames: set.frames.iter().zip(origins).map(|(f, origin)| FramePath { name: f.name.clone(), origin }).collect(),
     };
-    let metrics = measure(set, &traj);
+    let metrics = measure(set, &traj, &targets);
     Ok((traj, metrics))
 }
 
@@ -352,14 +358,18 @@ fn rotation(dims: usize, m: &Move) -> DMatrix<f64> {
 }
 
 /// Reach distances, path length and mean squared jerk of a reproduction.
-pub fn measure(set: &GmrSet, traj: &Reproduction) -> Metrics {
+/// `targets[h][i]` is frame h's own prediction in the world at step i, o_h + R_h ŷ_h.
+pub fn measure(set: &GmrSet, traj: &Reproduction, targets: &[Vec<Vec<f64>>]) -> Metrics {
     let mut values = BTreeMap::new();
     let dist = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
     for (h, f) in set.frames.iter().enumerate() {
         let trace = |i: usize| (0..f.covariances[i].len()).map(|a| f.covariances[i][a][a]).sum::<f64>();
         let i = (0..set.time_secs.len()).min_by(|&a, &b| trace(a).total_cmp(&trace(b)).then(a.cmp(&b))).unwrap_or(0);
         values.insert(format!("reach.{}.at_secs", f.name), set.time_secs[i]);
-        values.insert(format!("reach.{}.distance", f.name), dist(&traj.mean[i], &traj.frames[h].origin[i]));
+        // Against what the constraint itself predicts then (the point of the object the demos pass), not the
+        // object's origin, which a task may never touch (a pen on a sheet).
+        values.insert(format!("reach.{}.distance", f.name), dist(&traj.mean[i], &targets[h][i]));
+        values.insert(format!("reach.{}.to_origin", f.name), dist(&traj.mean[i], &traj.frames[h].origin[i]));
     }
     let length: f64 = traj.mean.windows(2).map(|w| dist(&w[0], &w[1])).sum();
     values.insert("path_length".into(), length);
@@ -497,6 +507,33 @@ mod tests {
             assert!(e.contains("a pose `{ position: [0.5, 0.5], angle: 0.3 }`"), "{bad}: {e}");
             assert!(!e.contains("untagged"), "{e}");
         }
+    }
+
+    #[test]
+    fn reach_is_measured_against_what_the_frame_predicts_not_the_object_origin() {
+        // One frame that says "0.3 to the right of the object" most tightly at t = 1 (a pen on a sheet).
+        let f = FrameGmr {
+            name: "sheet".into(),
+            means: vec![vec![0.3, 0.0]; 3],
+            covariances: [1.0, 0.01, 1.0].iter().map(|s| vec![vec![*s, 0.0], vec![0.0, *s]]).collect(),
+        };
+        let set = GmrSet {
+            time_secs: vec![0.0, 1.0, 2.0],
+            inputs: vec![0],
+            queries: vec![vec![0.0], vec![1.0], vec![2.0]],
+            convention: "total".into(),
+            frames: vec![f],
+        };
+        let p = Params {
+            start: None,
+            objects: BTreeMap::from([("sheet".into(), ObjectSpec::Position(vec![1.0, 1.0]))]),
+            reach_tolerance: Some(0.01),
+        };
+        let (_, m) = reproduce(&set, &p).unwrap();
+        assert_eq!(m.values["reach.sheet.at_secs"], 1.0);
+        assert!(m.values["reach.sheet.distance"] < 1e-12, "{:?}", m.values);
+        assert!((m.values["reach.sheet.to_origin"] - 0.3).abs() < 1e-12);
+        assert!(check_reach(&set, &m, &p).is_ok(), "the check uses the predicted point");
     }
 
     #[test]
