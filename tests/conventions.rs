@@ -132,3 +132,50 @@ fn a_reproduction_that_misses_its_target_still_gets_its_figures_and_the_report_s
         stderr(&again)
     );
 }
+
+#[test]
+fn a_mixture_fits_plain_demos_without_a_fake_object() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("data")).unwrap();
+    for entry in std::fs::read_dir("experiments/data/mouse-3").unwrap() {
+        let p = entry.unwrap().path();
+        // Only time and position: the columns a plain recording has.
+        let text = std::fs::read_to_string(&p).unwrap();
+        let plain: String = text.lines().map(|l| l.split(',').take(3).collect::<Vec<_>>().join(",") + "\n").collect();
+        std::fs::write(dir.path().join("data").join(p.file_name().unwrap()), plain).unwrap();
+    }
+    let exp = "\
+stages:
+  demos:
+    kind: load_demos
+    params: { files: data/*.csv }
+  aligned:
+    kind: align
+    inputs: { demos: demos/demos }
+    params: { samples: 100, method: resample }
+  constraints:
+    kind: task_constraints
+    inputs: { demos: aligned/demos }
+    params: { objects: [], include_start: false, include_world: true }
+  gmm:
+    kind: gmm
+    inputs: { constraints: constraints/constraints }
+    params: { components: 4 }
+  gmr:
+    kind: gmr
+    inputs: { model: gmm/model }
+  reproduction:
+    kind: reproduce
+    inputs: { regression: gmr/regression }
+    params: { objects: {} }
+";
+    std::fs::write(dir.path().join("plain.yaml"), exp).unwrap();
+    let out = lfd(dir.path(), &["run", "plain.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("artifacts/plain/reproduction/metrics.json")).unwrap())
+            .unwrap();
+    // One frame: the reproduction is that frame's regression, so it meets its own prediction exactly.
+    assert!(metrics["values"]["reach.world.distance"].as_f64().unwrap() < 1e-12, "{metrics}");
+    assert!(metrics["values"]["path_length"].as_f64().unwrap() > 0.5, "{metrics}");
+}

@@ -542,6 +542,7 @@ mod tests {
             objects: None,
             include_start: true,
             object_pose: crate::task_constraints::ObjectPose::Initial,
+            include_world: false,
         };
         let c = crate::task_constraints::constraints(&d, &p).unwrap();
         assert_eq!(c.frames[1].demos[0][1], vec![0.0, -1.0]);

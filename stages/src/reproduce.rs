@@ -253,7 +253,10 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
     }
     let mut paths = Vec::new();
     for f in &set.frames {
-        let moves = if f.name == "start" {
+        let moves = if f.name == "world" && !p.objects.contains_key("world") {
+            // The world frame's origin is the world's: no position to give.
+            vec![Move { at_secs: f64::NEG_INFINITY, position: vec![0.0; dims], angle: 0.0, quaternion: None }]
+        } else if f.name == "start" {
             match &p.start {
                 Some(s) => vec![Move { at_secs: f64::NEG_INFINITY, position: s.clone(), angle: 0.0, quaternion: None }],
                 None => {

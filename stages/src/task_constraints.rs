@@ -35,6 +35,15 @@ pub struct Params {
     /// `initial` (default): the object's pose at the demo's first sample; `tracked`: its pose at every sample.
     #[serde(default)]
     pub object_pose: ObjectPose,
+    /// Add a frame `world`: the end effector in world coordinates, y = x (default false). With `objects: []` and
+    /// `include_start: false` it fits a mixture to plain demos, (t, x, y), without a fake object.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub include_world: bool,
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // `skip_serializing_if` passes a reference.
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 fn yes() -> bool {
@@ -62,10 +71,10 @@ impl TypedStage for TaskConstraints {
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
         if let Some(objects) = &p.objects {
-            if objects.is_empty() && !p.include_start {
+            if objects.is_empty() && !p.include_start && !p.include_world {
                 errors.push(
                     ParamError::new(&["objects"], "no frames: `objects` is empty and `include_start` is false")
-                        .with_hint("name at least one object"),
+                        .with_hint("name at least one object, or set `include_world: true` for plain demos"),
                 );
             }
             for (i, o) in objects.iter().enumerate() {
@@ -76,6 +85,12 @@ impl TypedStage for TaskConstraints {
                     errors.push(
                         ParamError::new(&["objects"], "`start` is the name of the start frame")
                             .with_hint("rename the object, or set `include_start: false`"),
+                    );
+                }
+                if o == "world" && p.include_world {
+                    errors.push(
+                        ParamError::new(&["objects"], "`world` is the name of the world frame")
+                            .with_hint("rename the object, or set `include_world: false`"),
                     );
                 }
             }
@@ -115,7 +130,21 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
         }
         None => demos.object_names.clone(),
     };
+    // An object of the data may not take a frame name of its own (two frames would share it).
+    for (reserved, on) in [("start", p.include_start), ("world", p.include_world)] {
+        if on && names.iter().any(|n| n == reserved) {
+            return Err(StageError::new(format!(
+                "the demos have an object `{reserved}`, which is also the name of the {reserved} frame"
+            ))
+            .with_hint(format!("rename its columns (`load_demos` `columns`), or set `include_{reserved}: false`")));
+        }
+    }
     let mut frames = Vec::new();
+    if p.include_world {
+        let demos_y = demos.demos.iter().map(|d| d.ee.to_vecs()).collect();
+        let origins = demos.demos.iter().map(|_| vec![0.0; demos.dims]).collect();
+        frames.push(FrameConstraint { name: "world".into(), demos: demos_y, origins });
+    }
     if p.include_start {
         let demos_y = demos
             .demos
@@ -204,8 +233,25 @@ mod tests {
         }
     }
 
+    #[test]
+    fn a_world_frame_fits_plain_demos_and_frame_names_are_not_taken_twice() {
+        let d = demos(Orientation::None, 0.0);
+        let world = Params { objects: Some(vec![]), include_start: false, include_world: true, ..params() };
+        assert!(TaskConstraints::validate(&world).is_empty());
+        let c = constraints(&d, &world).unwrap();
+        assert_eq!(c.frames.len(), 1);
+        assert_eq!(c.frames[0].name, "world");
+        assert_eq!(c.frames[0].demos[0], d.demos[0].ee.to_vecs(), "world coordinates are the end effector itself");
+        assert_eq!(c.frames[0].origins[0], vec![0.0, 0.0]);
+        // An object of the data named like a frame is refused instead of making two frames of one name.
+        let mut named = d.clone();
+        named.object_names = vec!["start".into()];
+        let e = constraints(&named, &params()).unwrap_err();
+        assert!(e.message.contains("object `start`, which is also the name of the start frame"), "{}", e.message);
+    }
+
     fn params() -> Params {
-        Params { objects: None, include_start: true, object_pose: ObjectPose::Initial }
+        Params { objects: None, include_start: true, object_pose: ObjectPose::Initial, include_world: false }
     }
 
     #[test]
@@ -251,6 +297,7 @@ mod tests {
                 objects: objects.map(|o| o.into_iter().map(String::from).collect()),
                 include_start,
                 object_pose: ObjectPose::Initial,
+                include_world: false,
             })
         };
         assert_eq!(v(Some(vec![]), false).len(), 1);
