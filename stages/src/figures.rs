@@ -43,7 +43,8 @@ const FIG: &str = "svg";
 impl TypedStage for Figures {
     type Params = Params;
     const KIND: &'static str = "figures";
-    const VERSION: u32 = 1;
+    // 2: equal scales on x–y panels, y labels on every panel, tick labels without `-0`.
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str = "SVG figures of demos, constraints, GMM, GMR and the reproduction";
     const INPUTS: &'static [Port] = &[
         Port { name: "constraints", ty: CONSTRAINTS, ext: "json", doc: "task-space constraints (with the demos)" },
@@ -164,7 +165,10 @@ fn world_panel<'a, DB: DrawingBackend>(
     title: &str,
     pts: impl Iterator<Item = (f64, f64)>,
 ) -> Result<ChartContext<'a, DB, World>, StageError> {
-    let ((x0, x1), (y0, y1)) = bounds(pts);
+    let (w, h) = area.dim_in_pixel();
+    // Plot area without the caption, margins and label areas (as laid out below), for equal scales on x and y.
+    let plot = (f64::from(w.saturating_sub(16 + 40)).max(1.0), f64::from(h.saturating_sub(16 + 28 + 24)).max(1.0));
+    let ((x0, x1), (y0, y1)) = equal_aspect(bounds(pts), plot);
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 16))
         .margin(8)
@@ -172,8 +176,35 @@ fn world_panel<'a, DB: DrawingBackend>(
         .y_label_area_size(40)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(draw_error)?;
-    chart.configure_mesh().light_line_style(WHITE.mix(0.0)).x_desc("x").y_desc("y").draw().map_err(draw_error)?;
+    chart
+        .configure_mesh()
+        .light_line_style(WHITE.mix(0.0))
+        .x_desc("x")
+        .y_desc("y")
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .draw()
+        .map_err(draw_error)?;
     Ok(chart)
+}
+
+/// Widens the smaller of the two ranges so that one unit is as long on x as on y in a plot of `plot` pixels.
+fn equal_aspect(((x0, x1), (y0, y1)): ((f64, f64), (f64, f64)), plot: (f64, f64)) -> ((f64, f64), (f64, f64)) {
+    let (sx, sy) = ((x1 - x0) / plot.0, (y1 - y0) / plot.1);
+    let s = sx.max(sy);
+    let widen = |a: f64, b: f64, px: f64| {
+        let half = s * px / 2.0;
+        let mid = f64::midpoint(a, b);
+        (mid - half, mid + half)
+    };
+    (widen(x0, x1, plot.0), widen(y0, y1, plot.1))
+}
+
+/// A tick label with no more digits than it needs and never `-0`.
+fn tick(v: f64) -> String {
+    let text = format!("{v:.3}");
+    let text = text.trim_end_matches('0').trim_end_matches('.').to_owned();
+    if text == "-0" || text.is_empty() { "0".into() } else { text }
 }
 
 /// A figure that can be drawn on any plotters backend.
@@ -325,7 +356,15 @@ impl Figure for GridFigure<'_> {
                     .y_label_area_size(44)
                     .build_cartesian_2d(x0..x1, y0..y1)
                     .map_err(draw_error)?;
-                chart.configure_mesh().light_line_style(WHITE.mix(0.0)).x_desc("t (s)").draw().map_err(draw_error)?;
+                chart
+                    .configure_mesh()
+                    .light_line_style(WHITE.mix(0.0))
+                    .x_desc("t (s)")
+                    .y_desc(format!("{axis} in frame"))
+                    .x_label_formatter(&|v| tick(*v))
+                    .y_label_formatter(&|v| tick(*v))
+                    .draw()
+                    .map_err(draw_error)?;
                 let faded = model.is_some() || gmr.is_some();
                 for (i, demo) in frame.demos.iter().enumerate() {
                     let color = if faded { RGBColor(170, 170, 170) } else { PALETTE[i % PALETTE.len()] };
@@ -479,6 +518,18 @@ mod tests {
         assert_eq!(v(420, 99)[0].path, ["panel_height"]);
         assert_eq!(v(420, 4001)[0].path, ["panel_height"]);
         assert!(v(420, 260).is_empty());
+    }
+
+    #[test]
+    fn ticks_have_no_negative_zero_and_world_panels_have_equal_scales() {
+        assert_eq!(tick(-0.0), "0");
+        assert_eq!(tick(-0.0001), "0");
+        assert_eq!(tick(0.25), "0.25");
+        assert_eq!(tick(-1.5), "-1.5");
+        assert_eq!(tick(2.0), "2");
+        let ((x0, x1), (y0, y1)) = equal_aspect(((0.0, 1.0), (0.0, 0.2)), (400.0, 200.0));
+        assert!(((x1 - x0) / 400.0 - (y1 - y0) / 200.0).abs() < 1e-12, "one unit per pixel on both axes");
+        assert!(x0 <= 0.0 && x1 >= 1.0 && y0 <= 0.0 && y1 >= 0.2, "the data still fits");
     }
 
     #[test]
