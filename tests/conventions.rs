@@ -179,3 +179,16 @@ stages:
     assert!(metrics["values"]["reach.world.distance"].as_f64().unwrap() < 1e-12, "{metrics}");
     assert!(metrics["values"]["path_length"].as_f64().unwrap() > 0.5, "{metrics}");
 }
+
+#[test]
+fn the_report_of_a_sweep_opens_with_its_table_and_shows_model_selection() {
+    let dir = project(SWEEP);
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let report = std::fs::read_to_string(dir.path().join("artifacts/sweep/report.html")).unwrap();
+    let sweep = report.find("<h2>Sweep: 4 variants</h2>").expect("a sweep table");
+    let figures = report.find("<h2>Metrics</h2>").expect("metrics");
+    assert!(sweep < figures, "the table comes first");
+    assert!(report.contains("<th>seed</th><th>gmm.components</th>"), "params are columns");
+    assert!(report.contains("<h2>Model selection: gmm [seed=1,gmm.components=2]</h2>"), "chosen K per fit");
+    assert!(report.contains("<th>K chosen</th>"));
+}

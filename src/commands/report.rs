@@ -74,6 +74,57 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         rec.wall_ms,
         if rec.overrides.is_empty() { "none".into() } else { esc(&rec.overrides.join(" ")) }
     );
+    // A sweep first: one row per variant, its values and metrics, so that variants compare at a glance.
+    if plan.variants.len() > 1 {
+        let t = super::table::build(plan, rec, ws, &|ty| ty == "Metrics");
+        let _ = write!(h, "<h2>Sweep: {} variants</h2><table><tr>", plan.variants.len());
+        for c in t.params.iter().chain(&t.metrics) {
+            let _ = write!(h, "<th>{}</th>", esc(c));
+        }
+        h.push_str("</tr>");
+        for (cells, values) in &t.rows {
+            h.push_str("<tr>");
+            for c in cells {
+                let _ = write!(h, "<td>{}</td>", esc(c));
+            }
+            for m in &t.metrics {
+                let _ = write!(h, "<td>{}</td>", values.get(m).map(|x| format!("{x:.6}")).unwrap_or_default());
+            }
+            h.push_str("</tr>");
+        }
+        h.push_str("</table>");
+    }
+    // Model selection: the chosen number of components per frame, with every candidate's scores.
+    for s in &rec.stages {
+        for o in s.outputs.iter().filter(|o| o.ty == "GmmSet") {
+            let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
+            let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes) else { continue };
+            let Some(frames) = v.get("frames").and_then(|f| f.as_array()) else { continue };
+            let _ = write!(h, "<h2>Model selection: {}</h2>", esc(&s.label()));
+            h.push_str("<table><tr><th>frame</th><th>K chosen</th><th>K</th><th>log-likelihood</th><th>BIC</th><th>AIC</th><th>held-out log-likelihood per sample</th></tr>");
+            for f in frames {
+                let name = f.get("name").and_then(|n| n.as_str()).unwrap_or("?");
+                let chosen = f.pointer("/model/priors").and_then(|p| p.as_array()).map_or(0, Vec::len);
+                for c in f.get("candidates").and_then(|c| c.as_array()).into_iter().flatten() {
+                    let k = c.get("components").and_then(serde_json::Value::as_u64).unwrap_or(0);
+                    let num = |key: &str| {
+                        c.get(key).and_then(serde_json::Value::as_f64).map_or_else(|| "—".into(), |x| format!("{x:.4}"))
+                    };
+                    let mark = if k as usize == chosen { " style=\"font-weight:bold\"" } else { "" };
+                    let _ = write!(
+                        h,
+                        "<tr{mark}><td>{}</td><td>{chosen}</td><td>{k}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                        esc(name),
+                        num("log_likelihood"),
+                        num("bic"),
+                        num("aic"),
+                        num("held_out_ll")
+                    );
+                }
+            }
+            h.push_str("</table>");
+        }
+    }
     // Metrics.
     let metrics: Vec<_> =
         rec.stages.iter().flat_map(|s| s.outputs.iter().filter(|o| o.ty == "Metrics").map(move |o| (s, o))).collect();
@@ -96,11 +147,24 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         rec.stages.iter().flat_map(|s| s.outputs.iter().filter(|o| o.ty == "FigureSvg").map(move |o| (s, o))).collect();
     if !figures.is_empty() {
         h.push_str("<h2>Figures</h2>");
+        // In a sweep each variant's figures fold away under its name; the table above compares the variants.
+        let sweep = plan.variants.len() > 1;
+        let mut open: Option<String> = None;
         for (s, o) in figures {
             let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
+            if sweep && open.as_deref() != Some(&s.label()) {
+                if open.is_some() {
+                    h.push_str("</details>");
+                }
+                let _ = write!(h, "<details><summary>{}</summary>", esc(&s.label()));
+                open = Some(s.label());
+            }
             let svg = String::from_utf8_lossy(&bytes);
             let svg = svg.trim_start_matches(|c| c != '<');
             let _ = write!(h, "<figure>{svg}<figcaption>{} · {}</figcaption></figure>", esc(&s.label()), esc(&o.name));
+        }
+        if open.is_some() {
+            h.push_str("</details>");
         }
     }
     // Stages.

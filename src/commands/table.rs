@@ -37,13 +37,18 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, format: Format) -
             return Ok(Code::Io);
         }
     };
-    let table = build(&plan, &rec, ws, registry);
+    let table = build(&plan, &rec, ws, &|ty| registry.inline_in_lock(ty));
     out_raw!("{}", render(&table, format));
     Ok(Code::Ok)
 }
 
 /// Rows from a run record: a variant's metrics are those of the metric-typed outputs of its instances.
-pub fn build(plan: &pipeline::Plan<'_>, rec: &record::RunRecord, ws: &Workspace, registry: &Registry) -> Table {
+pub fn build(
+    plan: &pipeline::Plan<'_>,
+    rec: &record::RunRecord,
+    ws: &Workspace,
+    is_metric: &dyn Fn(&str) -> bool,
+) -> Table {
     let params: Vec<String> =
         plan.variants.first().map(|v| v.values.iter().map(|(k, _)| k.clone()).collect()).unwrap_or_default();
     let mut metrics = BTreeSet::new();
@@ -52,7 +57,7 @@ pub fn build(plan: &pipeline::Plan<'_>, rec: &record::RunRecord, ws: &Workspace,
         let cells: Vec<String> = v.values.iter().map(|(_, x)| x.to_string()).collect();
         let mut values = BTreeMap::new();
         for s in rec.stages.iter().filter(|s| s.variants.contains(&v.name)) {
-            for o in s.outputs.iter().filter(|o| registry.inline_in_lock(&o.ty)) {
+            for o in s.outputs.iter().filter(|o| is_metric(&o.ty)) {
                 if let Some(json) =
                     ws.cache.object(&o.hash).ok().flatten().and_then(|b| serde_json::from_slice(&b).ok())
                 {
