@@ -192,3 +192,28 @@ fn the_report_of_a_sweep_opens_with_its_table_and_shows_model_selection() {
     assert!(report.contains("<h2>Model selection: gmm [seed=1,gmm.components=2]</h2>"), "chosen K per fit");
     assert!(report.contains("<th>K chosen</th>"));
 }
+
+#[test]
+fn the_run_history_records_the_git_commit() {
+    let dir = common::project();
+    let git = |args: &[&str]| {
+        let ok = std::process::Command::new("git")
+            .args(["-c", "user.name=t", "-c", "user.email=t@example.com"])
+            .args(args)
+            .current_dir(dir.path())
+            .output()
+            .unwrap()
+            .status
+            .success();
+        assert!(ok, "git {args:?}");
+    };
+    git(&["init", "-q", "-b", "main"]);
+    git(&["add", "."]);
+    git(&["commit", "-q", "-m", "data"]);
+    git(&["pack-refs", "--all"]);
+    let head = std::process::Command::new("git").args(["rev-parse", "HEAD"]).current_dir(dir.path()).output().unwrap();
+    let head = String::from_utf8(head.stdout).unwrap().trim().to_owned();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let runs = stdout(&lfd(dir.path(), &["runs", "exp.yaml"]));
+    assert!(runs.contains(&head[..10]), "{runs}");
+}

@@ -105,17 +105,37 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     })
 }
 
-/// The commit checked out in the experiment's git work tree, if it is in one (for the run history).
+/// The commit checked out in the experiment's git work tree, if it is in one (for the run history). Read from
+/// `.git` directly (`HEAD`, the ref it names, or `packed-refs`): no process is started on the no-op path.
 fn git_head(experiment: &std::path::Path) -> Option<String> {
     let dir = experiment.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or_else(|| std::path::Path::new("."));
-    let out = std::process::Command::new("git")
-        .args(["rev-parse", "--verify", "--quiet", "HEAD"])
-        .current_dir(dir)
-        .stderr(std::process::Stdio::null())
-        .output()
-        .ok()?;
-    let text = String::from_utf8(out.stdout).ok()?;
-    let commit = text.trim();
-    (out.status.success() && commit.len() >= 7 && commit.bytes().all(|b| b.is_ascii_hexdigit()))
-        .then(|| commit.to_owned())
+    let dir = dir.canonicalize().ok()?;
+    let dot_git = dir.ancestors().map(|d| d.join(".git")).find(|g| g.exists())?;
+    // A worktree or submodule has a `.git` file naming the real folder.
+    let git_dir = if dot_git.is_file() {
+        let text = std::fs::read_to_string(&dot_git).ok()?;
+        let target = std::path::PathBuf::from(text.trim().strip_prefix("gitdir:")?.trim());
+        if target.is_absolute() { target } else { dot_git.parent()?.join(target) }
+    } else {
+        dot_git
+    };
+    let head = std::fs::read_to_string(git_dir.join("HEAD")).ok()?;
+    let head = head.trim();
+    let commit = match head.strip_prefix("ref:") {
+        None => head.to_owned(),
+        Some(name) => {
+            let name = name.trim();
+            // A linked worktree keeps its refs in the common folder.
+            let common = std::fs::read_to_string(git_dir.join("commondir"))
+                .map_or_else(|_| git_dir.clone(), |c| git_dir.join(c.trim()));
+            match std::fs::read_to_string(common.join(name)) {
+                Ok(c) => c.trim().to_owned(),
+                Err(_) => {
+                    let packed = std::fs::read_to_string(common.join("packed-refs")).ok()?;
+                    packed.lines().find_map(|l| l.strip_suffix(name).map(|c| c.trim().to_owned()))?
+                }
+            }
+        }
+    };
+    (commit.len() >= 40 && commit.bytes().all(|b| b.is_ascii_hexdigit())).then_some(commit)
 }
