@@ -217,3 +217,19 @@ fn the_run_history_records_the_git_commit() {
     let runs = stdout(&lfd(dir.path(), &["runs", "exp.yaml"]));
     assert!(runs.contains(&head[..10]), "{runs}");
 }
+
+#[test]
+fn show_summary_of_a_model_gives_the_chosen_k_and_every_candidate() {
+    let exp = SWEEP.split("matrix:").next().unwrap().replace("components: 3", "components: [2, 3]");
+    let dir = project(&exp);
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let out = lfd(dir.path(), &["show", "exp.yaml", "gmm/model", "--summary"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(text.contains("frame `file`: K = "), "{text}");
+    // Three frames (start, file, bin), two candidates each, one of them marked as chosen.
+    let rows: Vec<&str> =
+        text.lines().filter(|l| l.starts_with("  ") && l.trim_start().starts_with(['*', '2', '3'])).collect();
+    assert_eq!(rows.len(), 6, "{text}");
+    assert_eq!(rows.iter().filter(|l| l.trim_start().starts_with('*')).count(), 3, "{text}");
+}

@@ -49,6 +49,9 @@ pub fn run(
         return Ok(Code::Ok);
     };
     if summary {
+        if let Some(text) = selection(&value) {
+            out_raw!("{text}");
+        }
         out_raw!("{}", summarize(&value));
     } else {
         out!("{}", serde_json::to_string_pretty(&value)?);
@@ -135,6 +138,44 @@ fn list(registry: &Registry, ws: &Workspace, file: &Path) -> Code {
     }
     say!("show one with `lfd show {} STAGE/OUTPUT` (add `--summary` for its shape)", file.display());
     Code::Ok
+}
+
+/// For a set of GMMs (the `gmm` stage's model): the chosen number of components per frame and every candidate's
+/// scores, the chosen one marked.
+pub fn selection(value: &serde_json::Value) -> Option<String> {
+    use std::fmt::Write as _;
+    let frames = value.get("frames")?.as_array()?;
+    let mut out = String::new();
+    for f in frames {
+        let name = f.get("name")?.as_str()?;
+        let chosen = f.pointer("/model/priors")?.as_array()?.len();
+        let _ = writeln!(out, "frame `{name}`: K = {chosen}");
+        let candidates = f.get("candidates").and_then(|c| c.as_array()).filter(|c| !c.is_empty());
+        if let Some(candidates) = candidates {
+            let _ = writeln!(
+                out,
+                "     K  {:>14}  {:>12}  {:>12}  {:>14}",
+                "log-likelihood", "BIC", "AIC", "held-out/sample"
+            );
+            for c in candidates {
+                let num = |k: &str| {
+                    c.get(k).and_then(serde_json::Value::as_f64).map_or_else(|| "—".to_owned(), |x| format!("{x:.4}"))
+                };
+                let k = c.get("components").and_then(serde_json::Value::as_u64).unwrap_or(0);
+                let mark = if k as usize == chosen { "*" } else { " " };
+                let _ = writeln!(
+                    out,
+                    "  {mark} {k:>3}  {:>14}  {:>12}  {:>12}  {:>14}",
+                    num("log_likelihood"),
+                    num("bic"),
+                    num("aic"),
+                    num("held_out_ll")
+                );
+            }
+        }
+    }
+    out.push('\n');
+    Some(out)
 }
 
 /// Keys, array shapes and number ranges of a JSON value.
