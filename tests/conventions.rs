@@ -233,3 +233,53 @@ fn show_summary_of_a_model_gives_the_chosen_k_and_every_candidate() {
     assert_eq!(rows.len(), 6, "{text}");
     assert_eq!(rows.iter().filter(|l| l.trim_start().starts_with('*')).count(), 3, "{text}");
 }
+
+#[test]
+fn a_model_fitted_here_or_loaded_from_a_file_is_scored_on_data() {
+    let exp = "\
+stages:
+  demos:
+    kind: load_demos
+    params: { files: data/*.csv }
+  aligned:
+    kind: align
+    inputs: { demos: demos/demos }
+    params: { samples: 80, method: resample }
+  constraints:
+    kind: task_constraints
+    inputs: { demos: aligned/demos }
+  gmm:
+    kind: gmm
+    inputs: { constraints: constraints/constraints }
+    params: { components: 3 }
+  scored:
+    kind: score
+    inputs: { model: gmm/model, constraints: constraints/constraints }
+";
+    let dir = common::project();
+    std::fs::write(dir.path().join("fit.yaml"), exp).unwrap();
+    let out = lfd(dir.path(), &["run", "fit.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let read =
+        |p: &str| -> serde_json::Value { serde_json::from_slice(&std::fs::read(dir.path().join(p)).unwrap()).unwrap() };
+    let model = read("artifacts/fit/gmm/model.json");
+    let metrics = read("artifacts/fit/scored/metrics.json");
+    // Scoring the fitted model on its own training data gives the fit's log-likelihood.
+    for frame in model["frames"].as_array().unwrap() {
+        let name = frame["name"].as_str().unwrap();
+        let fitted = frame["fit"]["log_likelihood"].as_f64().unwrap();
+        let scored = metrics["values"][format!("{name}.log_likelihood")].as_f64().unwrap();
+        assert!((fitted - scored).abs() <= 1e-9 * fitted.abs().max(1.0), "{name}: fit {fitted}, score {scored}");
+    }
+    // The same model read back by `load_gmm` scores the same.
+    std::fs::create_dir(dir.path().join("models")).unwrap();
+    std::fs::copy(dir.path().join("artifacts/fit/gmm/model.json"), dir.path().join("models/m.json")).unwrap();
+    let loaded = exp.replace(
+        "    kind: gmm\n    inputs: { constraints: constraints/constraints }\n    params: { components: 3 }",
+        "    kind: load_gmm\n    params: { file: models/m.json }",
+    );
+    std::fs::write(dir.path().join("loaded.yaml"), loaded.replace("stages:", "name: loaded\nstages:")).unwrap();
+    let out = lfd(dir.path(), &["run", "loaded.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert_eq!(read("artifacts/loaded/scored/metrics.json"), metrics);
+}

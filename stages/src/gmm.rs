@@ -284,7 +284,8 @@ fn fit_error(frame: &str, k: usize, e: &crate::algo::gmm::GmmError) -> StageErro
 }
 
 /// Rows (t, y…) of the chosen demos, stacked.
-fn rows(time: &[f64], demos: &[Vec<Vec<f64>>], which: &[usize]) -> DMatrix<f64> {
+/// The (t, y) rows of the given demos of one frame, demo after demo.
+pub fn rows(time: &[f64], demos: &[Vec<Vec<f64>>], which: &[usize]) -> DMatrix<f64> {
     let dims = demos.first().and_then(|d| d.first()).map_or(0, Vec::len);
     let n = which.len() * time.len();
     let mut m = DMatrix::zeros(n, dims + 1);

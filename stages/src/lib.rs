@@ -12,6 +12,7 @@ mod gmr;
 mod load_demos;
 mod load_gmm;
 mod reproduce;
+mod score;
 mod synth_demos;
 mod task_constraints;
 
@@ -31,6 +32,7 @@ pub fn registry() -> Registry {
         typed::boxed::<load_gmm::LoadGmm>(),
         typed::boxed::<gmr::Gmr>(),
         typed::boxed::<reproduce::Reproduce>(),
+        typed::boxed::<score::Score>(),
         typed::boxed::<figures::Figures>(),
     ])
     .with_canonical(types::GMM_SET, types::canonical_gmm_set)
