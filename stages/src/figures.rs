@@ -44,7 +44,8 @@ impl TypedStage for Figures {
     type Params = Params;
     const KIND: &'static str = "figures";
     // 2: equal scales on x–y panels, y labels on every panel, tick labels without `-0`.
-    const VERSION: u32 = 2;
+    // 3: legends for demos and ±2σ, labels beside their markers.
+    const VERSION: u32 = 3;
     const SUMMARY: &'static str = "SVG figures of demos, constraints, GMM, GMR and the reproduction";
     const INPUTS: &'static [Port] = &[
         Port { name: "constraints", ty: CONSTRAINTS, ext: "json", doc: "task-space constraints (with the demos)" },
@@ -434,16 +435,27 @@ impl Figure for ReproductionFigure<'_> {
             .chain(r.mean.iter().map(|p| (p[0], p[1])))
             .chain(r.frames.iter().flat_map(|f| f.origin.iter().map(|o| (o[0], o[1]))));
         let mut chart = world_panel(area, "reproduction for the new object positions", pts)?;
-        for d in &c.demos_ee {
-            chart
-                .draw_series(LineSeries::new(d.iter().map(|p| (p[0], p[1])), RGBColor(200, 200, 200).stroke_width(1)))
+        let grey = RGBColor(200, 200, 200);
+        for (i, d) in c.demos_ee.iter().enumerate() {
+            let series = chart
+                .draw_series(LineSeries::new(d.iter().map(|p| (p[0], p[1])), grey.stroke_width(1)))
                 .map_err(draw_error)?;
+            if i == 0 {
+                series
+                    .label("demonstrations")
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], grey.stroke_width(2)));
+            }
         }
         let step = (r.mean.len() / 12).max(1);
-        for i in (0..r.mean.len()).step_by(step) {
+        for (j, i) in (0..r.mean.len()).step_by(step).enumerate() {
             let cov = &r.covariance[i];
             let e = ellipse((r.mean[i][0], r.mean[i][1]), [[cov[0][0], cov[0][1]], [cov[1][0], cov[1][1]]], 2.0);
-            chart.draw_series([Polygon::new(e, PALETTE[0].mix(0.12).filled())]).map_err(draw_error)?;
+            let series = chart.draw_series([Polygon::new(e, PALETTE[0].mix(0.12).filled())]).map_err(draw_error)?;
+            if j == 0 {
+                series
+                    .label("±2σ")
+                    .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 16, y + 5)], PALETTE[0].mix(0.3).filled()));
+            }
         }
         chart
             .draw_series(LineSeries::new(r.mean.iter().map(|p| (p[0], p[1])), PALETTE[0].stroke_width(3)))
@@ -467,9 +479,9 @@ impl Figure for ReproductionFigure<'_> {
                 let label = if k == 0 { f.name.clone() } else { format!("{} (moved)", f.name) };
                 let style = if k + 1 == seen.len() { color.filled() } else { color.stroke_width(2) };
                 chart.draw_series([Circle::new((o[0], o[1]), 6, style)]).map_err(draw_error)?;
-                chart
-                    .draw_series([Text::new(label, (o[0], o[1]), ("sans-serif", 12).into_font())])
-                    .map_err(draw_error)?;
+                // The label sits beside its marker, not on it.
+                let text = EmptyElement::at((o[0], o[1])) + Text::new(label, (9, -16), ("sans-serif", 12).into_font());
+                chart.draw_series([text]).map_err(draw_error)?;
             }
         }
         chart
