@@ -43,6 +43,30 @@ pub fn write(ws: &Workspace, plan: &Plan<'_>, rec: &RunRecord) -> std::io::Resul
     Ok(path)
 }
 
+/// A metric's unit, from its name (the demos' own length unit is called "units").
+fn unit(name: &str) -> &'static str {
+    if name.ends_with("_secs") {
+        "s"
+    } else if name.ends_with("mean_squared_jerk") {
+        "units²/s⁶"
+    } else if name.ends_with("distance") || name.ends_with("to_origin") || name.ends_with("path_length") {
+        "units"
+    } else if name.ends_with("log_likelihood") || name.ends_with("per_sample") {
+        "nats"
+    } else {
+        ""
+    }
+}
+
+/// Four significant digits, no `-0`.
+fn significant(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return if x == 0.0 { "0".into() } else { x.to_string() };
+    }
+    let digits = (3 - x.abs().log10().floor() as i32).max(0) as usize;
+    if x.abs() >= 1e6 || x.abs() < 1e-4 { format!("{x:.3e}") } else { format!("{x:.digits$}") }
+}
+
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
@@ -133,10 +157,11 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         for (s, o) in metrics {
             let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
             let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes) else { continue };
-            let _ = write!(h, "<h3>{}</h3><table><tr><th>metric</th><th>value</th></tr>", esc(&s.label()));
+            let _ = write!(h, "<h3>{}</h3><table><tr><th>metric</th><th>value</th><th>unit</th></tr>", esc(&s.label()));
             if let Some(values) = v.get("values").and_then(|x| x.as_object()) {
                 for (k, x) in values {
-                    let _ = write!(h, "<tr><td>{}</td><td>{}</td></tr>", esc(k), x);
+                    let shown = x.as_f64().map_or_else(|| x.to_string(), significant);
+                    let _ = write!(h, "<tr><td>{}</td><td>{}</td><td>{}</td></tr>", esc(k), esc(&shown), unit(k));
                 }
             }
             h.push_str("</table>");
@@ -198,4 +223,21 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
     let text = std::fs::read_to_string(&plan.file).unwrap_or_default();
     let _ = writeln!(h, "<h2>Experiment file</h2><pre>{}</pre></body></html>", esc(&text));
     h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{significant, unit};
+
+    #[test]
+    fn metrics_show_four_significant_digits_and_their_unit() {
+        assert_eq!(significant(0.008_738_8), "0.008739");
+        assert_eq!(significant(60_534.82), "60535");
+        assert_eq!(significant(1.120_185), "1.120");
+        assert_eq!(significant(-0.0), "0");
+        assert_eq!(significant(2.5e-7), "2.500e-7");
+        assert_eq!(unit("reach.bin.at_secs"), "s");
+        assert_eq!(unit("reach.bin.distance"), "units");
+        assert_eq!(unit("file.log_likelihood"), "nats");
+    }
 }
