@@ -44,8 +44,18 @@ pub fn is_refusal(e: &io::Error) -> bool {
 /// Makes sure `dir` is a real folder inside `root`, creating missing folders one at a time; refuses when `root`
 /// or any folder between it and `dir` is a symbolic link (or a file). `root`'s own ancestors are the user's.
 pub fn ensure_dir(root: &Path, dir: &Path) -> io::Result<()> {
-    let rel = dir.strip_prefix(root).map_err(|_| refused(dir, "is not inside the folder lfd writes to"))?;
     fs::create_dir_all(root)?;
+    walk_real(root, dir, true)
+}
+
+/// Whether `dir` exists as a real folder inside `root` with no link from `root` down (nothing is created).
+pub fn ensure_dir_exists_real(root: &Path, dir: &Path) -> io::Result<()> {
+    walk_real(root, dir, false)
+}
+
+/// Checks every folder from `root` to `dir` is a real folder, creating missing ones when `create` is set.
+fn walk_real(root: &Path, dir: &Path, create: bool) -> io::Result<()> {
+    let rel = dir.strip_prefix(root).map_err(|_| refused(dir, "is not inside the folder lfd writes to"))?;
     check_real_dir(root)?;
     let mut cur = root.to_path_buf();
     for comp in rel.components() {
@@ -55,31 +65,15 @@ pub fn ensure_dir(root: &Path, dir: &Path) -> io::Result<()> {
             _ => return Err(refused(dir, "leaves the folder lfd writes to")),
         }
         match fs::symlink_metadata(&cur) {
-            Ok(_) => check_real_dir(&cur)?,
-            Err(e) if e.kind() == io::ErrorKind::NotFound => match fs::create_dir(&cur) {
+            Err(e) if create && e.kind() == io::ErrorKind::NotFound => match fs::create_dir(&cur) {
                 Ok(()) => {}
                 // Another process made it in between: it must still be a real folder.
                 Err(e) if e.kind() == io::ErrorKind::AlreadyExists => check_real_dir(&cur)?,
                 Err(e) => return Err(e),
             },
             Err(e) => return Err(e),
+            Ok(_) => check_real_dir(&cur)?,
         }
-    }
-    Ok(())
-}
-
-/// Whether `dir` exists as a real folder inside `root` with no link from `root` down (nothing is created).
-pub fn ensure_dir_exists_real(root: &Path, dir: &Path) -> io::Result<()> {
-    let rel = dir.strip_prefix(root).map_err(|_| refused(dir, "is not inside the folder lfd writes to"))?;
-    check_real_dir(root)?;
-    let mut cur = root.to_path_buf();
-    for comp in rel.components() {
-        match comp {
-            Component::Normal(c) => cur.push(c),
-            Component::CurDir => continue,
-            _ => return Err(refused(dir, "leaves the folder lfd writes to")),
-        }
-        check_real_dir(&cur)?;
     }
     Ok(())
 }

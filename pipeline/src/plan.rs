@@ -462,21 +462,31 @@ impl<'r> Loader<'r> {
             entries.iter().filter(|(_, v)| has_reference(v)).map(|(k, _)| k.name.clone()).collect();
         entries.retain(|(k, _)| !removed.contains(&k.name));
         if let Err(errors) = stage.check(pnode.to_json()) {
-            for e in errors {
+            let kept = errors.into_iter().filter(|e| {
                 let about_removed = e.path.first().is_some_and(|p| removed.contains(p))
                     || removed.iter().any(|r| e.message.contains(&format!("`{r}`")));
-                if about_removed {
-                    continue;
-                }
-                let span = if e.path.is_empty() {
-                    rs.params.span
-                } else if e.on_key {
-                    pnode.key_span_at(e.path.iter().map(String::as_str))
-                } else {
-                    pnode.span_at(e.path.iter().map(String::as_str))
-                };
-                self.error(Some(span), format!("stage `{}`: {}", rs.id.name, e.message), e.hint);
-            }
+                !about_removed
+            });
+            self.param_errors(rs, &pnode, kept);
+        }
+    }
+
+    /// Turns a stage's param errors into diagnostics at the offending values (or keys).
+    fn param_errors(
+        &mut self,
+        rs: &RawStage,
+        pnode: &Node,
+        errors: impl IntoIterator<Item = crate::stage::ParamError>,
+    ) {
+        for e in errors {
+            let span = if e.path.is_empty() || matches!(pnode.value, Value::Null) {
+                rs.params.span
+            } else if e.on_key {
+                pnode.key_span_at(e.path.iter().map(String::as_str))
+            } else {
+                pnode.span_at(e.path.iter().map(String::as_str))
+            };
+            self.error(Some(span), format!("stage `{}`: {}", rs.id.name, e.message), e.hint);
         }
     }
 
@@ -498,16 +508,7 @@ impl<'r> Loader<'r> {
                 Some(v)
             }
             Err(errors) => {
-                for e in errors {
-                    let span = if e.path.is_empty() || matches!(pnode.value, Value::Null) {
-                        rs.params.span
-                    } else if e.on_key {
-                        pnode.key_span_at(e.path.iter().map(String::as_str))
-                    } else {
-                        pnode.span_at(e.path.iter().map(String::as_str))
-                    };
-                    self.error(Some(span), format!("stage `{}`: {}", rs.id.name, e.message), e.hint);
-                }
+                self.param_errors(rs, pnode, errors);
                 None
             }
         }
