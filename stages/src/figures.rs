@@ -45,7 +45,8 @@ impl TypedStage for Figures {
     const KIND: &'static str = "figures";
     // 2: equal scales on x–y panels, y labels on every panel, tick labels without `-0`.
     // 3: legends for demos and ±2σ, labels beside their markers.
-    const VERSION: u32 = 3;
+    // 4: 3-D data in two projections (x–y and x–z).
+    const VERSION: u32 = 4;
     const SUMMARY: &'static str = "SVG figures of demos, constraints, GMM, GMR and the reproduction";
     const INPUTS: &'static [Port] = &[
         Port { name: "constraints", ty: CONSTRAINTS, ext: "json", doc: "task-space constraints (with the demos)" },
@@ -158,12 +159,25 @@ fn bounds(points: impl Iterator<Item = (f64, f64)>) -> ((f64, f64), (f64, f64)) 
     (pad(x0, x1), pad(y0, y1))
 }
 
+const AXES: [&str; 3] = ["x", "y", "z"];
+
+/// The planes a world figure shows: x–y in 2-D; x–y and x–z in 3-D (never 3-D data silently as x–y).
+fn projections(dims: usize) -> &'static [(usize, usize)] {
+    if dims >= 3 { &[(0, 1), (0, 2)] } else { &[(0, 1)] }
+}
+
+/// Splits a figure's area into one panel per projection, side by side.
+fn projection_panels<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, dims: usize) -> Vec<DrawingArea<DB, Shift>> {
+    area.split_evenly((1, projections(dims).len()))
+}
+
 /// The 2-D axis type of the world panels.
 type World = Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>;
 
 fn world_panel<'a, DB: DrawingBackend>(
     area: &'a DrawingArea<DB, Shift>,
     title: &str,
+    axes: (usize, usize),
     pts: impl Iterator<Item = (f64, f64)>,
 ) -> Result<ChartContext<'a, DB, World>, StageError> {
     let (w, h) = area.dim_in_pixel();
@@ -180,8 +194,8 @@ fn world_panel<'a, DB: DrawingBackend>(
     chart
         .configure_mesh()
         .light_line_style(WHITE.mix(0.0))
-        .x_desc("x")
-        .y_desc("y")
+        .x_desc(AXES[axes.0])
+        .y_desc(AXES[axes.1])
         .x_label_formatter(&|v| tick(*v))
         .y_label_formatter(&|v| tick(*v))
         .draw()
@@ -275,30 +289,44 @@ struct DemosFigure<'a> {
 
 impl Figure for DemosFigure<'_> {
     fn pixels(&self) -> (u32, u32) {
-        (self.size.0 * 2, self.size.1 * 2)
+        (self.size.0 * 2 * projections(self.c.dims).len() as u32, self.size.1 * 2)
     }
     renderings!();
     fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<(), StageError> {
+        for (panel, &(a, b)) in projection_panels(area, self.c.dims).iter().zip(projections(self.c.dims)) {
+            self.projection(panel, a, b)?;
+        }
+        Ok(())
+    }
+}
+
+impl DemosFigure<'_> {
+    fn projection<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+        a: usize,
+        b: usize,
+    ) -> Result<(), StageError> {
         let c = self.c;
         let pts = c
             .demos_ee
             .iter()
             .flatten()
-            .map(|p| (p[0], p[1]))
-            .chain(c.frames.iter().flat_map(|f| f.origins.iter().map(|o| (o[0], o[1]))));
-        let mut chart = world_panel(area, "demonstrations and objects", pts)?;
+            .map(|p| (p[a], p[b]))
+            .chain(c.frames.iter().flat_map(|f| f.origins.iter().map(|o| (o[a], o[b]))));
+        let mut chart = world_panel(area, "demonstrations and objects", (a, b), pts)?;
         for (i, d) in c.demos_ee.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
             chart
-                .draw_series(LineSeries::new(d.iter().map(|p| (p[0], p[1])), color.stroke_width(2)))
+                .draw_series(LineSeries::new(d.iter().map(|p| (p[a], p[b])), color.stroke_width(2)))
                 .map_err(draw_error)?
                 .label(format!("demo {}", i + 1))
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
             for f in &c.frames {
                 let o = &f.origins[i];
-                chart.draw_series([Circle::new((o[0], o[1]), 5, color.filled())]).map_err(draw_error)?;
+                chart.draw_series([Circle::new((o[a], o[b]), 5, color.filled())]).map_err(draw_error)?;
                 chart
-                    .draw_series([Text::new(f.name.clone(), (o[0], o[1]), ("sans-serif", 12).into_font())])
+                    .draw_series([Text::new(f.name.clone(), (o[a], o[b]), ("sans-serif", 12).into_font())])
                     .map_err(draw_error)?;
             }
         }
@@ -422,23 +450,37 @@ struct ReproductionFigure<'a> {
 
 impl Figure for ReproductionFigure<'_> {
     fn pixels(&self) -> (u32, u32) {
-        (self.size.0 * 2, self.size.1 * 2)
+        (self.size.0 * 2 * projections(self.c.dims).len() as u32, self.size.1 * 2)
     }
     renderings!();
     fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<(), StageError> {
+        for (panel, &(a, b)) in projection_panels(area, self.c.dims).iter().zip(projections(self.c.dims)) {
+            self.projection(panel, a, b)?;
+        }
+        Ok(())
+    }
+}
+
+impl ReproductionFigure<'_> {
+    fn projection<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+        a: usize,
+        b: usize,
+    ) -> Result<(), StageError> {
         let (c, r) = (self.c, self.r);
         let pts = c
             .demos_ee
             .iter()
             .flatten()
-            .map(|p| (p[0], p[1]))
-            .chain(r.mean.iter().map(|p| (p[0], p[1])))
-            .chain(r.frames.iter().flat_map(|f| f.origin.iter().map(|o| (o[0], o[1]))));
-        let mut chart = world_panel(area, "reproduction for the new object positions", pts)?;
+            .map(|p| (p[a], p[b]))
+            .chain(r.mean.iter().map(|p| (p[a], p[b])))
+            .chain(r.frames.iter().flat_map(|f| f.origin.iter().map(|o| (o[a], o[b]))));
+        let mut chart = world_panel(area, "reproduction for the new object positions", (a, b), pts)?;
         let grey = RGBColor(200, 200, 200);
         for (i, d) in c.demos_ee.iter().enumerate() {
             let series = chart
-                .draw_series(LineSeries::new(d.iter().map(|p| (p[0], p[1])), grey.stroke_width(1)))
+                .draw_series(LineSeries::new(d.iter().map(|p| (p[a], p[b])), grey.stroke_width(1)))
                 .map_err(draw_error)?;
             if i == 0 {
                 series
@@ -449,7 +491,7 @@ impl Figure for ReproductionFigure<'_> {
         let step = (r.mean.len() / 12).max(1);
         for (j, i) in (0..r.mean.len()).step_by(step).enumerate() {
             let cov = &r.covariance[i];
-            let e = ellipse((r.mean[i][0], r.mean[i][1]), [[cov[0][0], cov[0][1]], [cov[1][0], cov[1][1]]], 2.0);
+            let e = ellipse((r.mean[i][a], r.mean[i][b]), [[cov[a][a], cov[a][b]], [cov[b][a], cov[b][b]]], 2.0);
             let series = chart.draw_series([Polygon::new(e, PALETTE[0].mix(0.12).filled())]).map_err(draw_error)?;
             if j == 0 {
                 series
@@ -458,7 +500,7 @@ impl Figure for ReproductionFigure<'_> {
             }
         }
         chart
-            .draw_series(LineSeries::new(r.mean.iter().map(|p| (p[0], p[1])), PALETTE[0].stroke_width(3)))
+            .draw_series(LineSeries::new(r.mean.iter().map(|p| (p[a], p[b])), PALETTE[0].stroke_width(3)))
             .map_err(draw_error)?
             .label("reproduction")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], PALETTE[0].stroke_width(3)));
@@ -472,15 +514,15 @@ impl Figure for ReproductionFigure<'_> {
             }
             if seen.len() > 1 {
                 chart
-                    .draw_series(LineSeries::new(seen.iter().map(|o| (o[0], o[1])), color.stroke_width(1)))
+                    .draw_series(LineSeries::new(seen.iter().map(|o| (o[a], o[b])), color.stroke_width(1)))
                     .map_err(draw_error)?;
             }
             for (k, o) in seen.iter().enumerate() {
                 let label = if k == 0 { f.name.clone() } else { format!("{} (moved)", f.name) };
                 let style = if k + 1 == seen.len() { color.filled() } else { color.stroke_width(2) };
-                chart.draw_series([Circle::new((o[0], o[1]), 6, style)]).map_err(draw_error)?;
+                chart.draw_series([Circle::new((o[a], o[b]), 6, style)]).map_err(draw_error)?;
                 // The label sits beside its marker, not on it.
-                let text = EmptyElement::at((o[0], o[1])) + Text::new(label, (9, -16), ("sans-serif", 12).into_font());
+                let text = EmptyElement::at((o[a], o[b])) + Text::new(label, (9, -16), ("sans-serif", 12).into_font());
                 chart.draw_series([text]).map_err(draw_error)?;
             }
         }
@@ -530,6 +572,27 @@ mod tests {
         assert_eq!(v(420, 99)[0].path, ["panel_height"]);
         assert_eq!(v(420, 4001)[0].path, ["panel_height"]);
         assert!(v(420, 260).is_empty());
+    }
+
+    #[test]
+    fn three_d_data_is_drawn_in_two_projections() {
+        let frame = crate::types::FrameConstraint {
+            name: "cup".into(),
+            demos: vec![vec![vec![0.0, 0.0, 0.0], vec![1.0, 1.0, 2.0]]],
+            origins: vec![vec![1.0, 1.0, 2.0]],
+        };
+        let c = Constraints {
+            dims: 3,
+            time_secs: vec![0.0, 1.0],
+            frames: vec![frame],
+            demos_ee: vec![vec![vec![0.0, 0.0, 0.0], vec![1.0, 1.0, 2.0]]],
+        };
+        let fig = DemosFigure { c: &c, size: (300, 200) };
+        assert_eq!(fig.pixels().0, 1200, "two panels side by side");
+        let svg = fig.svg().unwrap();
+        assert_eq!(svg.matches("demonstrations and objects").count(), 2, "one panel per projection");
+        assert!(svg.contains(">\nz\n</text>"), "the x–z panel is labelled");
+        assert_eq!(projections(2), &[(0, 1)]);
     }
 
     #[test]
