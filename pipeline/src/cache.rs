@@ -1,6 +1,6 @@
 //! The content-addressed cache: verified blobs by hash, and stage entries by cache key. Crash-safe, shared by processes.
 
-use crate::fsutil::{Refused, parse_temp_name, remove_stale_temps, write_atomic_in};
+use crate::fsutil::{check_real_dir, parse_temp_name, remove_stale_temps, write_atomic_in};
 use crate::hash::ContentHash;
 use serde::{Deserialize, Serialize};
 use std::fs;
@@ -144,13 +144,13 @@ impl Cache {
         if !exists(&self.root)? {
             return Ok(scan);
         }
-        real_dir(&self.root)?;
+        check_real_dir(&self.root)?;
         for (sub, is_entry) in [("entries", true), ("objects", false)] {
             let dir = self.root.join(sub);
             if !exists(&dir)? {
                 continue;
             }
-            real_dir(&dir)?;
+            check_real_dir(&dir)?;
             for shard in sorted(&dir)? {
                 let name = shard.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
                 let meta = fs::symlink_metadata(&shard)?;
@@ -224,17 +224,6 @@ fn exists(path: &Path) -> io::Result<bool> {
         Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(false),
         Err(e) => Err(e),
     }
-}
-
-fn real_dir(path: &Path) -> io::Result<()> {
-    let meta = fs::symlink_metadata(path)?;
-    if meta.file_type().is_symlink() {
-        return Err(io::Error::other(Refused { path: path.to_path_buf(), why: "is a symbolic link" }));
-    }
-    if !meta.is_dir() {
-        return Err(io::Error::new(io::ErrorKind::NotADirectory, format!("`{}` is not a folder", path.display())));
-    }
-    Ok(())
 }
 
 fn sorted(dir: &Path) -> io::Result<Vec<PathBuf>> {

@@ -78,7 +78,8 @@ fn walk_real(root: &Path, dir: &Path, create: bool) -> io::Result<()> {
     Ok(())
 }
 
-fn check_real_dir(path: &Path) -> io::Result<()> {
+/// `path` is a real folder: not a link (refused), not a file (`NotADirectory`).
+pub fn check_real_dir(path: &Path) -> io::Result<()> {
     let meta = fs::symlink_metadata(path)?;
     if meta.file_type().is_symlink() {
         Err(refused(path, "is a symbolic link"))
@@ -141,6 +142,11 @@ fn write_temp_and_rename(dir: &Path, path: &Path, bytes: &[u8]) -> io::Result<()
 /// The temp file name that a writer with `pid` uses for its `n`-th write of `target`.
 pub fn temp_name(pid: u32, n: u64, target: &str) -> String {
     format!("{TEMP_PREFIX}{pid}-{n}-{target}")
+}
+
+/// Whether `path` is named like one of lfd's temp files.
+pub fn is_temp(path: &Path) -> bool {
+    path.file_name().and_then(|n| n.to_str()).and_then(parse_temp_name).is_some()
 }
 
 /// The file a temp file stands for, and its writer's PID, when `name` has lfd's temp pattern exactly.

@@ -5,7 +5,7 @@
 use crate::cli::Code;
 use pipeline::Registry;
 use pipeline::exec::Workspace;
-use pipeline::fsutil::{is_stale_temp, parse_temp_name};
+use pipeline::fsutil::is_stale_temp;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
@@ -81,7 +81,7 @@ fn remove_tree(root: &Path, ours: &dyn Fn(&Path) -> bool, left: &mut Vec<PathBuf
             let rel = p.strip_prefix(root).unwrap_or(&p);
             if kind.is_dir() {
                 stack.push(p.clone());
-            } else if kind.is_file() && (ours(rel) || (is_temp(&p) && is_stale_temp(&p))) {
+            } else if kind.is_file() && (ours(rel) || (pipeline::fsutil::is_temp(&p) && is_stale_temp(&p))) {
                 std::fs::remove_file(&p)?;
             } else {
                 left.push(p.clone());
@@ -94,8 +94,4 @@ fn remove_tree(root: &Path, ours: &dyn Fn(&Path) -> bool, left: &mut Vec<PathBuf
         let _ = std::fs::remove_dir(dir);
     }
     Ok(true)
-}
-
-fn is_temp(p: &Path) -> bool {
-    p.file_name().and_then(|n| n.to_str()).and_then(parse_temp_name).is_some()
 }

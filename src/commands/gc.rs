@@ -3,10 +3,10 @@
 
 use crate::cli::Code;
 use pipeline::exec::Workspace;
-use pipeline::fsutil::{is_refusal, is_stale_temp, parse_temp_name};
+use pipeline::fsutil::{is_refusal, is_stale_temp};
 use pipeline::record::RunRecord;
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 pub fn run(ws: &Workspace, dry_run: bool) -> anyhow::Result<Code> {
     if std::fs::symlink_metadata(&ws.root).is_ok_and(|m| m.file_type().is_symlink()) {
@@ -88,15 +88,11 @@ fn outside_cache_temps(ws: &Workspace) -> Vec<PathBuf> {
             let Ok(kind) = e.file_type() else { continue };
             if kind.is_dir() {
                 stack.push(p);
-            } else if kind.is_file() && is_temp(&p) && is_stale_temp(&p) {
+            } else if kind.is_file() && pipeline::fsutil::is_temp(&p) && is_stale_temp(&p) {
                 temps.push(p);
             }
         }
     }
     temps.sort();
     temps
-}
-
-fn is_temp(p: &Path) -> bool {
-    p.file_name().and_then(|n| n.to_str()).and_then(parse_temp_name).is_some()
 }

@@ -19,6 +19,8 @@ pub mod table;
 pub mod validate;
 
 use crate::cli::{Code, ExpArgs};
+use pipeline::exec::Workspace;
+use pipeline::record::RunRecord;
 use pipeline::{Plan, Registry};
 
 /// Loads an experiment, printing every problem on stderr when it is invalid.
@@ -27,4 +29,19 @@ pub fn load<'r>(registry: &'r Registry, exp: &ExpArgs) -> Result<Plan<'r>, Code>
         say!("{diags}");
         Code::Invalid
     })
+}
+
+/// The latest run record of the plan's configuration, or the exit code after saying why there is none.
+pub fn latest_run(ws: &Workspace, plan: &Plan<'_>, file: &std::path::Path) -> Result<RunRecord, Code> {
+    match pipeline::record::latest(ws, &plan.output_name()) {
+        Ok(Some(r)) => Ok(r),
+        Ok(None) => {
+            say!("error: `{}` has not been run yet; run `lfd run {}` first", plan.name, file.display());
+            Err(Code::Failed)
+        }
+        Err(e) => {
+            say!("error: {e}");
+            Err(Code::Io)
+        }
+    }
 }

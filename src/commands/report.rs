@@ -2,7 +2,7 @@
 
 use crate::cli::{Code, ExpArgs};
 use pipeline::exec::Workspace;
-use pipeline::record::{self, RunRecord};
+use pipeline::record::RunRecord;
 use pipeline::{Plan, Registry};
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -12,16 +12,9 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs) -> anyhow::Result
         Ok(p) => p,
         Err(code) => return Ok(code),
     };
-    let rec = match record::latest(ws, &plan.output_name()) {
-        Ok(Some(r)) => r,
-        Ok(None) => {
-            say!("error: `{}` has not been run yet; run `lfd run {}` first", plan.name, exp.experiment.display());
-            return Ok(Code::Failed);
-        }
-        Err(e) => {
-            say!("error: {e}");
-            return Ok(Code::Io);
-        }
+    let rec = match super::latest_run(ws, &plan, &exp.experiment) {
+        Ok(r) => r,
+        Err(code) => return Ok(code),
     };
     match write(ws, &plan, &rec) {
         Ok(path) => {

@@ -119,16 +119,9 @@ fn list(registry: &Registry, ws: &Workspace, file: &Path) -> Code {
             return Code::Invalid;
         }
     };
-    let rec = match record::latest(ws, &plan.output_name()) {
-        Ok(Some(r)) => r,
-        Ok(None) => {
-            say!("error: `{}` has not been run yet; run `lfd run {}` first", plan.name, file.display());
-            return Code::Failed;
-        }
-        Err(e) => {
-            say!("error: {e}");
-            return Code::Io;
-        }
+    let rec = match super::latest_run(ws, &plan, file) {
+        Ok(r) => r,
+        Err(code) => return code,
     };
     for s in &rec.stages {
         out!("{} ({}, {})", s.label(), s.kind, s.result.replace("done-hit", "cached").replace("done-miss", "ran"));

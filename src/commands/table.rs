@@ -26,16 +26,9 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, format: Format) -
         Ok(p) => p,
         Err(code) => return Ok(code),
     };
-    let rec = match record::latest(ws, &plan.output_name()) {
-        Ok(Some(r)) => r,
-        Ok(None) => {
-            say!("error: `{}` has not been run yet; run `lfd run {}` first", plan.name, exp.experiment.display());
-            return Ok(Code::Failed);
-        }
-        Err(e) => {
-            say!("error: {e}");
-            return Ok(Code::Io);
-        }
+    let rec = match super::latest_run(ws, &plan, &exp.experiment) {
+        Ok(r) => r,
+        Err(code) => return Ok(code),
     };
     let table = build(&plan, &rec, ws, &|ty| registry.inline_in_lock(ty));
     out_raw!("{}", render(&table, format));

@@ -166,9 +166,17 @@ fn projections(dims: usize) -> &'static [(usize, usize)] {
     if dims >= 3 { &[(0, 1), (0, 2)] } else { &[(0, 1)] }
 }
 
-/// Splits a figure's area into one panel per projection, side by side.
-fn projection_panels<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, dims: usize) -> Vec<DrawingArea<DB, Shift>> {
-    area.split_evenly((1, projections(dims).len()))
+/// Draws one panel per projection, side by side, with `draw(panel, a, b)` for the plane of axes a and b.
+fn each_projection<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    dims: usize,
+    mut draw: impl FnMut(&DrawingArea<DB, Shift>, usize, usize) -> Result<(), StageError>,
+) -> Result<(), StageError> {
+    let planes = projections(dims);
+    for (panel, &(a, b)) in area.split_evenly((1, planes.len())).iter().zip(planes) {
+        draw(panel, a, b)?;
+    }
+    Ok(())
 }
 
 /// The 2-D axis type of the world panels.
@@ -293,10 +301,7 @@ impl Figure for DemosFigure<'_> {
     }
     renderings!();
     fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<(), StageError> {
-        for (panel, &(a, b)) in projection_panels(area, self.c.dims).iter().zip(projections(self.c.dims)) {
-            self.projection(panel, a, b)?;
-        }
-        Ok(())
+        each_projection(area, self.c.dims, |panel, a, b| self.projection(panel, a, b))
     }
 }
 
@@ -454,10 +459,7 @@ impl Figure for ReproductionFigure<'_> {
     }
     renderings!();
     fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<(), StageError> {
-        for (panel, &(a, b)) in projection_panels(area, self.c.dims).iter().zip(projections(self.c.dims)) {
-            self.projection(panel, a, b)?;
-        }
-        Ok(())
+        each_projection(area, self.c.dims, |panel, a, b| self.projection(panel, a, b))
     }
 }
 
