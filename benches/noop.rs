@@ -37,7 +37,7 @@ fn main() {
     }
     let registry = stages::registry();
     let ws = Workspace::new(dir.path().join("artifacts"));
-    let options = RunOptions { jobs: 2, cancel: Arc::new(AtomicBool::new(false)) };
+    let options = RunOptions::new(2, Arc::new(AtomicBool::new(false)));
     println!("no-op rerun (all cache hits), median of 30:");
     let mut per_stage = Vec::new();
     for stages in [9, 90] {

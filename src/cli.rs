@@ -166,10 +166,13 @@ pub enum Command {
         dry_run: bool,
     },
     /// List stage kinds with their inputs, outputs and params.
-    #[command(after_help = "Example:\n  lfd stages align")]
+    #[command(after_help = "Example:\n  lfd stages align\n  lfd stages --markdown")]
     Stages {
         /// Show only this kind.
         kind: Option<String>,
+        /// Print the table of stage kinds that the README and ARCHITECTURE carry.
+        #[arg(long, conflicts_with = "kind")]
+        markdown: bool,
     },
     /// Write synthetic demonstration CSVs (deterministic for a seed).
     #[command(after_help = "Example:\n  lfd generate mouse --demos 3 --seed 1 --out experiments/data/my-demos")]
@@ -265,7 +268,7 @@ pub fn run() -> anyhow::Result<Code> {
         ),
         Command::Clean { experiment } => crate::commands::clean::run(&registry, &ws, &experiment),
         Command::Gc { dry_run } => crate::commands::gc::run(&ws, dry_run),
-        Command::Stages { kind } => crate::commands::stages::run(&registry, kind.as_deref()),
+        Command::Stages { kind, markdown } => crate::commands::stages::run(&registry, kind.as_deref(), markdown),
         Command::Generate { task, demos, seed, height, tilt, out, force } => {
             crate::commands::generate::run(&crate::commands::generate::Options {
                 task,

@@ -46,7 +46,7 @@ impl Observer for Progress {
         if let Some(m) = &self.multi {
             let bar = m.add(ProgressBar::new(1000));
             bar.set_style(
-                ProgressStyle::with_template("  {spinner} {msg:20} [{bar:30}] {percent:>3}% {elapsed}")
+                ProgressStyle::with_template("  {spinner} {msg:40} [{bar:30}] {percent:>3}% {elapsed}")
                     .unwrap_or_else(|_| ProgressStyle::default_bar()),
             );
             bar.set_message(label.to_owned());
@@ -57,11 +57,16 @@ impl Observer for Progress {
         }
     }
 
-    fn progress(&self, label: &str, fraction: f64) {
+    fn progress(&self, label: &str, fraction: f64, message: &str) {
         if let Ok(bars) = self.bars.lock()
             && let Some(bar) = bars.get(label)
         {
             bar.set_position((fraction * 1000.0) as u64);
+            if message.is_empty() {
+                bar.set_message(label.to_owned());
+            } else {
+                bar.set_message(format!("{label}: {message}"));
+            }
         }
     }
 
@@ -75,6 +80,9 @@ impl Observer for Progress {
             }
         }
         let text = match outcome {
+            Outcome::Done(d) if d.trusted => {
+                format!("  trusted {label}  (a verified cache entry; not recomputed)")
+            }
             Outcome::Done(d) if d.hit => {
                 format!("  cached  {label}  ({})", format_duration(d.duration))
             }

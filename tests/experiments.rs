@@ -17,8 +17,7 @@ fn runs(file: &str) -> BTreeMap<String, (BTreeMap<String, f64>, serde_json::Valu
     let plan = pipeline::load(Path::new(file), &[], &registry).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let ws = Workspace::new(dir.path());
-    let report =
-        execute(&plan, &ws, &RunOptions { jobs: 2, cancel: Arc::new(AtomicBool::new(false)) }, &pipeline::exec::Quiet);
+    let report = execute(&plan, &ws, &RunOptions::new(2, Arc::new(AtomicBool::new(false))), &pipeline::exec::Quiet);
     for (i, o) in report.outcomes.iter().enumerate() {
         if let Outcome::Failed(e) = o {
             panic!("{file}: stage {} failed: {}", plan.label(petgraph_index(i)), e.message);
@@ -31,9 +30,10 @@ fn runs(file: &str) -> BTreeMap<String, (BTreeMap<String, f64>, serde_json::Valu
             continue;
         }
         let Outcome::Done(d) = &report.outcomes[node.index()] else { panic!("not done") };
-        let m: serde_json::Value = serde_json::from_slice(&d.blobs[1]).unwrap();
+        let blob = |i: usize| ws.cache.object(&d.outputs[i].hash).unwrap().unwrap();
+        let m: serde_json::Value = serde_json::from_slice(&blob(1)).unwrap();
         let values: BTreeMap<String, f64> = serde_json::from_value(m["values"].clone()).unwrap();
-        let traj: serde_json::Value = serde_json::from_slice(&d.blobs[0]).unwrap();
+        let traj: serde_json::Value = serde_json::from_slice(&blob(0)).unwrap();
         for &v in &n.variants {
             out.insert(plan.variants[v].name.clone(), (values.clone(), traj.clone()));
         }

@@ -220,3 +220,32 @@ fn every_recorded_field_of_a_lock_is_checked() {
     std::fs::write(&lock_path, &committed).unwrap();
     assert_eq!(lfd(dir.path(), &["check", "experiments/mouse-3.yaml"]).status.code(), Some(0));
 }
+
+#[test]
+fn check_trusts_a_verified_cache_entry_only_where_the_experiment_says_so() {
+    let dir = copy_of("mouse-3");
+    let file = dir.path().join("experiments/mouse-3.yaml");
+    let yaml = std::fs::read_to_string(&file).unwrap().replace("    kind: gmm\n", "    kind: gmm\n    check: trust\n");
+    std::fs::write(&file, yaml).unwrap();
+    assert_eq!(lfd(dir.path(), &["run", "experiments/mouse-3.yaml"]).status.code(), Some(0));
+    let check = lfd(dir.path(), &["check", "experiments/mouse-3.yaml"]);
+    let out = text(&check.stdout);
+    assert_eq!(check.status.code(), Some(0), "{out}");
+    assert!(out.contains("trusted  gmm: a verified cache entry for the same inputs; not recomputed"), "{out}");
+    assert!(out.contains("6 of 7 stages recomputed from scratch"), "{out}");
+    // A tampered entry is not trusted: it fails verification and the stage is recomputed (and still matches).
+    let objects = dir.path().join("artifacts/.cache/objects");
+    for shard in std::fs::read_dir(&objects).unwrap() {
+        for f in std::fs::read_dir(shard.unwrap().path()).unwrap() {
+            let f = f.unwrap().path();
+            let mut bytes = std::fs::read(&f).unwrap();
+            bytes.push(b' ');
+            std::fs::write(&f, bytes).unwrap();
+        }
+    }
+    let check = lfd(dir.path(), &["check", "experiments/mouse-3.yaml"]);
+    let out = text(&check.stdout);
+    assert_eq!(check.status.code(), Some(0), "{out}");
+    assert!(out.contains("trust    gmm: no verified cache entry for these inputs, so it was recomputed"), "{out}");
+    assert!(out.contains("7 of 7 stages recomputed from scratch"), "{out}");
+}

@@ -1,10 +1,11 @@
 //! The content-addressed cache: verified blobs by hash, and stage entries by cache key. Crash-safe, shared by processes.
 
-use crate::fsutil::{check_real_dir, parse_temp_name, remove_stale_temps, write_atomic_in};
+use crate::fsutil::{check_real_dir, commit_temp, create_temp, parse_temp_name, remove_stale_temps, write_atomic_in};
 use crate::hash::ContentHash;
+use crate::stage::{Blob, BlobStore, Store};
 use serde::{Deserialize, Serialize};
 use std::fs;
-use std::io;
+use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
 /// A cache folder (`artifacts/.cache`).
@@ -25,6 +26,9 @@ pub struct Entry {
     pub outputs: Vec<OutputRef>,
     pub duration_ms: f64,
     pub lfd_version: String,
+    /// Warnings the stage gave while computing these outputs.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     /// Hash of this entry written with `checksum` set to all zeros.
     pub checksum: ContentHash,
 }
@@ -41,7 +45,8 @@ pub struct OutputRef {
 /// The answer to a lookup.
 #[derive(Debug)]
 pub enum Lookup {
-    Hit(Entry, Vec<Vec<u8>>),
+    /// The entry and every blob it names are present and verify.
+    Hit(Entry),
     Miss,
     /// Present but unusable; the reason names what failed verification.
     Corrupt(String),
@@ -63,11 +68,6 @@ impl Cache {
         self.root.join("entries").join(&hex[..2]).join(format!("{hex}.json"))
     }
 
-    fn object_path(&self, hash: &ContentHash) -> PathBuf {
-        let hex = hash.to_string();
-        self.root.join("objects").join(&hex[..2]).join(hex)
-    }
-
     /// Reads and verifies the entry only (not its blobs).
     pub fn entry(&self, key: &ContentHash) -> Result<Option<Entry>, String> {
         let path = self.entry_path(key);
@@ -87,24 +87,31 @@ impl Cache {
         Ok(Some(entry))
     }
 
-    /// Reads an entry and all its blobs, verifying every hash.
+    /// Looks an entry up and verifies it and every blob it names (hashed in pieces; nothing is kept in memory).
     pub fn get(&self, key: &ContentHash) -> Lookup {
         let entry = match self.entry(key) {
             Ok(Some(e)) => e,
             Ok(None) => return Lookup::Miss,
             Err(reason) => return Lookup::Corrupt(reason),
         };
-        let mut blobs = Vec::with_capacity(entry.outputs.len());
         for out in &entry.outputs {
-            match self.object(&out.hash) {
-                Ok(Some(b)) => blobs.push(b),
-                Ok(None) => {
+            let path = self.object_path(&out.hash);
+            match fs::File::open(&path).and_then(ContentHash::of_reader) {
+                Ok(h) if h == out.hash => {}
+                Ok(_) => return Lookup::Corrupt(format!("blob `{}` does not match its hash", path.display())),
+                Err(e) if absent(&e) => {
                     return Lookup::Corrupt(format!("output `{}` ({}) is missing", out.name, out.hash.short()));
                 }
-                Err(reason) => return Lookup::Corrupt(reason),
+                Err(e) => return Lookup::Corrupt(format!("cannot read `{}`: {e}", path.display())),
             }
         }
-        Lookup::Hit(entry, blobs)
+        Lookup::Hit(entry)
+    }
+
+    /// Where the blob of that hash lives (it may be absent).
+    pub fn object_path(&self, hash: &ContentHash) -> PathBuf {
+        let hex = hash.to_string();
+        self.root.join("objects").join(&hex[..2]).join(hex)
     }
 
     /// Reads a blob and checks that its bytes hash to its name.
@@ -118,23 +125,76 @@ impl Cache {
         }
     }
 
-    /// Stores blobs first, then the entry that names them, so a reader never sees an entry without its blobs.
-    pub fn put(&self, mut entry: Entry, blobs: &[&[u8]]) -> io::Result<Entry> {
-        for (out, bytes) in entry.outputs.iter().zip(blobs) {
-            let path = self.object_path(&out.hash);
-            // Hashed in pieces: a large blob already present is not read into memory a second time.
-            let ok = fs::File::open(&path).and_then(ContentHash::of_reader).is_ok_and(|h| h == out.hash);
-            if !ok {
-                write_atomic_in(&self.guard, &path, bytes)?;
-                sweep_shard(&path);
-            }
+    /// Streams a blob into the store: written to a temp file while hashed, synced, then renamed to its hash. A blob
+    /// already present (and verifying) is kept and the temp file dropped.
+    pub fn write_blob(&self, write: &mut dyn FnMut(&mut dyn Write) -> Result<(), String>) -> io::Result<Blob> {
+        let dir = self.root.join("objects");
+        let (tmp, file) = create_temp(&self.guard, &dir, "blob")?;
+        let mut w =
+            Hashing { inner: io::BufWriter::with_capacity(1 << 16, file), hasher: blake3::Hasher::new(), size: 0 };
+        let filled = write(&mut w).map_err(io::Error::other).and_then(|()| {
+            let file = w.inner.into_inner().map_err(io::IntoInnerError::into_error)?;
+            // Blobs are read-only: published outputs are hard links to them, and an edit in place of a published
+            // file would otherwise change the cache (it is still caught, by the hash check on every lookup).
+            let mut perms = file.metadata()?.permissions();
+            perms.set_readonly(true);
+            file.set_permissions(perms)?;
+            file.sync_all()
+        });
+        if let Err(e) = filled {
+            let _ = fs::remove_file(&tmp);
+            return Err(e);
         }
+        let blob = Blob { hash: ContentHash(*w.hasher.finalize().as_bytes()), size: w.size };
+        let path = self.object_path(&blob.hash);
+        let present = fs::File::open(&path).and_then(ContentHash::of_reader).is_ok_and(|h| h == blob.hash);
+        if present {
+            let _ = fs::remove_file(&tmp);
+        } else {
+            commit_temp(&self.guard, &tmp, &path)?;
+            sweep_shard(&path);
+        }
+        Ok(blob)
+    }
+
+    /// Writes bytes as a blob (tests, and callers holding bytes already).
+    pub fn put_blob(&self, bytes: &[u8]) -> io::Result<Blob> {
+        self.write_blob(&mut |w| w.write_all(bytes).map_err(|e| e.to_string()))
+    }
+
+    /// Stores the entry that names blobs already written, so a reader never sees an entry without its blobs.
+    pub fn put_entry(&self, mut entry: Entry) -> io::Result<Entry> {
         entry.checksum = entry_checksum(&entry);
         let json = serde_json::to_vec_pretty(&entry).map_err(io::Error::other)?;
         let path = self.entry_path(&entry.key);
         write_atomic_in(&self.guard, &path, &json)?;
         sweep_shard(&path);
         Ok(entry)
+    }
+
+    /// Stores blobs, then the entry that names them.
+    pub fn put(&self, entry: Entry, blobs: &[&[u8]]) -> io::Result<Entry> {
+        for bytes in blobs {
+            self.put_blob(bytes)?;
+        }
+        self.put_entry(entry)
+    }
+
+    /// Takes a verified entry of another cache into this one: its blobs (hard-linked where possible), then the
+    /// entry. Used by `check` for stages it trusts.
+    pub fn adopt(&self, other: &Cache, entry: &Entry) -> io::Result<Entry> {
+        for out in &entry.outputs {
+            let path = self.object_path(&out.hash);
+            if !fs::symlink_metadata(&path).is_ok_and(|m| m.is_file()) {
+                crate::fsutil::link_or_copy_in(&self.guard, &other.object_path(&out.hash), &path)?;
+            }
+        }
+        self.put_entry(Entry { checksum: ContentHash([0; 32]), ..entry.clone() })
+    }
+
+    fn store_path(&self, key: &ContentHash) -> PathBuf {
+        let hex = key.to_string();
+        self.root.join("store").join(&hex[..2]).join(hex)
     }
 
     /// What is on disk, for `gc`: cache-shaped entries, blobs and stale temp files, and what is not cache-shaped.
@@ -145,7 +205,7 @@ impl Cache {
             return Ok(scan);
         }
         check_real_dir(&self.root)?;
-        for (sub, is_entry) in [("entries", true), ("objects", false)] {
+        for (sub, is_entry) in [("entries", true), ("objects", false), ("store", false)] {
             let dir = self.root.join(sub);
             if !exists(&dir)? {
                 continue;
@@ -154,6 +214,11 @@ impl Cache {
             for shard in sorted(&dir)? {
                 let name = shard.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
                 let meta = fs::symlink_metadata(&shard)?;
+                if meta.file_type().is_file() && parse_temp_name(&name).is_some() {
+                    // A blob is written under a temp name in `objects/` before its hash is known.
+                    scan.temps.push(shard);
+                    continue;
+                }
                 if meta.file_type().is_symlink() || !meta.is_dir() || !is_hex(&name, 2) {
                     scan.foreign.push(shard);
                     continue;
@@ -175,6 +240,8 @@ impl Cache {
                             let size = meta.len();
                             if is_entry {
                                 scan.entries.push(Item { path: file, hex: h.to_owned(), size });
+                            } else if sub == "store" {
+                                scan.stored.push(Item { path: file, hex: h.to_owned(), size });
                             } else {
                                 scan.objects.push(Item { path: file, hex: h.to_owned(), size });
                             }
@@ -191,10 +258,65 @@ impl Cache {
     /// blob whose bytes hash to its name. `gc` deletes nothing else.
     pub fn is_cache_shaped(&self, item: &Item, is_entry: bool) -> bool {
         let Ok(bytes) = fs::read(&item.path) else { return false };
+        if item.path.starts_with(self.root.join("store")) {
+            return bytes.split_at_checked(32).is_some_and(|(sum, payload)| ContentHash::of(payload).0 == sum);
+        }
         if is_entry {
             serde_json::from_slice::<Entry>(&bytes).is_ok_and(|e| e.key.to_string() == item.hex)
         } else {
             ContentHash::of(&bytes).to_string() == item.hex
+        }
+    }
+}
+
+/// A writer that hashes and counts what passes through.
+struct Hashing<W> {
+    inner: W,
+    hasher: blake3::Hasher,
+    size: u64,
+}
+
+impl<W: Write> Write for Hashing<W> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.hasher.update(&buf[..n]);
+        self.size += n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl BlobStore for Cache {
+    fn write(&self, write: &mut dyn FnMut(&mut dyn Write) -> Result<(), String>) -> Result<Blob, String> {
+        self.write_blob(write).map_err(|e| format!("cannot write the cache `{}`: {e}", self.root.display()))
+    }
+    fn read(&self, hash: &ContentHash) -> Result<Vec<u8>, String> {
+        self.object(hash)?.ok_or_else(|| format!("blob {} is missing from the cache", hash.short()))
+    }
+}
+
+/// Memo entries and checkpoints: `store/HH/HEX`, the BLAKE3 hash of the payload followed by the payload. A file
+/// that does not verify reads as absent.
+impl Store for Cache {
+    fn get(&self, key: &ContentHash) -> Option<Vec<u8>> {
+        let bytes = fs::read(self.store_path(key)).ok()?;
+        let (sum, payload) = bytes.split_at_checked(32)?;
+        (ContentHash::of(payload).0 == sum).then(|| payload.to_vec())
+    }
+    fn put(&self, key: &ContentHash, bytes: &[u8]) -> Result<(), String> {
+        let mut file = ContentHash::of(bytes).0.to_vec();
+        file.extend_from_slice(bytes);
+        let path = self.store_path(key);
+        write_atomic_in(&self.guard, &path, &file).map_err(|e| format!("cannot write `{}`: {e}", path.display()))?;
+        sweep_shard(&path);
+        Ok(())
+    }
+    fn remove(&self, key: &ContentHash) {
+        let path = self.store_path(key);
+        if fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_file()) {
+            let _ = fs::remove_file(path);
         }
     }
 }
@@ -212,6 +334,8 @@ pub struct Item {
 pub struct Scan {
     pub entries: Vec<Item>,
     pub objects: Vec<Item>,
+    /// Memo entries and checkpoints (recomputable; `gc` removes those that verify).
+    pub stored: Vec<Item>,
     /// lfd temp files in shard folders (stale or not; the caller checks).
     pub temps: Vec<PathBuf>,
     /// Files, folders and links that are not cache-shaped: never deleted.
@@ -272,6 +396,7 @@ mod tests {
             }],
             duration_ms: 1.0,
             lfd_version: "0".into(),
+            warnings: Vec::new(),
             checksum: ContentHash([0; 32]),
         }
     }
@@ -283,8 +408,8 @@ mod tests {
         let key = ContentHash::of(b"key");
         assert!(matches!(cache.get(&key), Lookup::Miss));
         cache.put(entry(key, b"data"), &[b"data"]).unwrap();
-        let Lookup::Hit(e, blobs) = cache.get(&key) else { panic!("hit") };
-        assert_eq!(blobs, vec![b"data".to_vec()]);
+        let Lookup::Hit(e) = cache.get(&key) else { panic!("hit") };
+        assert_eq!(cache.object(&e.outputs[0].hash).unwrap().unwrap(), b"data".to_vec());
         assert_eq!(e.checksum, entry_checksum(&e));
     }
 
@@ -307,5 +432,32 @@ mod tests {
         assert!(matches!(cache.get(&key), Lookup::Corrupt(r) if r.contains("checksum")));
         fs::write(&entries[0], b"{ trunc").unwrap();
         assert!(matches!(cache.get(&key), Lookup::Corrupt(r) if r.contains("does not parse")));
+    }
+
+    #[test]
+    fn streamed_blob_is_named_by_its_hash_and_store_entries_verify() {
+        let dir = tempfile::tempdir().unwrap();
+        let cache = Cache::new(dir.path().join(".cache"));
+        let blob = cache.write_blob(&mut |w| w.write_all(b"abc").map_err(|e| e.to_string())).unwrap();
+        assert_eq!(blob, Blob { hash: ContentHash::of(b"abc"), size: 3 });
+        assert_eq!(fs::read(cache.object_path(&blob.hash)).unwrap(), b"abc");
+        // Writing the same bytes again keeps one file and leaves no temp file behind.
+        cache.put_blob(b"abc").unwrap();
+        let scan = cache.scan().unwrap();
+        assert_eq!((scan.objects.len(), scan.temps.len()), (1, 0));
+        // A failed write leaves nothing.
+        assert!(cache.write_blob(&mut |_| Err("no".into())).is_err());
+        assert_eq!(cache.scan().unwrap().temps.len(), 0);
+        let key = ContentHash::of(b"k");
+        assert_eq!(Store::get(&cache, &key), None);
+        Store::put(&cache, &key, b"state").unwrap();
+        assert_eq!(Store::get(&cache, &key).as_deref(), Some(&b"state"[..]));
+        let path = cache.store_path(&key);
+        let mut bytes = fs::read(&path).unwrap();
+        *bytes.last_mut().unwrap() ^= 1;
+        fs::write(&path, bytes).unwrap();
+        assert_eq!(Store::get(&cache, &key), None, "a flipped bit reads as absent");
+        Store::remove(&cache, &key);
+        assert!(!path.exists());
     }
 }

@@ -1,16 +1,16 @@
 //! Runs a plan: topological order, independent stages in parallel, cache lookups by content, outputs published atomically.
 
 use crate::cache::{Cache, Entry, Lookup, OutputRef};
-use crate::fsutil::write_atomic_in;
+use crate::fsutil::link_or_copy_in;
 use crate::hash::ContentHash;
 use crate::plan::Plan;
-use crate::stage::{FileInput, StageContext, StageError};
+use crate::stage::{Blob, CheckPolicy, ContextParts, FileInput, Input, Reporter, StageContext, StageError};
 use petgraph::graph::NodeIndex;
 use serde::Serialize;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Where runs read and write: the cache, run records, and browsable outputs.
@@ -44,12 +44,20 @@ pub struct RunOptions {
     pub jobs: usize,
     /// Set by Ctrl-C: no new stage starts, running ones are asked to stop.
     pub cancel: Arc<AtomicBool>,
+    /// `check` only: a cache whose verified entries are taken for stages with the `trust` policy.
+    pub trusted: Option<Cache>,
+}
+
+impl RunOptions {
+    pub fn new(jobs: usize, cancel: Arc<AtomicBool>) -> Self {
+        Self { jobs, cancel, trusted: None }
+    }
 }
 
 /// Receives progress; the CLI draws it.
 pub trait Observer: Sync {
     fn started(&self, _label: &str) {}
-    fn progress(&self, _label: &str, _fraction: f64) {}
+    fn progress(&self, _label: &str, _fraction: f64, _message: &str) {}
     fn finished(&self, _label: &str, _outcome: &Outcome) {}
     fn warn(&self, _message: &str) {}
 }
@@ -76,16 +84,21 @@ pub enum Outcome {
 pub struct Done {
     pub key: ContentHash,
     pub hit: bool,
+    /// Taken from a trusted cache by `check` instead of recomputed.
+    pub trusted: bool,
     pub duration: Duration,
     pub inputs: Vec<ContentHash>,
     pub files: Vec<(String, ContentHash)>,
+    /// Hashes of the outputs; the bytes stay in the cache and are read when needed.
     pub outputs: Vec<OutputRef>,
-    pub blobs: Vec<Arc<Vec<u8>>>,
+    pub warnings: Vec<String>,
 }
 
 /// The outcome of every instance, indexed like the plan's graph.
 pub struct Report {
     pub outcomes: Vec<Outcome>,
+    /// The plan's label of each instance, in the same order.
+    pub labels: Vec<String>,
     pub wall: Duration,
 }
 
@@ -118,7 +131,7 @@ pub fn cache_key(
     files: &[(String, ContentHash)],
 ) -> ContentHash {
     let n = &plan.graph[node];
-    key_of(n.stage.kind(), n.stage.version(), &n.params, n.stage.randomized().then_some(n.rng_seed), inputs, files)
+    key_of(n.stage.kind(), n.stage.version(), &n.params.json, n.randomized.then_some(n.rng_seed), inputs, files)
 }
 
 /// The cache key from its material: kind, version, checked params, the RNG seed of a randomized stage, input
@@ -194,15 +207,23 @@ fn display_dir(p: &Path) -> String {
     if p.as_os_str().is_empty() { ".".into() } else { p.display().to_string() }
 }
 
-struct State {
-    ready: BTreeSet<usize>,
+/// Scheduling state shared by the pool's tasks.
+struct Sched {
     waiting_on: Vec<usize>,
     outcomes: Vec<Option<Outcome>>,
-    running: usize,
-    left: usize,
 }
 
-/// Runs every instance of the plan. Outputs of finished stages are published even when others fail.
+struct Shared<'p, 'r> {
+    plan: &'p Plan<'r>,
+    ws: &'p Workspace,
+    options: &'p RunOptions,
+    observer: &'p dyn Observer,
+    sched: Mutex<Sched>,
+}
+
+/// Runs every instance of the plan on one pool of `-j` threads (rayon), which stages share for their own
+/// parallel work ([`StageContext::par_map`]): never more than `-j` busy threads. Outputs of finished stages are
+/// published even when others fail.
 pub fn execute(plan: &Plan<'_>, ws: &Workspace, options: &RunOptions, observer: &dyn Observer) -> Report {
     let start = Instant::now();
     let count = plan.graph.node_count();
@@ -211,117 +232,126 @@ pub fn execute(plan: &Plan<'_>, ws: &Workspace, options: &RunOptions, observer: 
         .node_indices()
         .map(|n| plan.graph[n].inputs.iter().map(|i| i.0).collect::<BTreeSet<_>>().len())
         .collect();
-    let ready = (0..count).filter(|&i| waiting_on[i] == 0).collect();
-    let state = Mutex::new(State { ready, waiting_on, outcomes: vec![None; count], running: 0, left: count });
-    let wake = Condvar::new();
-    let jobs = options.jobs.clamp(1, count.max(1));
-    std::thread::scope(|scope| {
-        for _ in 0..jobs {
-            scope.spawn(|| worker(plan, ws, options, observer, &state, &wake));
+    let ready: Vec<usize> = (0..count).filter(|&i| waiting_on[i] == 0).collect();
+    let shared =
+        Shared { plan, ws, options, observer, sched: Mutex::new(Sched { waiting_on, outcomes: vec![None; count] }) };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(options.jobs.max(1))
+        .thread_name(|i| format!("lfd-worker-{i}"))
+        .build();
+    match pool {
+        Ok(pool) => pool.scope_fifo(|s| {
+            for i in ready {
+                launch(s, &shared, i);
+            }
+        }),
+        Err(e) => {
+            if let Ok(mut sched) = shared.sched.lock() {
+                for o in &mut sched.outcomes {
+                    *o = Some(Outcome::Failed(StageError::new(format!("cannot start worker threads: {e}"))));
+                }
+            }
         }
-    });
-    let outcomes = state.into_inner().map(|s| s.outcomes).unwrap_or_default();
-    Report { outcomes: outcomes.into_iter().map(|o| o.unwrap_or(Outcome::Cancelled)).collect(), wall: start.elapsed() }
+    }
+    let outcomes = shared.sched.into_inner().map_or_else(|p| p.into_inner().outcomes, |s| s.outcomes);
+    Report {
+        outcomes: outcomes.into_iter().map(|o| o.unwrap_or(Outcome::Cancelled)).collect(),
+        labels: plan.graph.node_indices().map(|n| plan.label(n)).collect(),
+        wall: start.elapsed(),
+    }
 }
 
-fn worker(
-    plan: &Plan<'_>,
-    ws: &Workspace,
-    options: &RunOptions,
-    observer: &dyn Observer,
-    state: &Mutex<State>,
-    wake: &Condvar,
-) {
-    let Ok(mut guard) = state.lock() else { return };
-    loop {
-        if guard.left == 0 {
-            wake.notify_all();
-            return;
-        }
-        let Some(i) = guard.ready.pop_first() else {
-            guard = match wake.wait_timeout(guard, Duration::from_millis(50)) {
-                Ok((g, _)) => g,
-                Err(_) => return,
-            };
-            continue;
-        };
-        // Gather inputs from finished upstream instances.
+/// Runs instance `i` as a pool task; when it ends, launches the instances that were waiting only for it.
+fn launch<'s>(scope: &rayon::ScopeFifo<'s>, shared: &'s Shared<'s, 's>, i: usize) {
+    scope.spawn_fifo(move |scope| {
+        let outcome =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_node(shared, i))).unwrap_or_else(|payload| {
+                Outcome::Failed(StageError::new(format!("internal error (a panic): {}", panic_text(&*payload))))
+            });
+        let plan = shared.plan;
         let node = NodeIndex::new(i);
-        let n = &plan.graph[node];
-        let mut upstream_failed = None;
-        let mut inputs = Vec::with_capacity(n.inputs.len());
+        let mut children: Vec<usize> = plan.graph.neighbors(node).map(NodeIndex::index).collect();
+        children.sort_unstable();
+        children.dedup();
+        let ready: Vec<usize> = {
+            let mut sched = match shared.sched.lock() {
+                Ok(g) => g,
+                Err(p) => p.into_inner(),
+            };
+            sched.outcomes[i] = Some(outcome);
+            children
+                .into_iter()
+                .filter(|&c| {
+                    sched.waiting_on[c] -= 1;
+                    sched.waiting_on[c] == 0
+                })
+                .collect()
+        };
+        for c in ready {
+            launch(scope, shared, c);
+        }
+    });
+}
+
+fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_default()
+}
+
+/// Gathers an instance's inputs from finished upstream instances and runs it (or skips or cancels it).
+fn run_node(shared: &Shared<'_, '_>, i: usize) -> Outcome {
+    let plan = shared.plan;
+    let node = NodeIndex::new(i);
+    let n = &plan.graph[node];
+    let mut upstream_failed = None;
+    let mut inputs = Vec::with_capacity(n.inputs.len());
+    {
+        let sched = match shared.sched.lock() {
+            Ok(g) => g,
+            Err(p) => p.into_inner(),
+        };
         for &(up, out) in &n.inputs {
-            match &guard.outcomes[up.index()] {
+            match &sched.outcomes[up.index()] {
                 Some(Outcome::Done(d) | Outcome::CheckFailed(d, _)) => {
-                    inputs.push((d.outputs[out].hash, Arc::clone(&d.blobs[out])));
+                    inputs.push(Input { blob: Blob { hash: d.outputs[out].hash, size: d.outputs[out].size } });
                 }
                 _ => upstream_failed = Some(plan.label(up)),
             }
         }
-        guard.running += 1;
-        drop(guard);
-        let label = plan.label(node);
-        let outcome = match upstream_failed {
-            Some(up) => {
-                let o = Outcome::Skipped(up);
-                observer.finished(&label, &o);
-                o
-            }
-            None if options.cancel.load(std::sync::atomic::Ordering::Relaxed) => {
-                observer.finished(&label, &Outcome::Cancelled);
-                Outcome::Cancelled
-            }
-            None => {
-                // A panic (in a stage, or in an observer writing to a closed pipe) must not leave the other
-                // workers waiting for this instance forever: it becomes this instance's failure.
-                let run = std::panic::AssertUnwindSafe(|| {
-                    observer.started(&label);
-                    let outcome = run_one(plan, ws, node, &inputs, options, observer, &label);
-                    observer.finished(&label, &outcome);
-                    outcome
-                });
-                std::panic::catch_unwind(run).unwrap_or_else(|payload| {
-                    let what = payload
-                        .downcast_ref::<&str>()
-                        .map(|s| (*s).to_owned())
-                        .or_else(|| payload.downcast_ref::<String>().cloned())
-                        .unwrap_or_default();
-                    Outcome::Failed(StageError::new(format!("internal error (a panic): {what}")))
-                })
-            }
-        };
-        guard = match state.lock() {
-            Ok(g) => g,
-            Err(_) => return,
-        };
-        guard.running -= 1;
-        guard.left -= 1;
-        guard.outcomes[i] = Some(outcome);
-        let mut children: Vec<usize> = plan.graph.neighbors(node).map(NodeIndex::index).collect();
-        children.sort_unstable();
-        children.dedup();
-        for c in children {
-            if guard.outcomes[c].is_some() {
-                continue;
-            }
-            guard.waiting_on[c] -= 1;
-            if guard.waiting_on[c] == 0 {
-                guard.ready.insert(c);
-            }
+    }
+    let label = plan.label(node);
+    let outcome = match upstream_failed {
+        Some(up) => Outcome::Skipped(up),
+        None if shared.options.cancel.load(std::sync::atomic::Ordering::Relaxed) => Outcome::Cancelled,
+        None => {
+            shared.observer.started(&label);
+            run_one(shared, node, inputs, &label)
         }
-        wake.notify_all();
+    };
+    shared.observer.finished(&label, &outcome);
+    outcome
+}
+
+/// Passes a stage's progress and warnings to the observer, under the stage's label.
+struct Relay<'a> {
+    observer: &'a dyn Observer,
+    label: &'a str,
+}
+
+impl Reporter for Relay<'_> {
+    fn progress(&self, fraction: f64, message: &str) {
+        self.observer.progress(self.label, fraction, message);
+    }
+    fn warn(&self, message: &str) {
+        self.observer.warn(&format!("stage `{}`: {message}", self.label));
     }
 }
 
-fn run_one(
-    plan: &Plan<'_>,
-    ws: &Workspace,
-    node: NodeIndex,
-    inputs: &[(ContentHash, Arc<Vec<u8>>)],
-    options: &RunOptions,
-    observer: &dyn Observer,
-    label: &str,
-) -> Outcome {
+fn run_one(shared: &Shared<'_, '_>, node: NodeIndex, inputs: Vec<Input>, label: &str) -> Outcome {
+    let (plan, ws, observer) = (shared.plan, shared.ws, shared.observer);
     let started = Instant::now();
     let n = &plan.graph[node];
     let files = match read_files(plan, node) {
@@ -329,20 +359,22 @@ fn run_one(
         Err(e) => return Outcome::Failed(e),
     };
     let file_hashes: Vec<(String, ContentHash)> = files.iter().map(|f| (f.path.clone(), f.hash)).collect();
-    let input_hashes: Vec<ContentHash> = inputs.iter().map(|i| i.0).collect();
+    let input_hashes: Vec<ContentHash> = inputs.iter().map(|i| i.blob.hash).collect();
     let key = cache_key(plan, node, &input_hashes, &file_hashes);
+    let done = |entry: &Entry, hit: bool, trusted: bool, duration: Duration| Done {
+        key,
+        hit,
+        trusted,
+        duration,
+        inputs: input_hashes.clone(),
+        files: file_hashes.clone(),
+        outputs: entry.outputs.clone(),
+        warnings: entry.warnings.clone(),
+    };
+    let expected = n.stage.outputs().len();
     match ws.cache.get(&key) {
-        Lookup::Hit(entry, blobs) if entry.outputs.len() == n.stage.outputs().len() => {
-            let done = Done {
-                key,
-                hit: true,
-                duration: started.elapsed(),
-                inputs: input_hashes,
-                files: file_hashes,
-                outputs: entry.outputs,
-                blobs: blobs.into_iter().map(Arc::new).collect(),
-            };
-            return publish(plan, ws, node, done);
+        Lookup::Hit(entry) if entry.outputs.len() == expected => {
+            return publish(plan, ws, node, done(&entry, true, false, started.elapsed()));
         }
         Lookup::Hit(..) => observer.warn(&format!(
             "cache entry {} of stage `{label}` has the wrong number of outputs; recomputing",
@@ -354,102 +386,91 @@ fn run_one(
         }
         Lookup::Miss => {}
     }
-    let progress = |f: f64| observer.progress(label, f);
-    let ctx = StageContext {
-        stage_id: &n.stage_id,
-        params: &n.params,
-        inputs: inputs.iter().map(|i| i.1.as_slice()).collect(),
-        files: &files,
-        rng_seed: n.rng_seed,
-        progress: &progress,
-        cancel: &options.cancel,
-    };
-    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| n.stage.run(&ctx)));
-    let blobs = match result {
-        Ok(Ok(b)) => b,
-        Ok(Err(mut e)) => match e.outputs.take() {
-            Some(blobs) if blobs.len() == n.stage.outputs().len() => {
-                let done = Done {
-                    key,
-                    hit: false,
-                    duration: started.elapsed(),
-                    inputs: input_hashes,
-                    files: file_hashes,
-                    outputs: output_refs(n.stage.outputs(), &blobs),
-                    blobs: blobs.into_iter().map(Arc::new).collect(),
-                };
-                return match publish(plan, ws, node, done) {
-                    Outcome::Done(d) => Outcome::CheckFailed(d, e),
-                    other => other,
-                };
-            }
-            _ => return Outcome::Failed(e),
-        },
-        Err(panic) => {
-            let what = panic
-                .downcast_ref::<&str>()
-                .map(|s| (*s).to_owned())
-                .or_else(|| panic.downcast_ref::<String>().cloned())
-                .unwrap_or_default();
-            return Outcome::Failed(
-                StageError::new(format!("internal error in `{}`: {what}", n.stage.kind()))
-                    .with_hint("this is a bug in lfd; please report it with the experiment file"),
-            );
-        }
-    };
-    // A stage that finished after Ctrl-C is kept: its result is complete and valid.
-    if blobs.len() != n.stage.outputs().len() {
-        return Outcome::Failed(StageError::new(format!(
-            "internal error: `{}` gave {} outputs, declares {}",
-            n.stage.kind(),
-            blobs.len(),
-            n.stage.outputs().len()
-        )));
+    // `check` trusts a verified entry of the user's cache for stages whose policy says so.
+    if let Some(trusted) = shared.options.trusted.as_ref().filter(|_| n.check_policy == CheckPolicy::Trust)
+        && let Lookup::Hit(entry) = trusted.get(&key)
+        && entry.outputs.len() == expected
+    {
+        return match ws.cache.adopt(trusted, &entry) {
+            Ok(entry) => publish(plan, ws, node, done(&entry, true, true, started.elapsed())),
+            Err(e) => Outcome::Failed(StageError::write(format!("cannot copy a trusted cache entry: {e}"), &e)),
+        };
     }
-    let outputs = output_refs(n.stage.outputs(), &blobs);
-    let duration = started.elapsed();
-    let entry = Entry {
+    let relay = Relay { observer, label };
+    let ctx = StageContext::new(ContextParts {
+        stage_id: &n.stage_id,
+        stage: n.stage,
+        params: &n.params,
+        inputs,
+        files: &files,
+        seed: n.randomized.then_some(n.rng_seed),
+        key,
+        reporter: &relay,
+        cancel: &shared.options.cancel,
+        sink: &ws.cache,
+        store: Some(&ws.cache),
+    });
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| n.stage.run(&ctx)));
+    let produced = ctx.produced();
+    let complete: Option<Vec<Blob>> = produced.iter().copied().collect();
+    let outputs = |blobs: &[Blob]| -> Vec<OutputRef> {
+        n.stage
+            .outputs()
+            .iter()
+            .zip(blobs)
+            .map(|(p, b)| OutputRef { name: p.name.to_owned(), ty: p.ty.name.to_owned(), hash: b.hash, size: b.size })
+            .collect()
+    };
+    let entry = |blobs: &[Blob], duration: Duration| Entry {
         key,
         kind: n.stage.kind().to_owned(),
         stage_id: n.stage_id.clone(),
-        outputs,
+        outputs: outputs(blobs),
         duration_ms: duration.as_secs_f64() * 1e3,
         lfd_version: env!("CARGO_PKG_VERSION").to_owned(),
+        warnings: ctx.warnings(),
         checksum: ContentHash([0; 32]),
     };
-    let refs: Vec<&[u8]> = blobs.iter().map(Vec::as_slice).collect();
-    let entry = match ws.cache.put(entry, &refs) {
-        Ok(e) => e,
-        Err(e) => {
-            return Outcome::Failed(StageError::write(
-                format!("cannot write the cache in `{}`: {e}", ws.cache.root().display()),
-                &e,
-            ));
+    match result {
+        // A stage that finished after Ctrl-C is kept: its result is complete and valid.
+        Ok(Ok(())) => {
+            let Some(blobs) = complete else {
+                let missing: Vec<&str> =
+                    n.stage.outputs().iter().zip(&produced).filter(|(_, b)| b.is_none()).map(|(p, _)| p.name).collect();
+                return Outcome::Failed(StageError::new(format!(
+                    "internal error: `{}` did not write output {}",
+                    n.stage.kind(),
+                    missing.iter().map(|m| format!("`{m}`")).collect::<Vec<_>>().join(", ")
+                )));
+            };
+            let duration = started.elapsed();
+            let stored = match ws.cache.put_entry(entry(&blobs, duration)) {
+                Ok(e) => e,
+                Err(e) => {
+                    return Outcome::Failed(StageError::write(
+                        format!("cannot write the cache in `{}`: {e}", ws.cache.root().display()),
+                        &e,
+                    ));
+                }
+            };
+            ctx.clear_checkpoint();
+            publish(plan, ws, node, done(&stored, false, false, duration))
         }
-    };
-    let done = Done {
-        key,
-        hit: false,
-        duration,
-        inputs: input_hashes,
-        files: file_hashes,
-        outputs: entry.outputs,
-        blobs: blobs.into_iter().map(Arc::new).collect(),
-    };
-    publish(plan, ws, node, done)
-}
-
-fn output_refs(ports: &[crate::stage::Port], blobs: &[Vec<u8>]) -> Vec<OutputRef> {
-    ports
-        .iter()
-        .zip(blobs)
-        .map(|(p, b)| OutputRef {
-            name: p.name.to_owned(),
-            ty: p.ty.to_owned(),
-            hash: ContentHash::of(b),
-            size: b.len() as u64,
-        })
-        .collect()
+        Ok(Err(e)) if e.is_cancelled() => Outcome::Cancelled,
+        Ok(Err(e)) if e.outputs_kept && complete.is_some() => {
+            let blobs = complete.unwrap_or_default();
+            let duration = started.elapsed();
+            match publish(plan, ws, node, done(&entry(&blobs, duration), false, false, duration)) {
+                Outcome::Done(d) => Outcome::CheckFailed(d, e),
+                other => other,
+            }
+        }
+        Ok(Err(e)) => Outcome::Failed(e),
+        Err(panic) => Outcome::Failed(
+            StageError::new(format!("internal error in `{}`: {}", n.stage.kind(), panic_text(&*panic)))
+                .with_hint("this is a bug in lfd; please report it with the experiment file"),
+        ),
+    }
 }
 
 /// Removes the published outputs of instances that did not finish in this run (failed, skipped, cancelled), so
@@ -466,7 +487,7 @@ pub fn unpublish_unfinished(plan: &Plan<'_>, ws: &Workspace, report: &Report) {
                 continue;
             }
             for port in plan.graph[node].stage.outputs() {
-                let path = base.join(&dir).join(format!("{}.{}", port.name, port.ext));
+                let path = base.join(&dir).join(port.file_name());
                 if std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_file()) {
                     let _ = std::fs::remove_file(&path);
                 }
@@ -475,24 +496,39 @@ pub fn unpublish_unfinished(plan: &Plan<'_>, ws: &Workspace, report: &Report) {
     }
 }
 
-/// Copies outputs into the browsable folder (atomically, skipping files that already hold the same bytes).
+/// Puts outputs into the browsable folder: hard links to the cache's blobs where the filesystem allows (else
+/// copies), each placed atomically; a file that already is that blob, or holds the same bytes, is left alone.
 fn publish(plan: &Plan<'_>, ws: &Workspace, node: NodeIndex, done: Done) -> Outcome {
     let n = &plan.graph[node];
     let base = ws.outputs_dir(&plan.output_name());
     for dir in plan.output_dirs(node) {
-        for ((port, blob), out) in n.stage.outputs().iter().zip(&done.blobs).zip(&done.outputs) {
-            let path = base.join(&dir).join(format!("{}.{}", port.name, port.ext));
-            // Files that already hold these bytes are left alone (compared by size, then by hash in pieces).
-            let same = std::fs::symlink_metadata(&path)
-                .is_ok_and(|m| m.file_type().is_file() && m.len() == blob.len() as u64)
-                && std::fs::File::open(&path).and_then(ContentHash::of_reader).is_ok_and(|h| h == out.hash);
-            if same {
+        for (port, out) in n.stage.outputs().iter().zip(&done.outputs) {
+            let path = base.join(&dir).join(port.file_name());
+            let blob = ws.cache.object_path(&out.hash);
+            if same_file(&path, &blob, out) {
                 continue;
             }
-            if let Err(e) = write_atomic_in(&ws.root, &path, blob) {
+            if let Err(e) = link_or_copy_in(&ws.root, &blob, &path) {
                 return Outcome::Failed(StageError::write(format!("cannot write `{}`: {e}", path.display()), &e));
             }
         }
     }
     Outcome::Done(done)
+}
+
+/// Whether `path` already holds the blob: the same file (a hard link, verified when it was looked up), or a
+/// regular file with the same size and hash.
+fn same_file(path: &Path, blob: &Path, out: &OutputRef) -> bool {
+    let Ok(meta) = std::fs::symlink_metadata(path) else { return false };
+    if !meta.file_type().is_file() || meta.len() != out.size {
+        return false;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        if std::fs::metadata(blob).is_ok_and(|b| b.dev() == meta.dev() && b.ino() == meta.ino()) {
+            return true;
+        }
+    }
+    std::fs::File::open(path).and_then(ContentHash::of_reader).is_ok_and(|h| h == out.hash)
 }

@@ -139,6 +139,52 @@ fn write_temp_and_rename(dir: &Path, path: &Path, bytes: &[u8]) -> io::Result<()
     result
 }
 
+/// A new temp file in `dir` (inside `root`, no link on the way) for a file named `target`, opened with
+/// `create_new` so that it never opens an existing file or follows a planted link. Fill it, then [`commit_temp`].
+pub fn create_temp(root: &Path, dir: &Path, target: &str) -> io::Result<(PathBuf, File)> {
+    ensure_dir(root, dir)?;
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let tmp = dir.join(temp_name(std::process::id(), n, target));
+    let f = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
+    Ok((tmp, f))
+}
+
+/// Moves a filled temp file (synced by the caller) to `path` inside `root`, creating its folder, and syncs the
+/// folder. On failure the temp file is removed.
+pub fn commit_temp(root: &Path, tmp: &Path, path: &Path) -> io::Result<()> {
+    let dir = parent(path);
+    let result = ensure_dir(root, &dir).and_then(|()| {
+        if fs::symlink_metadata(path).is_ok_and(|m| m.is_dir()) {
+            return Err(io::Error::new(io::ErrorKind::IsADirectory, format!("`{}` is a folder", path.display())));
+        }
+        fs::rename(tmp, path)?;
+        sync_dir(&dir)
+    });
+    if result.is_err() {
+        let _ = fs::remove_file(tmp);
+    }
+    result
+}
+
+/// Puts the file `src` at `dst` (inside `root`) atomically as a hard link when the filesystem allows, else as a
+/// streamed copy. A link planted at `dst` is replaced, never followed.
+pub fn link_or_copy_in(root: &Path, src: &Path, dst: &Path) -> io::Result<()> {
+    let dir = parent(dst);
+    ensure_dir(root, &dir)?;
+    let name = dst.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let tmp = dir.join(temp_name(std::process::id(), n, &name));
+    if fs::hard_link(src, &tmp).is_err() {
+        let mut f = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
+        let copied = File::open(src).and_then(|mut r| io::copy(&mut r, &mut f)).and_then(|_| f.sync_all());
+        if let Err(e) = copied {
+            let _ = fs::remove_file(&tmp);
+            return Err(e);
+        }
+    }
+    commit_temp(root, &tmp, dst)
+}
+
 /// The temp file name that a writer with `pid` uses for its `n`-th write of `target`.
 pub fn temp_name(pid: u32, n: u64, target: &str) -> String {
     format!("{TEMP_PREFIX}{pid}-{n}-{target}")

@@ -1,5 +1,6 @@
 //! The lfd engine: experiment YAML → checked plan → cached, parallel, crash-safe execution. Knows no algorithm.
 
+pub mod artifact;
 pub mod cache;
 pub mod compare;
 pub mod diag;
@@ -14,6 +15,7 @@ pub mod spec;
 pub mod stage;
 pub mod yaml;
 
+pub use artifact::{Artifact, ArtifactType, Codec, Facts, Requirement, Role};
 pub use diag::{Diagnostic, Diagnostics};
 pub use plan::{Plan, load, load_with};
-pub use stage::{FileInput, ParamError, Port, Registry, Stage, StageContext, StageError};
+pub use stage::{CheckPolicy, Checked, FileInput, ParamError, Port, Registry, Stage, StageContext, StageError};

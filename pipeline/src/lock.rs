@@ -63,17 +63,21 @@ pub fn lock_path(experiment: &Path) -> PathBuf {
 }
 
 /// Builds the lock of a successful run.
-pub fn from_report(plan: &Plan<'_>, report: &Report, registry: &Registry) -> Lock {
+pub fn from_report(plan: &Plan<'_>, report: &Report, cache: &Cache) -> Lock {
     let mut stages = BTreeMap::new();
     for node in plan.order() {
         let n = &plan.graph[node];
         let Outcome::Done(d) = &report.outcomes[node.index()] else { continue };
         let mut outputs = BTreeMap::new();
-        for ((port, out), blob) in n.stage.outputs().iter().zip(&d.outputs).zip(&d.blobs) {
-            let keep =
-                registry.inline_in_lock(port.ty) || tolerance_for(&plan.tolerances, &n.stage_id, port.name).is_some();
-            let value = if keep { serde_json::from_slice(blob).ok() } else { None };
-            outputs.insert(port.name.to_owned(), LockOutput { ty: port.ty.to_owned(), hash: out.hash, value });
+        for (port, out) in n.stage.outputs().iter().zip(&d.outputs) {
+            let keep = port.ty.role == crate::artifact::Role::Metrics
+                || tolerance_for(&plan.tolerances, &n.stage_id, port.name).is_some();
+            let value = if keep {
+                cache.object(&out.hash).ok().flatten().and_then(|b| port.ty.raw_view(&b)).and_then(Result::ok)
+            } else {
+                None
+            };
+            outputs.insert(port.name.to_owned(), LockOutput { ty: port.ty.name.to_owned(), hash: out.hash, value });
         }
         let inputs = n.stage.inputs().iter().zip(&d.inputs).map(|(p, h)| (p.name.to_owned(), *h)).collect();
         stages.insert(
@@ -82,7 +86,7 @@ pub fn from_report(plan: &Plan<'_>, report: &Report, registry: &Registry) -> Loc
                 kind: n.stage.kind().to_owned(),
                 version: n.stage.version(),
                 key: d.key,
-                params: n.params.clone(),
+                params: n.params.json.clone(),
                 files: d.files.iter().cloned().collect(),
                 inputs,
                 outputs,
@@ -104,7 +108,7 @@ pub fn from_record(rec: &RunRecord, cache: &Cache, registry: &Registry) -> Lock 
             .iter()
             .map(|o| {
                 let value = if registry.inline_in_lock(&o.ty) {
-                    cache.object(&o.hash).ok().flatten().and_then(|b| serde_json::from_slice(&b).ok())
+                    cache.object(&o.hash).ok().flatten().and_then(|b| view_raw(registry, &o.ty, &b))
                 } else {
                     None
                 };
@@ -277,7 +281,7 @@ pub fn diff(
                         within_tolerance,
                         note,
                     };
-                    let od = match (side(oa, blobs), side(ob, blobs)) {
+                    let od = match (side(oa, registry, blobs), side(ob, registry, blobs)) {
                         (Side::Opaque, _) => {
                             entry(None, false, format!("bytes differ ({} → {})", oa.hash.short(), ob.hash.short()))
                         }
@@ -372,7 +376,17 @@ pub fn integrity(lock: &Lock, registry: &Registry, blobs: Blobs<'_>) -> BTreeMap
             let files: Vec<(String, ContentHash)> = s.files.iter().map(|(k, v)| (k.clone(), *v)).collect();
             match inputs {
                 Some(inputs) if inputs.len() == s.inputs.len() => {
-                    let seed = stage.randomized().then(|| crate::plan::rng_seed(s.seed.unwrap_or(lock.seed), stage_id));
+                    let randomized = match stage.check(s.params.clone()) {
+                        Ok(c) => stage.randomized(&c),
+                        Err(errors) => {
+                            problems.push(format!(
+                                "`params` do not check: {}",
+                                errors.first().map_or("", |e| e.message.as_str())
+                            ));
+                            false
+                        }
+                    };
+                    let seed = randomized.then(|| crate::plan::rng_seed(s.seed.unwrap_or(lock.seed), stage_id));
                     let key = crate::exec::key_of(&s.kind, s.version, &s.params, seed, &inputs, &files);
                     if key != s.key {
                         problems.push(format!(
@@ -393,7 +407,7 @@ pub fn integrity(lock: &Lock, registry: &Registry, blobs: Blobs<'_>) -> BTreeMap
         for (name, o) in &s.outputs {
             let Some(value) = &o.value else { continue };
             let Some(bytes) = blobs(&o.hash) else { continue };
-            if serde_json::from_slice::<serde_json::Value>(&bytes).ok().as_ref() != Some(value) {
+            if view_raw(registry, &o.ty, &bytes).as_ref() != Some(value) {
                 problems
                     .push(format!("`outputs.{name}.value` is not the value of output {} (edited?)", o.hash.short()));
             }
@@ -446,13 +460,21 @@ enum Side {
     Missing,
 }
 
-fn side(o: &LockOutput, blobs: Blobs<'_>) -> Side {
+fn side(o: &LockOutput, registry: &Registry, blobs: Blobs<'_>) -> Side {
     if let Some(v) = &o.value {
         return Side::Json(v.clone());
     }
     match blobs(&o.hash) {
-        Some(bytes) => serde_json::from_slice(&bytes).map_or(Side::Opaque, Side::Json),
+        Some(bytes) => view_raw(registry, &o.ty, &bytes).map_or(Side::Opaque, Side::Json),
         None => Side::Missing,
+    }
+}
+
+/// An artifact's JSON view through its type's codec (types this lfd does not know are read as JSON).
+fn view_raw(registry: &Registry, ty: &str, bytes: &[u8]) -> Option<serde_json::Value> {
+    match registry.artifact(ty) {
+        Some(a) => a.raw_view(bytes).and_then(Result::ok),
+        None => serde_json::from_slice(bytes).ok(),
     }
 }
 

@@ -1,9 +1,10 @@
 //! Turns experiment YAML into a checked plan: params substituted, overrides and sweeps applied, wiring typed, a DAG.
 //! Collects every problem before failing. Never runs a stage.
 
+use crate::artifact::Facts;
 use crate::diag::{Diagnostic, Diagnostics, Sources, Span, nearest};
 use crate::spec::{ExperimentSpec, StageSpec, ToleranceSpec, known_keys};
-use crate::stage::{Registry, Stage};
+use crate::stage::{CheckPolicy, Checked, Registry, Stage};
 use crate::yaml::{self, Key, Node, Value};
 use petgraph::graph::DiGraph;
 pub use petgraph::graph::NodeIndex;
@@ -46,8 +47,16 @@ pub struct Variant {
 pub struct PlanNode<'r> {
     pub stage_id: String,
     pub stage: &'r dyn Stage,
-    /// Checked params in canonical form.
-    pub params: serde_json::Value,
+    /// Checked params: canonical JSON and the typed value the run receives.
+    pub params: Checked,
+    /// Whether the stage draws random numbers with these params (then `rng_seed` is in its key).
+    pub randomized: bool,
+    /// How `lfd check` verifies this instance (the kind's default, or the stage's `check:` in YAML).
+    pub check_policy: CheckPolicy,
+    /// The stage's `description:` from YAML, shown in `lfd dag` and the report.
+    pub description: Option<String>,
+    /// What is known of each output at load time.
+    pub facts: Vec<Facts>,
     /// Per input port, in the order of the kind's inputs: the upstream instance and its output index.
     pub inputs: Vec<(NodeIndex, usize)>,
     pub rng_seed: u64,
@@ -58,6 +67,15 @@ pub struct PlanNode<'r> {
 }
 
 impl Plan<'_> {
+    /// The artifact type of that name, as some port of the plan's stages declares it.
+    pub fn artifact(&self, ty: &str) -> Option<crate::artifact::ArtifactType> {
+        self.graph
+            .node_weights()
+            .flat_map(|n| n.stage.inputs().iter().chain(n.stage.outputs()))
+            .find(|p| p.ty.name == ty)
+            .map(|p| p.ty)
+    }
+
     /// Instances in a deterministic topological order.
     pub fn order(&self) -> Vec<NodeIndex> {
         // Nodes are added in dependency order (upstream first), so index order is topological.
@@ -187,6 +205,8 @@ struct RawStage {
     kind: Option<(&'static str, Span)>,
     inputs: Vec<(Key, Node)>,
     params: Node,
+    description: Option<String>,
+    check: Option<CheckPolicy>,
 }
 
 /// A `--set` or matrix assignment: dotted path and value node.
@@ -401,6 +421,7 @@ impl<'r> Loader<'r> {
                 }
                 let Some(checked) = self.check_params(rs, stage, &pnode) else { continue };
                 let mut inputs = Vec::new();
+                let mut wires = Vec::new();
                 for port in stage.inputs() {
                     let Some((_, wire)) = rs.inputs.iter().find(|(k, _)| k.name == port.name) else {
                         break;
@@ -416,13 +437,22 @@ impl<'r> Loader<'r> {
                         break;
                     };
                     inputs.push((up, out));
+                    wires.push(wire.span);
                 }
                 if inputs.len() != stage.inputs().len() {
                     continue; // An upstream failed to check; its errors are reported.
                 }
+                if !self.check_facts(&plan, rs, stage, &checked, &inputs, &wires, &pnode) {
+                    continue;
+                }
+                let facts = {
+                    let up: Vec<&Facts> = inputs.iter().map(|&(u, o)| &plan.graph[u].facts[o]).collect();
+                    stage.output_facts(&checked, &up)
+                };
                 // Randomized instances with different seeds are different instances; deterministic ones are shared.
-                let seed_part = if stage.randomized() { Some(vseed) } else { None };
-                let ident = (rs.id.name.clone(), checked.to_string(), inputs.clone(), seed_part);
+                let randomized = stage.randomized(&checked);
+                let seed_part = if randomized { Some(vseed) } else { None };
+                let ident = (rs.id.name.clone(), checked.json.to_string(), inputs.clone(), seed_part);
                 let index = match interned.get(&ident) {
                     Some(&i) => i,
                     None => {
@@ -430,6 +460,10 @@ impl<'r> Loader<'r> {
                             stage_id: rs.id.name.clone(),
                             stage,
                             params: checked,
+                            randomized,
+                            check_policy: rs.check.unwrap_or_else(|| stage.check_policy()),
+                            description: rs.description.clone(),
+                            facts,
                             inputs: inputs.clone(),
                             rng_seed: rng_seed(vseed, &rs.id.name),
                             seed: vseed,
@@ -448,6 +482,47 @@ impl<'r> Loader<'r> {
             plan.variants.push(variant);
         }
         Some(plan)
+    }
+
+    /// Checks what is known of each wired output against what the input needs (both ends named), then the
+    /// stage's own checks of params against its inputs. False when something failed.
+    #[allow(clippy::too_many_arguments)]
+    fn check_facts(
+        &mut self,
+        plan: &Plan<'r>,
+        rs: &RawStage,
+        stage: &dyn Stage,
+        checked: &Checked,
+        inputs: &[(NodeIndex, usize)],
+        wires: &[Span],
+        pnode: &Node,
+    ) -> bool {
+        let before = self.diags.len();
+        let up: Vec<&Facts> = inputs.iter().map(|&(u, o)| &plan.graph[u].facts[o]).collect();
+        for ((port, facts), (&(u, o), span)) in stage.inputs().iter().zip(&up).zip(inputs.iter().zip(wires)) {
+            for r in port.requires.iter().filter(|r| !facts.has(r.fact)) {
+                let from = &plan.graph[u];
+                self.error(
+                    Some(*span),
+                    format!(
+                        "stage `{}`: input `{}` needs a {} {}, but `{}/{}` (`{}`) gives one that is not",
+                        rs.id.name,
+                        port.name,
+                        port.ty.name,
+                        r.meaning,
+                        from.stage_id,
+                        from.stage.outputs()[o].name,
+                        from.stage.kind()
+                    ),
+                    Some(r.hint.to_owned()),
+                );
+            }
+        }
+        if self.diags.len() == before {
+            let errors = stage.check_inputs(checked, &up);
+            self.param_errors(rs, pnode, errors);
+        }
+        self.diags.len() == before
     }
 
     /// Checks a stage's params; when some `${params.X}` failed to resolve, those params are left out (their
@@ -491,7 +566,7 @@ impl<'r> Loader<'r> {
     }
 
     /// Runs the kind's params check and turns its errors into diagnostics at the offending values.
-    fn check_params(&mut self, rs: &RawStage, stage: &dyn Stage, pnode: &Node) -> Option<serde_json::Value> {
+    fn check_params(&mut self, rs: &RawStage, stage: &dyn Stage, pnode: &Node) -> Option<Checked> {
         match stage.check(pnode.to_json()) {
             Ok(v) => {
                 for pattern in stage.file_patterns(&v) {
@@ -667,11 +742,27 @@ impl<'r> Loader<'r> {
             {
                 self.error(Some(d.span), format!("stage `{}`: `description` must be a string", id.name), None);
             }
+            let check = match body.get("check") {
+                None => None,
+                Some(c) => match c.as_str() {
+                    Some("recompute") => Some(CheckPolicy::Recompute),
+                    Some("trust") => Some(CheckPolicy::Trust),
+                    _ => {
+                        self.error(
+                            Some(c.span),
+                            format!("stage `{}`: `check` must be `recompute` or `trust`", id.name),
+                            Some("`trust` lets `lfd check` take a verified cache entry instead of recomputing".into()),
+                        );
+                        None
+                    }
+                },
+            };
             let params = body.get("params").cloned().unwrap_or(Node { value: Value::Null, span: id.span });
             if !matches!(params.value, Value::Map(_) | Value::Null) {
                 self.error(Some(params.span), format!("stage `{}`: `params` must be a map", id.name), None);
             }
-            out.push(RawStage { id: id.clone(), kind, inputs, params });
+            let description = body.get("description").and_then(Node::as_str).map(str::to_owned);
+            out.push(RawStage { id: id.clone(), kind, inputs, params, description, check });
         }
         out
     }
@@ -773,7 +864,7 @@ impl<'r> Loader<'r> {
                                 Some(format!("stage `{}` has output `{}`", r.id.name, o.name))
                             })
                             .unwrap_or_else(|| {
-                                format!("a `{}` comes from a stage such as {}", want.ty, self.producers(want.ty))
+                                format!("a `{}` comes from a stage such as {}", want.ty, self.producers(want.ty.name))
                             });
                         self.error(
                             Some(wire.span),
@@ -796,7 +887,7 @@ impl<'r> Loader<'r> {
                         Some(format!(
                             "add `inputs: {{ {}: STAGE/OUTPUT }}`; {} produces a `{}`",
                             want.name,
-                            self.producers(want.ty),
+                            self.producers(want.ty.name),
                             want.ty
                         )),
                     );
@@ -833,7 +924,7 @@ impl<'r> Loader<'r> {
         let names: Vec<String> = self
             .registry
             .iter()
-            .filter(|s| s.outputs().iter().any(|o| o.ty == ty))
+            .filter(|s| s.outputs().iter().any(|o| o.ty.name == ty))
             .map(|s| format!("`{}`", s.kind()))
             .collect();
         if names.is_empty() { "no known stage".into() } else { names.join(" or ") }
@@ -1179,10 +1270,16 @@ fn compact(v: &serde_json::Value) -> String {
 
 /// The seed of a stage's RNG: the experiment seed mixed with the stage id (BLAKE3, first 8 bytes).
 pub fn rng_seed(seed: u64, stage_id: &str) -> u64 {
+    derive_seed(b"lfd-rng-v1\0", seed, stage_id)
+}
+
+/// The one way seeds are mixed: the first 8 bytes of BLAKE3(domain, seed, label). Stage seeds use the stage id
+/// as label; a stage's labelled streams ([`crate::StageContext::rng_for`]) use another domain and their label.
+pub fn derive_seed(domain: &[u8], seed: u64, label: &str) -> u64 {
     let mut h = blake3::Hasher::new();
-    h.update(b"lfd-rng-v1\0");
+    h.update(domain);
     h.update(&seed.to_le_bytes());
-    h.update(stage_id.as_bytes());
+    h.update(label.as_bytes());
     let bytes = h.finalize();
     let mut first = [0u8; 8];
     first.copy_from_slice(&bytes.as_bytes()[..8]);

@@ -89,7 +89,7 @@ pub fn build(plan: &Plan<'_>, report: &Report, jobs: usize, started_unix_ms: u12
                 kind: n.stage.kind().to_owned(),
                 version: n.stage.version(),
                 variants: n.variants.iter().map(|&v| plan.variants[v].name.clone()).collect(),
-                params: n.params.clone(),
+                params: n.params.json.clone(),
                 result: String::new(),
                 key: None,
                 inputs: Vec::new(),
@@ -275,8 +275,8 @@ fn explain(
             n.stage.version()
         ));
     }
-    if prev.params != n.params {
-        let (a, b) = (prev.params.as_object(), n.params.as_object());
+    if prev.params != n.params.json {
+        let (a, b) = (prev.params.as_object(), n.params.json.as_object());
         if let (Some(a), Some(b)) = (a, b) {
             for k in a.keys().chain(b.keys()).collect::<std::collections::BTreeSet<_>>() {
                 if a.get(k) != b.get(k) {

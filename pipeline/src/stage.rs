@@ -1,18 +1,83 @@
 //! The contract between the engine and a stage kind: ports, params checking, and a pure `run`. No algorithm here.
 
+use crate::artifact::{Artifact, ArtifactType, Facts, Requirement};
 use crate::hash::ContentHash;
 use schemars::Schema;
 use serde::de::DeserializeOwned;
+use std::any::Any;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 
-/// A named, typed input or output of a stage kind. Types are names of artifact types (e.g. `Demos`).
+/// A named, typed input or output of a stage kind, built from an [`Artifact`] type: `Port::new::<Demos>("demos", "…")`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Port {
     pub name: &'static str,
-    pub ty: &'static str,
-    /// File extension of the stored artifact (`json`, `svg`, `png`, `html`).
-    pub ext: &'static str,
+    pub ty: ArtifactType,
     pub doc: &'static str,
+    /// Facts the wired output must carry (inputs only): checked at load time, with both ends named.
+    pub requires: &'static [Requirement],
+}
+
+impl Port {
+    pub const fn new<T: Artifact>(name: &'static str, doc: &'static str) -> Self {
+        Self { name, ty: ArtifactType::of::<T>(), doc, requires: &[] }
+    }
+
+    /// This input needs the wired output to carry these facts.
+    #[must_use]
+    pub const fn requiring(mut self, requires: &'static [Requirement]) -> Self {
+        self.requires = requires;
+        self
+    }
+
+    /// The published file name (`model.json`).
+    pub fn file_name(&self) -> String {
+        format!("{}.{}", self.name, self.ty.ext)
+    }
+}
+
+/// A stage's params after [`Stage::check`]: the canonical JSON (hashed into the cache key, written in lock files)
+/// and the checked, typed value the run receives, so params are decoded and validated once.
+#[derive(Clone)]
+pub struct Checked {
+    pub json: serde_json::Value,
+    typed: Arc<dyn Any + Send + Sync>,
+}
+
+impl Checked {
+    pub fn new<P: Any + Send + Sync>(json: serde_json::Value, typed: P) -> Self {
+        Self { json, typed: Arc::new(typed) }
+    }
+
+    /// The typed params, if they are of type `P`.
+    pub fn get<P: Any>(&self) -> Option<&P> {
+        self.typed.downcast_ref::<P>()
+    }
+}
+
+impl std::fmt::Debug for Checked {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Checked({})", self.json)
+    }
+}
+
+/// How `lfd check` verifies a stage: recompute it, or trust a verified cache entry whose key follows from the
+/// lock file's fields (for expensive stages; recomputed anyway when no such entry exists).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum CheckPolicy {
+    #[default]
+    Recompute,
+    Trust,
+}
+
+impl CheckPolicy {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Recompute => "recompute",
+            Self::Trust => "trust",
+        }
+    }
 }
 
 /// A problem with one param value, at a path inside the stage's `params` map.
@@ -49,32 +114,60 @@ impl ParamError {
 pub struct StageError {
     pub message: String,
     pub hint: Option<String>,
-    /// Reading or writing files failed (exit code 3), rather than the stage's computation.
-    pub io: bool,
+    pub kind: ErrorKind,
+    /// The stage wrote all its outputs before a check on them failed (a reproduction that misses its target): they
+    /// are published and passed downstream, so what can be drawn is drawn, but never cached and the run still fails.
+    pub outputs_kept: bool,
+}
+
+/// What kind of failure a [`StageError`] is; it decides the exit code.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// The computation failed (exit code 1).
+    Compute,
+    /// Reading or writing files failed (exit code 3).
+    Io,
     /// The workspace or the experiment's files are not acceptable (exit code 2): a path leaving the project,
     /// a planted or dangling link.
-    pub invalid: bool,
-    /// Outputs the stage computed before a check on them failed (a reproduction that misses its target): they are
-    /// published and passed downstream, so what can be drawn is drawn, but never cached and the run still fails.
-    pub outputs: Option<Vec<Vec<u8>>>,
+    Invalid,
+    /// The stage stopped because the user asked it to (Ctrl-C, exit code 130).
+    Cancelled,
+}
+
+impl StageError {
+    pub fn is_io(&self) -> bool {
+        self.kind == ErrorKind::Io
+    }
+    pub fn is_invalid(&self) -> bool {
+        self.kind == ErrorKind::Invalid
+    }
+    pub fn is_cancelled(&self) -> bool {
+        self.kind == ErrorKind::Cancelled
+    }
 }
 
 impl StageError {
     pub fn new(message: impl Into<String>) -> Self {
         let message = crate::diag::clip(&message.into(), crate::diag::MAX_MESSAGE_CHARS);
-        Self { message, hint: None, io: false, invalid: false, outputs: None }
+        Self { message, hint: None, kind: ErrorKind::Compute, outputs_kept: false }
     }
 
-    /// The stage's outputs are complete but failed a check: keep them for downstream stages and the report.
+    /// The stage's outputs are written and complete but failed a check: keep them for downstream stages and the
+    /// report.
     #[must_use]
-    pub fn with_outputs(mut self, outputs: Vec<Vec<u8>>) -> Self {
-        self.outputs = Some(outputs);
+    pub fn with_outputs(mut self) -> Self {
+        self.outputs_kept = true;
         self
+    }
+
+    /// The stage stopped early because the run was cancelled.
+    pub fn cancelled() -> Self {
+        Self { kind: ErrorKind::Cancelled, ..Self::new("cancelled") }
     }
 
     /// A path or link the engine refuses to follow.
     pub fn invalid(message: impl Into<String>) -> Self {
-        Self { invalid: true, ..Self::new(message) }
+        Self { kind: ErrorKind::Invalid, ..Self::new(message) }
     }
 
     /// A failed write: a refusal to go through a link is `invalid`, anything else `io`.
@@ -84,7 +177,7 @@ impl StageError {
 
     /// A failure to read or write files.
     pub fn io(message: impl Into<String>) -> Self {
-        Self { io: true, ..Self::new(message) }
+        Self { kind: ErrorKind::Io, ..Self::new(message) }
     }
 
     #[must_use]
@@ -181,42 +274,302 @@ impl<R: std::io::Read> std::io::Read for Verified<'_, R> {
     }
 }
 
-/// Everything a stage run may look at. The engine fills it; the stage never touches the filesystem.
-pub struct StageContext<'a> {
-    pub stage_id: &'a str,
-    /// Checked params, canonical JSON (defaults filled in).
-    pub params: &'a serde_json::Value,
-    /// Inputs in the order of [`Stage::inputs`].
-    pub inputs: Vec<&'a [u8]>,
-    /// Files matched by [`Stage::file_patterns`], sorted by path.
-    pub files: &'a [FileInput],
-    /// Seed of this stage's RNG, mixed from the experiment seed and the stage id.
-    pub rng_seed: u64,
-    pub progress: &'a (dyn Fn(f64) + Sync),
-    pub cancel: &'a AtomicBool,
+/// Where stage outputs are stored and inputs read back: the engine hashes the bytes while they are written (to the
+/// cache's blob store, or to memory in tests) and keeps only the hash.
+pub trait BlobStore: Sync {
+    /// Runs `write` against a fresh blob and stores it under its hash.
+    fn write(&self, write: &mut dyn FnMut(&mut dyn std::io::Write) -> Result<(), String>) -> Result<Blob, String>;
+    /// The bytes of a stored blob, verified against its hash.
+    fn read(&self, hash: &ContentHash) -> Result<Vec<u8>, String>;
 }
 
-impl StageContext<'_> {
-    /// Decodes the checked params into the stage's params type.
-    pub fn params<P: DeserializeOwned>(&self) -> Result<P, StageError> {
-        serde_json::from_value(self.params.clone())
-            .map_err(|e| StageError::new(format!("checked params no longer decode: {e}")))
+/// A stored blob: its hash and size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Blob {
+    pub hash: ContentHash,
+    pub size: u64,
+}
+
+/// A keyed store of verified bytes that outlives one run: memo entries (shared by every instance of a stage
+/// kind and version) and an instance's checkpoint. The engine owns the bytes and checks them on the way back;
+/// it knows nothing of what they mean.
+pub trait Store: Sync {
+    fn get(&self, key: &ContentHash) -> Option<Vec<u8>>;
+    fn put(&self, key: &ContentHash, bytes: &[u8]) -> Result<(), String>;
+    fn remove(&self, key: &ContentHash);
+}
+
+/// Receives what a running stage says: progress with a message, and warnings.
+pub trait Reporter: Sync {
+    fn progress(&self, fraction: f64, message: &str);
+    fn warn(&self, message: &str);
+}
+
+/// Everything a stage run may look at, and where it writes. The engine fills it; the stage never touches the
+/// filesystem, and draws randomness, threads, memo entries and checkpoints only through it.
+pub struct StageContext<'a> {
+    pub stage_id: &'a str,
+    kind: &'static str,
+    version: u32,
+    params: &'a Checked,
+    input_ports: &'static [Port],
+    inputs: Vec<Input>,
+    output_ports: &'static [Port],
+    /// Files matched by [`Stage::file_patterns`], sorted by path.
+    pub files: &'a [FileInput],
+    /// The stage's base seed; `None` for a stage that does not declare randomness.
+    seed: Option<u64>,
+    /// The instance's cache key, naming its checkpoint.
+    key: ContentHash,
+    reporter: &'a dyn Reporter,
+    cancel: &'a AtomicBool,
+    sink: &'a dyn BlobStore,
+    store: Option<&'a dyn Store>,
+    produced: Mutex<Vec<Option<Blob>>>,
+    warnings: Mutex<Vec<String>>,
+}
+
+/// An input as the engine hands it over: a stored blob, read when the stage asks for it.
+#[derive(Clone, Copy, Debug)]
+pub struct Input {
+    pub blob: Blob,
+}
+
+/// What the engine passes to [`StageContext::new`].
+pub struct ContextParts<'a> {
+    pub stage_id: &'a str,
+    pub stage: &'a dyn Stage,
+    pub params: &'a Checked,
+    pub inputs: Vec<Input>,
+    pub files: &'a [FileInput],
+    pub seed: Option<u64>,
+    pub key: ContentHash,
+    pub reporter: &'a dyn Reporter,
+    pub cancel: &'a AtomicBool,
+    pub sink: &'a dyn BlobStore,
+    pub store: Option<&'a dyn Store>,
+}
+
+impl<'a> StageContext<'a> {
+    pub fn new(p: ContextParts<'a>) -> Self {
+        let outputs = p.stage.outputs();
+        Self {
+            stage_id: p.stage_id,
+            kind: p.stage.kind(),
+            version: p.stage.version(),
+            params: p.params,
+            input_ports: p.stage.inputs(),
+            inputs: p.inputs,
+            output_ports: outputs,
+            files: p.files,
+            seed: p.seed,
+            key: p.key,
+            reporter: p.reporter,
+            cancel: p.cancel,
+            sink: p.sink,
+            store: p.store,
+            produced: Mutex::new(vec![None; outputs.len()]),
+            warnings: Mutex::new(Vec::new()),
+        }
     }
 
-    /// Decodes input `index` as JSON of type `T`.
-    pub fn input<T: DeserializeOwned>(&self, index: usize) -> Result<T, StageError> {
-        let bytes = self.inputs.get(index).ok_or_else(|| StageError::new(format!("input {index} is missing")))?;
-        serde_json::from_slice(bytes).map_err(|e| StageError::new(format!("input {index} does not decode: {e}")))
+    /// The checked params, as [`Stage::check`] produced them.
+    pub fn params<P: Any>(&self) -> Result<&P, StageError> {
+        self.params
+            .get::<P>()
+            .ok_or_else(|| StageError::new(format!("internal error: `{}` received params of another type", self.kind)))
     }
 
-    /// Reports progress in [0, 1] for long stages.
-    pub fn report_progress(&self, fraction: f64) {
-        (self.progress)(fraction.clamp(0.0, 1.0));
+    fn input_port(&self, name: &str) -> Result<(usize, &Port), StageError> {
+        self.input_ports
+            .iter()
+            .enumerate()
+            .find(|(_, p)| p.name == name)
+            .ok_or_else(|| StageError::new(format!("internal error: `{}` has no input `{name}`", self.kind)))
     }
 
-    /// True once the user asked to stop (Ctrl-C); long stages should return early.
+    /// Reads and decodes input `name`. The type must be the port's.
+    pub fn input<T: Artifact>(&self, name: &str) -> Result<T, StageError> {
+        let (i, port) = self.input_port(name)?;
+        if port.ty.name != T::TYPE {
+            return Err(StageError::new(format!(
+                "internal error: `{}` reads input `{name}` as {}, the port is {}",
+                self.kind,
+                T::TYPE,
+                port.ty.name
+            )));
+        }
+        let bytes = self.input_bytes_at(i)?;
+        T::decode(&bytes).map_err(|e| StageError::new(format!("input `{name}` ({}) does not decode: {e}", T::TYPE)))
+    }
+
+    /// The stored bytes of input `name`, read now (inputs are loaded only when asked for).
+    pub fn input_bytes(&self, name: &str) -> Result<Vec<u8>, StageError> {
+        let (i, _) = self.input_port(name)?;
+        self.input_bytes_at(i)
+    }
+
+    fn input_bytes_at(&self, i: usize) -> Result<Vec<u8>, StageError> {
+        let input = self.inputs.get(i).ok_or_else(|| StageError::new(format!("input {i} is missing")))?;
+        self.sink.read(&input.blob.hash).map_err(StageError::io)
+    }
+
+    /// Encodes `value` as output `name` and stores it, hashing as it is written. Every declared output is
+    /// written exactly once.
+    pub fn output<T: Artifact>(&self, name: &str, value: &T) -> Result<(), StageError> {
+        let Some((i, port)) = self.output_ports.iter().enumerate().find(|(_, p)| p.name == name) else {
+            return Err(StageError::new(format!("internal error: `{}` has no output `{name}`", self.kind)));
+        };
+        if port.ty.name != T::TYPE {
+            return Err(StageError::new(format!(
+                "internal error: `{}` writes output `{name}` as {}, the port is {}",
+                self.kind,
+                T::TYPE,
+                port.ty.name
+            )));
+        }
+        let blob = self
+            .sink
+            .write(&mut |w| value.encode(w))
+            .map_err(|e| StageError::io(format!("cannot store output `{name}`: {e}")))?;
+        let mut produced = self.produced.lock().map_err(|_| StageError::new("internal error: poisoned outputs"))?;
+        if produced[i].replace(blob).is_some() {
+            return Err(StageError::new(format!("internal error: `{}` wrote output `{name}` twice", self.kind)));
+        }
+        Ok(())
+    }
+
+    /// The outputs written so far, by port index.
+    pub fn produced(&self) -> Vec<Option<Blob>> {
+        self.produced.lock().map(|p| p.clone()).unwrap_or_default()
+    }
+
+    /// The stage's main random stream (Xoshiro256++ seeded from the stage seed). Only for stages that declare
+    /// randomness ([`Stage::randomized`]), whose seed is then part of the cache key.
+    pub fn rng(&self) -> Result<rand_xoshiro::Xoshiro256PlusPlus, StageError> {
+        use rand_xoshiro::rand_core::SeedableRng;
+        Ok(rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(self.seed()?))
+    }
+
+    /// An independent random stream for one purpose (`"frame 2/held-out 0"`): seeded from the stage seed and
+    /// the label, so distinct labels never share a stream.
+    pub fn rng_for(&self, label: &str) -> Result<rand_xoshiro::Xoshiro256PlusPlus, StageError> {
+        use rand_xoshiro::rand_core::SeedableRng;
+        Ok(rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(self.seed_for(label)?))
+    }
+
+    /// The stage seed itself, for algorithms that take a seed.
+    pub fn seed(&self) -> Result<u64, StageError> {
+        self.seed.ok_or_else(|| {
+            StageError::new(format!(
+                "internal error: `{}` draws random numbers but does not declare itself randomized",
+                self.kind
+            ))
+        })
+    }
+
+    /// The seed of the stream labelled `label` (see [`Self::rng_for`]).
+    pub fn seed_for(&self, label: &str) -> Result<u64, StageError> {
+        Ok(crate::plan::derive_seed(b"lfd-rng-label-v1\0", self.seed()?, label))
+    }
+
+    /// Reports progress in [0, 1] with a short message (`restart 2 of 5`).
+    pub fn progress(&self, fraction: f64, message: &str) {
+        self.reporter.progress(fraction.clamp(0.0, 1.0), message);
+    }
+
+    /// A warning for the user: shown while running, kept in the run record and the report.
+    pub fn warn(&self, message: impl Into<String>) {
+        let message = crate::diag::clip(&message.into(), crate::diag::MAX_MESSAGE_CHARS);
+        self.reporter.warn(&message);
+        if let Ok(mut w) = self.warnings.lock() {
+            w.push(message);
+        }
+    }
+
+    /// Warnings given so far.
+    pub fn warnings(&self) -> Vec<String> {
+        self.warnings.lock().map(|w| w.clone()).unwrap_or_default()
+    }
+
+    /// True once the user asked to stop (Ctrl-C).
     pub fn cancelled(&self) -> bool {
         self.cancel.load(Ordering::Relaxed)
+    }
+
+    /// `Err(cancelled)` once the user asked to stop: call it in every long loop (`ctx.check_cancel()?`).
+    pub fn check_cancel(&self) -> Result<(), StageError> {
+        if self.cancelled() { Err(StageError::cancelled()) } else { Ok(()) }
+    }
+
+    /// Threads this stage may use: the engine's pool (`-j`), shared with the stages running beside it.
+    pub fn threads(&self) -> usize {
+        rayon::current_num_threads()
+    }
+
+    /// Maps `f` over `items` on the engine's pool, results in item order. The pool has `-j` threads in all, so a
+    /// stage that maps in parallel never oversubscribes the machine, and the result does not depend on how many
+    /// threads ran it (as long as `f` is a pure function of its item).
+    pub fn par_map<T: Sync, R: Send>(&self, items: &[T], f: impl Fn(&T) -> R + Sync + Send) -> Vec<R> {
+        use rayon::prelude::*;
+        items.par_iter().map(f).collect()
+    }
+
+    fn memo_key(&self, key: &[u8]) -> ContentHash {
+        let mut h = blake3::Hasher::new();
+        h.update(b"lfd-memo-v1\0");
+        h.update(self.kind.as_bytes());
+        h.update(&self.version.to_le_bytes());
+        h.update(key);
+        ContentHash(*h.finalize().as_bytes())
+    }
+
+    /// A value computed once per stage kind, version and `key` (the full description of the computation), kept
+    /// across runs: `compute` runs on a miss and its bytes are stored. Without a store, `compute` always runs.
+    pub fn memo(
+        &self,
+        key: &[u8],
+        compute: impl FnOnce() -> Result<Vec<u8>, StageError>,
+    ) -> Result<Vec<u8>, StageError> {
+        let k = self.memo_key(key);
+        if let Some(bytes) = self.store.and_then(|s| s.get(&k)) {
+            return Ok(bytes);
+        }
+        let bytes = compute()?;
+        if let Some(s) = self.store {
+            s.put(&k, &bytes).map_err(|e| StageError::io(format!("cannot store a memo entry: {e}")))?;
+        }
+        Ok(bytes)
+    }
+
+    fn checkpoint_key(&self) -> ContentHash {
+        let mut h = blake3::Hasher::new();
+        h.update(b"lfd-checkpoint-v1\0");
+        h.update(&self.key.0);
+        ContentHash(*h.finalize().as_bytes())
+    }
+
+    /// The checkpoint this instance (same cache key) saved in an earlier, interrupted run, verified.
+    pub fn checkpoint(&self) -> Option<Vec<u8>> {
+        self.store.and_then(|s| s.get(&self.checkpoint_key()))
+    }
+
+    /// Saves a checkpoint atomically (a kill leaves the previous one or this one). The engine removes it when
+    /// the stage finishes.
+    pub fn save_checkpoint(&self, bytes: &[u8]) -> Result<(), StageError> {
+        match self.store {
+            Some(s) => s
+                .put(&self.checkpoint_key(), bytes)
+                .map_err(|e| StageError::io(format!("cannot save a checkpoint: {e}"))),
+            None => Ok(()),
+        }
+    }
+
+    /// Removes the checkpoint (the engine calls it once the outputs are stored).
+    pub fn clear_checkpoint(&self) {
+        if let Some(s) = self.store {
+            s.remove(&self.checkpoint_key());
+        }
     }
 }
 
@@ -230,63 +583,61 @@ pub trait Stage: Send + Sync {
     fn summary(&self) -> &'static str;
     fn inputs(&self) -> &'static [Port];
     fn outputs(&self) -> &'static [Port];
-    /// Whether the stage draws random numbers (then its RNG seed enters the cache key).
-    fn randomized(&self) -> bool {
+    /// Whether the stage draws random numbers with these params (then its seed enters the cache key).
+    fn randomized(&self, _params: &Checked) -> bool {
         false
+    }
+    /// How `lfd check` verifies this stage unless the experiment says otherwise.
+    fn check_policy(&self) -> CheckPolicy {
+        CheckPolicy::Recompute
     }
     /// JSON Schema of the `params` map.
     fn params_schema(&self) -> Schema;
-    /// Checks params (defaults filled in) and returns them in canonical form, or every problem found.
-    fn check(&self, params: serde_json::Value) -> Result<serde_json::Value, Vec<ParamError>>;
+    /// Checks params (defaults filled in): the canonical form and the typed value, or every problem found.
+    fn check(&self, params: serde_json::Value) -> Result<Checked, Vec<ParamError>>;
     /// Globs, relative to the experiment's folder, of files the stage reads (from checked params).
-    fn file_patterns(&self, _params: &serde_json::Value) -> Vec<String> {
+    fn file_patterns(&self, _params: &Checked) -> Vec<String> {
         Vec::new()
     }
-    /// Computes the outputs (bytes, in the order of [`Stage::outputs`]) from the inputs.
-    fn run(&self, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError>;
+    /// What is known of each output at load time, from the params and what is known of the inputs.
+    fn output_facts(&self, _params: &Checked, _inputs: &[&Facts]) -> Vec<Facts> {
+        vec![Facts::new(); self.outputs().len()]
+    }
+    /// Load-time checks of params against what is known of the inputs (an object that no frame has).
+    fn check_inputs(&self, _params: &Checked, _inputs: &[&Facts]) -> Vec<ParamError> {
+        Vec::new()
+    }
+    /// Computes the outputs from the inputs, writing each with [`StageContext::output`].
+    fn run(&self, ctx: &StageContext<'_>) -> Result<(), StageError>;
 }
 
 /// The set of stage kinds an engine knows, in one list.
 pub struct Registry {
     stages: Vec<Box<dyn Stage>>,
-    canonical: Vec<(&'static str, Canonicalize)>,
-    inline: Vec<&'static str>,
 }
-
-/// Puts an artifact of one type into a canonical form for comparison (e.g. mixture components sorted).
-pub type Canonicalize = fn(&mut serde_json::Value);
 
 impl Registry {
     pub fn new(stages: Vec<Box<dyn Stage>>) -> Self {
         let mut stages = stages;
         stages.sort_by_key(|s| s.kind());
-        Self { stages, canonical: Vec::new(), inline: Vec::new() }
+        Self { stages }
     }
 
-    /// Registers the canonical form of an artifact type, used by `check` and `diff`.
-    #[must_use]
-    pub fn with_canonical(mut self, ty: &'static str, f: Canonicalize) -> Self {
-        self.canonical.push((ty, f));
-        self
+    /// The artifact type of that name, as some port declares it.
+    pub fn artifact(&self, ty: &str) -> Option<ArtifactType> {
+        self.stages.iter().flat_map(|s| s.inputs().iter().chain(s.outputs())).find(|p| p.ty.name == ty).map(|p| p.ty)
     }
 
-    /// Artifact types small enough to keep in lock files (metrics).
-    #[must_use]
-    pub fn with_inline(mut self, ty: &'static str) -> Self {
-        self.inline.push(ty);
-        self
-    }
-
+    /// Puts a JSON view of an artifact of type `ty` into canonical order for comparison.
     pub fn canonicalize(&self, ty: &str, value: &mut serde_json::Value) {
-        for (t, f) in &self.canonical {
-            if *t == ty {
-                f(value);
-            }
+        if let Some(a) = self.artifact(ty) {
+            a.canonicalize(value);
         }
     }
 
+    /// Artifacts small enough to keep in lock files (metrics).
     pub fn inline_in_lock(&self, ty: &str) -> bool {
-        self.inline.contains(&ty)
+        self.artifact(ty).is_some_and(|a| a.role == crate::artifact::Role::Metrics)
     }
 
     pub fn get(&self, kind: &str) -> Option<&dyn Stage> {
@@ -299,6 +650,47 @@ impl Registry {
 
     pub fn iter(&self) -> impl Iterator<Item = &dyn Stage> {
         self.stages.iter().map(AsRef::as_ref)
+    }
+
+    /// Problems with the set of kinds: duplicate kinds or port names, an input type nothing produces, one type
+    /// name with two extensions or codecs. Empty for a sound registry (tested).
+    pub fn self_test(&self) -> Vec<String> {
+        let mut problems = Vec::new();
+        let mut kinds: Vec<&str> = self.kinds().collect();
+        kinds.dedup();
+        if kinds.len() != self.stages.len() {
+            problems.push("two stage kinds share a name".to_owned());
+        }
+        let mut types: Vec<ArtifactType> = Vec::new();
+        for s in &self.stages {
+            for ports in [s.inputs(), s.outputs()] {
+                let mut names: Vec<&str> = ports.iter().map(|p| p.name).collect();
+                names.sort_unstable();
+                names.dedup();
+                if names.len() != ports.len() {
+                    problems.push(format!("`{}` has two ports of one name", s.kind()));
+                }
+            }
+            for p in s.inputs().iter().chain(s.outputs()) {
+                match types.iter().find(|t| t.name == p.ty.name) {
+                    Some(t) if t.ext != p.ty.ext || t.codec != p.ty.codec || t.role != p.ty.role => problems
+                        .push(format!("type {} is declared twice with different extensions, codecs or roles", t.name)),
+                    Some(_) => {}
+                    None => types.push(p.ty),
+                }
+            }
+            for p in s.inputs() {
+                if !self.stages.iter().any(|o| o.outputs().iter().any(|q| q.ty == p.ty)) {
+                    problems.push(format!(
+                        "input `{}` of `{}` is a {} that no stage produces",
+                        p.name,
+                        s.kind(),
+                        p.ty.name
+                    ));
+                }
+            }
+        }
+        problems
     }
 }
 

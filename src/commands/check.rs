@@ -52,15 +52,19 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
     };
     let scratch = Workspace::new(&temp);
     say!("checking `{}` against {} from scratch (-j {jobs})", plan.name, lock_file.display());
-    let report =
-        execute(&plan, &scratch, &RunOptions { jobs, cancel: Arc::new(AtomicBool::new(false)) }, &Progress::new());
+    let report = execute(
+        &plan,
+        &scratch,
+        &RunOptions { trusted: Some(ws.cache.clone()), ..RunOptions::new(jobs, Arc::new(AtomicBool::new(false))) },
+        &Progress::new(),
+    );
     if !report.succeeded() {
         let mut io = false;
         for node in plan.order() {
             if let pipeline::exec::Outcome::Failed(e) | pipeline::exec::Outcome::CheckFailed(_, e) =
                 &report.outcomes[node.index()]
             {
-                io |= e.io;
+                io |= e.is_io();
                 say!("error: stage `{}` failed: {}", plan.label(node), e.message);
                 if let Some(h) = &e.hint {
                     say!("  = hint: {h}");
@@ -76,12 +80,13 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
             Code::Failed
         });
     }
-    let new = lock::from_report(&plan, &report, registry);
+    let new = lock::from_report(&plan, &report, &scratch.cache);
     let order: Vec<String> = plan.order().into_iter().map(|n| plan.label(n)).collect();
     let blobs = |h: &pipeline::hash::ContentHash| {
         scratch.cache.object(h).ok().flatten().or_else(|| ws.cache.object(h).ok().flatten())
     };
     let diffs = lock::diff(&old, &new, &order, &plan.tolerances, registry, &blobs, lock::Mode::Strict);
+    policies(&plan, &report);
     let code = print(&plan, &diffs);
     if let Some(dir) = o.keep {
         say!("outputs kept in {}", dir.display());
@@ -89,6 +94,27 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
         cleanup(None, &temp);
     }
     Ok(code)
+}
+
+/// Says how each stage was checked: recomputed, or (policy `trust`) taken from a verified cache entry whose key
+/// follows from the same inputs, or recomputed because no such entry was at hand.
+fn policies(plan: &Plan<'_>, report: &pipeline::exec::Report) {
+    let mut recomputed = 0;
+    for node in plan.order() {
+        let n = &plan.graph[node];
+        let trusted = matches!(&report.outcomes[node.index()], pipeline::exec::Outcome::Done(d) if d.trusted);
+        match (n.check_policy, trusted) {
+            (pipeline::CheckPolicy::Trust, true) => {
+                out!("trusted  {}: a verified cache entry for the same inputs; not recomputed", plan.label(node));
+            }
+            (pipeline::CheckPolicy::Trust, false) => {
+                recomputed += 1;
+                out!("trust    {}: no verified cache entry for these inputs, so it was recomputed", plan.label(node));
+            }
+            (pipeline::CheckPolicy::Recompute, _) => recomputed += 1,
+        }
+    }
+    out!("{recomputed} of {} stages recomputed from scratch", plan.graph.node_count());
 }
 
 fn print(plan: &Plan<'_>, diffs: &[StageDiff]) -> Code {

@@ -22,7 +22,7 @@ pub fn run(registry: &Registry, ws: &Workspace, experiment: &Path) -> anyhow::Re
     for node in plan.order() {
         for dir in plan.output_dirs(node) {
             for port in plan.graph[node].stage.outputs() {
-                outputs.insert(dir.join(format!("{}.{}", port.name, port.ext)));
+                outputs.insert(dir.join(port.file_name()));
             }
         }
     }

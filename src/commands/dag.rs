@@ -41,7 +41,7 @@ fn wires(plan: &pipeline::Plan<'_>) -> Vec<Wire> {
                 output: plan.graph[*from].stage.outputs()[*o].name,
                 to,
                 port: port.name,
-                ty: port.ty,
+                ty: port.ty.name,
             })
         })
         .collect()

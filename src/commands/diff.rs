@@ -2,6 +2,7 @@
 //! metrics with deltas, changed params, artifacts that differ beyond tolerance; as a table, Markdown or JSON.
 
 use crate::cli::Code;
+use pipeline::Artifact as _;
 use pipeline::Registry;
 use pipeline::exec::Workspace;
 use pipeline::lock::{self, Lock, StageDiff};
@@ -286,7 +287,7 @@ fn side_by_side(r: &DiffReport, old: &Lock, new: &Lock, ws: &Workspace) -> Strin
     let esc = |s: &str| s.replace('&', "&amp;").replace('<', "&lt;");
     let _ = write!(h, "<h1>lfd diff</h1><p>left: {} · right: {}</p>", esc(&r.old), esc(&r.new));
     for (label, s) in &new.stages {
-        for (name, o) in s.outputs.iter().filter(|(_, o)| o.ty == "FigureSvg") {
+        for (name, o) in s.outputs.iter().filter(|(_, o)| o.ty == stages::types::FigureSvg::TYPE) {
             let left = old.stages.get(label).and_then(|x| x.outputs.get(name));
             let fetch = |h: &pipeline::hash::ContentHash| {
                 ws.cache.object(h).ok().flatten().map_or_else(

@@ -3,7 +3,8 @@
 use crate::cli::{Code, ExpArgs};
 use pipeline::exec::Workspace;
 use pipeline::record::RunRecord;
-use pipeline::{Plan, Registry};
+use pipeline::{Artifact as _, Plan, Registry, Role};
+use stages::types::GmmSet;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -65,6 +66,8 @@ fn esc(s: &str) -> String {
 }
 
 fn render(ws: &Workspace, plan: &Plan<'_>, rec: &RunRecord) -> String {
+    let role = |ty: &str| plan.artifact(ty).map(|a| a.role);
+    let is_svg_figure = |ty: &str| plan.artifact(ty).is_some_and(|a| a.role == Role::Figure && a.ext == "svg");
     let mut h = String::new();
     let title = format!("lfd report: {}", plan.name);
     let _ = write!(
@@ -93,7 +96,7 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
     );
     // A sweep first: one row per variant, its values and metrics, so that variants compare at a glance.
     if plan.variants.len() > 1 {
-        let t = super::table::build(plan, rec, ws, &|ty| ty == "Metrics");
+        let t = super::table::build(plan, rec, ws, &|ty| plan.artifact(ty).is_some_and(|a| a.role == Role::Metrics));
         let _ = write!(h, "<h2>Sweep: {} variants</h2><table><tr>", plan.variants.len());
         for c in t.params.iter().chain(&t.metrics) {
             let _ = write!(h, "<th>{}</th>", esc(c));
@@ -113,9 +116,9 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
     }
     // Model selection: the chosen number of components per frame, with every candidate's scores.
     for s in &rec.stages {
-        for o in s.outputs.iter().filter(|o| o.ty == "GmmSet") {
+        for o in s.outputs.iter().filter(|o| o.ty == GmmSet::TYPE) {
             let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
-            let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes) else { continue };
+            let Some(Ok(v)) = plan.artifact(&o.ty).and_then(|a| a.raw_view(&bytes)) else { continue };
             let Some(frames) = v.get("frames").and_then(|f| f.as_array()) else { continue };
             let _ = write!(h, "<h2>Model selection: {}</h2>", esc(&s.label()));
             h.push_str("<table><tr><th>frame</th><th>K chosen</th><th>K</th><th>log-likelihood</th><th>BIC</th><th>AIC</th><th>held-out log-likelihood per sample</th></tr>");
@@ -143,13 +146,16 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         }
     }
     // Metrics.
-    let metrics: Vec<_> =
-        rec.stages.iter().flat_map(|s| s.outputs.iter().filter(|o| o.ty == "Metrics").map(move |o| (s, o))).collect();
+    let metrics: Vec<_> = rec
+        .stages
+        .iter()
+        .flat_map(|s| s.outputs.iter().filter(|o| role(&o.ty) == Some(Role::Metrics)).map(move |o| (s, o)))
+        .collect();
     if !metrics.is_empty() {
         h.push_str("<h2>Metrics</h2>");
         for (s, o) in metrics {
             let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
-            let Ok(v) = serde_json::from_slice::<serde_json::Value>(&bytes) else { continue };
+            let Some(Ok(v)) = plan.artifact(&o.ty).and_then(|a| a.raw_view(&bytes)) else { continue };
             let _ = write!(h, "<h3>{}</h3><table><tr><th>metric</th><th>value</th><th>unit</th></tr>", esc(&s.label()));
             if let Some(values) = v.get("values").and_then(|x| x.as_object()) {
                 for (k, x) in values {
@@ -161,8 +167,11 @@ figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #e
         }
     }
     // Figures.
-    let figures: Vec<_> =
-        rec.stages.iter().flat_map(|s| s.outputs.iter().filter(|o| o.ty == "FigureSvg").map(move |o| (s, o))).collect();
+    let figures: Vec<_> = rec
+        .stages
+        .iter()
+        .flat_map(|s| s.outputs.iter().filter(|o| is_svg_figure(&o.ty)).map(move |o| (s, o)))
+        .collect();
     if !figures.is_empty() {
         h.push_str("<h2>Figures</h2>");
         // In a sweep each variant's figures fold away under its name; the table above compares the variants.

@@ -38,7 +38,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     pipeline::fsutil::sweep_stale_temps(&ws.outputs_dir(&plan.output_name()));
     pipeline::fsutil::sweep_stale_temps(&ws.runs_dir(&plan.output_name()));
     let progress = Progress::new();
-    let report = execute(&plan, ws, &RunOptions { jobs, cancel: Arc::clone(&cancel) }, &progress);
+    let report = execute(&plan, ws, &RunOptions::new(jobs, Arc::clone(&cancel)), &progress);
     pipeline::exec::unpublish_unfinished(&plan, ws, &report);
     let mut rec = record::build(&plan, &report, jobs, started);
     rec.git_commit = git_head(&exp.experiment);
@@ -49,8 +49,8 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     for node in plan.order() {
         if let Outcome::Failed(e) | Outcome::CheckFailed(_, e) = &report.outcomes[node.index()] {
             failed = true;
-            io_failed |= e.io;
-            invalid |= e.invalid;
+            io_failed |= e.is_io();
+            invalid |= e.is_invalid();
             say!("error: stage `{}` failed: {}", plan.label(node), e.message);
             if let Some(h) = &e.hint {
                 say!("  = hint: {h}");
@@ -73,7 +73,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
             let dir = if dir.as_os_str().is_empty() { std::path::Path::new(".") } else { dir };
             pipeline::fsutil::remove_stale_temps(dir, |target| target == name);
         }
-        let text = pipeline::lock::to_text(&pipeline::lock::from_report(&plan, &report, registry));
+        let text = pipeline::lock::to_text(&pipeline::lock::from_report(&plan, &report, &ws.cache));
         let old = std::fs::read_to_string(&lock_path).ok();
         if old.as_deref() != Some(text.as_str()) {
             if let Err(e) = pipeline::fsutil::write_atomic(&lock_path, text.as_bytes()) {

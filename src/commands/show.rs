@@ -19,9 +19,9 @@ pub fn run(
     if is_experiment && artifact.is_none() {
         return Ok(list(registry, ws, target));
     }
-    let bytes = if is_experiment {
+    let (bytes, ty) = if is_experiment {
         match from_run(registry, ws, target, artifact, variant) {
-            Ok(b) => b,
+            Ok((b, ty)) => (b, Some(ty)),
             Err((code, message)) => {
                 // Diagnostics arrive rendered (`error: …` with their places); other messages get the prefix here.
                 if message.starts_with("error: ") {
@@ -34,15 +34,20 @@ pub fn run(
         }
     } else {
         match std::fs::read(target) {
-            Ok(b) => b,
+            Ok(b) => (b, None),
             Err(e) => {
                 say!("error: cannot read `{}`: {e}", target.display());
                 return Ok(Code::Io);
             }
         }
     };
-    let Ok(value) = serde_json::from_slice::<serde_json::Value>(&bytes) else {
-        // Not JSON (a figure or a page): pass the bytes through.
+    // Through the artifact type's codec (a binary artifact shows as JSON too); a file is read as JSON.
+    let value = match ty.as_deref().and_then(|t| registry.artifact(t)) {
+        Some(a) => a.raw_view(&bytes).and_then(Result::ok),
+        None => serde_json::from_slice::<serde_json::Value>(&bytes).ok(),
+    };
+    let Some(value) = value else {
+        // Opaque (a figure or a page): pass the bytes through.
         use std::io::Write as _;
         // A closed stdout (`| head`) only stops the output.
         let _ = std::io::stdout().write_all(&bytes);
@@ -65,7 +70,7 @@ fn from_run(
     file: &Path,
     artifact: Option<&str>,
     variant: Option<&str>,
-) -> Result<Vec<u8>, (Code, String)> {
+) -> Result<(Vec<u8>, String), (Code, String)> {
     let plan = pipeline::load(file, &[], registry).map_err(|d| (Code::Invalid, d.to_string()))?;
     let Some(artifact) = artifact else {
         return Err((Code::Invalid, "name the artifact: `lfd show EXP STAGE[/OUTPUT]`".into()));
@@ -105,9 +110,10 @@ fn from_run(
             (Code::Failed, format!("stage `{stage}` has no outputs in the latest run ({})", s.result))
         })?,
     };
-    ws.cache.object(&out.hash).map_err(|e| (Code::Io, e))?.ok_or_else(|| {
+    let bytes = ws.cache.object(&out.hash).map_err(|e| (Code::Io, e))?.ok_or_else(|| {
         (Code::Failed, format!("`{stage}/{}` is no longer in the cache; rerun the experiment", out.name))
-    })
+    })?;
+    Ok((bytes, out.ty.clone()))
 }
 
 /// Without an artifact: every stage instance of the latest run with its result and outputs.

@@ -3,7 +3,11 @@
 use crate::cli::Code;
 use pipeline::Registry;
 
-pub fn run(registry: &Registry, only: Option<&str>) -> anyhow::Result<Code> {
+pub fn run(registry: &Registry, only: Option<&str>, markdown: bool) -> anyhow::Result<Code> {
+    if markdown {
+        out_raw!("{}", pipeline::spec::stage_table(registry));
+        return Ok(Code::Ok);
+    }
     if let Some(kind) = only
         && registry.get(kind).is_none()
     {
@@ -15,8 +19,13 @@ pub fn run(registry: &Registry, only: Option<&str>) -> anyhow::Result<Code> {
     }
     for stage in registry.iter().filter(|s| only.is_none_or(|k| k == s.kind())) {
         out!("{} (v{}): {}", stage.kind(), stage.version(), stage.summary());
+        if stage.check_policy() == pipeline::CheckPolicy::Trust {
+            out!("  `lfd check` trusts a verified cache entry of it (policy `trust`)");
+        }
         for p in stage.inputs() {
-            out!("  input  {:12} {:14} {}", p.name, p.ty, p.doc);
+            let needs: Vec<&str> = p.requires.iter().map(|r| r.meaning).collect();
+            let needs = if needs.is_empty() { String::new() } else { format!(" (must be {})", needs.join(", ")) };
+            out!("  input  {:12} {:14} {}{needs}", p.name, p.ty, p.doc);
         }
         for p in stage.outputs() {
             out!("  output {:12} {:14} {}", p.name, p.ty, p.doc);

@@ -15,8 +15,8 @@
 //! ```
 
 use crate::algo::dtw::{dtw, resample, warp_onto_reference};
-use crate::typed::{TypedStage, json};
-use crate::types::{ALIGN_REPORT, AlignReport, AlignedDemo, DEMOS, Demo, Demos, Rows};
+use crate::typed::TypedStage;
+use crate::types::{AlignReport, AlignedDemo, Demo, Demos, Rows, facts};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -64,11 +64,15 @@ impl TypedStage for Align {
     const KIND: &'static str = "align";
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "Puts demos on a common time base (resampling, or DTW against a reference demo)";
-    const INPUTS: &'static [Port] = &[Port { name: "demos", ty: DEMOS, ext: "json", doc: "demonstrations to align" }];
+    const INPUTS: &'static [Port] = &[Port::new::<Demos>("demos", "demonstrations to align")];
     const OUTPUTS: &'static [Port] = &[
-        Port { name: "demos", ty: DEMOS, ext: "json", doc: "aligned demonstrations, all with `samples` samples" },
-        Port { name: "report", ty: ALIGN_REPORT, ext: "json", doc: "reference and DTW cost per demo" },
+        Port::new::<Demos>("demos", "aligned demonstrations, all with `samples` samples"),
+        Port::new::<AlignReport>("report", "reference and DTW cost per demo"),
     ];
+
+    fn output_facts(_: &Params, _: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
+        vec![pipeline::Facts::new().with(facts::ALIGNED), pipeline::Facts::new()]
+    }
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
@@ -93,15 +97,20 @@ impl TypedStage for Align {
         errors
     }
 
-    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
-        let demos: Demos = ctx.input(0)?;
-        let (aligned, report) = align(&demos, &p)?;
-        Ok(vec![json(&aligned)?, json(&report)?])
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let demos: Demos = ctx.input("demos")?;
+        let (aligned, report) = align(&demos, p, &|| ctx.check_cancel())?;
+        ctx.output("demos", &aligned)?;
+        ctx.output("report", &report)
     }
 }
 
-/// Aligns every demo; the output keeps the input's layout.
-pub fn align(demos: &Demos, p: &Params) -> Result<(Demos, AlignReport), StageError> {
+/// Aligns every demo; the output keeps the input's layout. `cancel` is asked before each DTW (the long part).
+pub fn align(
+    demos: &Demos,
+    p: &Params,
+    cancel: &dyn Fn() -> Result<(), StageError>,
+) -> Result<(Demos, AlignReport), StageError> {
     if demos.demos.is_empty() {
         return Err(StageError::new("no demos to align"));
     }
@@ -144,6 +153,7 @@ pub fn align(demos: &Demos, p: &Params) -> Result<(Demos, AlignReport), StageErr
             };
             report.reference = Some(r);
             for (k, d) in resampled.iter().enumerate() {
+                cancel()?;
                 let warp = dtw(&resampled[r].ee, &d.ee, p.band);
                 report.demos[k].dtw_cost = warp.cost;
                 let warp_all = |v: &Rows| {
@@ -233,7 +243,7 @@ mod tests {
     #[test]
     fn resampling_gives_equal_lengths_on_mean_duration() {
         let d = set(vec![demo("a", &[0.0, 1.0], &[0.0, 1.0]), demo("b", &[0.0, 1.0, 3.0], &[0.0, 0.5, 1.0])]);
-        let (out, _) = align(&d, &params(Method::Resample)).unwrap();
+        let (out, _) = align(&d, &params(Method::Resample), &|| Ok(())).unwrap();
         assert!(out.demos.iter().all(|d| d.len() == 5));
         assert_eq!(out.demos[0].time_secs, vec![0.0, 0.5, 1.0, 1.5, 2.0]);
         assert_eq!(out.demos[0].ee[2], vec![0.5, 0.0]);
@@ -247,7 +257,7 @@ mod tests {
             demo("mid", &[0.0, 2.0], &[0.0, 1.0]),
             demo("slow", &[0.0, 9.0], &[0.0, 1.0]),
         ]);
-        let (out, report) = align(&d, &params(Method::Dtw)).unwrap();
+        let (out, report) = align(&d, &params(Method::Dtw), &|| Ok(())).unwrap();
         assert_eq!(report.reference, Some(1));
         assert_eq!(out.demos[1].ee, resample(&[0.0, 2.0], &d.demos[1].ee, 5));
         assert!(report.demos.iter().all(|r| r.dtw_cost.abs() < 1e-12));
@@ -256,7 +266,7 @@ mod tests {
     #[test]
     fn reference_out_of_range_is_an_error() {
         let d = set(vec![demo("a", &[0.0, 1.0], &[0.0, 1.0])]);
-        let e = align(&d, &Params { reference: Some(3), ..params(Method::Dtw) }).unwrap_err();
+        let e = align(&d, &Params { reference: Some(3), ..params(Method::Dtw) }, &|| Ok(())).unwrap_err();
         assert_eq!(e.message, "`reference` is 3 but there are only 1 demos");
     }
 

@@ -8,9 +8,7 @@
 //! ```
 
 use crate::typed::TypedStage;
-use crate::types::{
-    CONSTRAINTS, Constraints, FIGURE_PNG, FIGURE_SVG, GMM_SET, GMR_SET, GmmSet, GmrSet, REPRODUCTION, Reproduction,
-};
+use crate::types::{Constraints, FigurePng, FigureSvg, GmmSet, GmrSet, Reproduction};
 use pipeline::{Port, StageContext, StageError};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -38,8 +36,6 @@ fn default_height() -> u32 {
     260
 }
 
-const FIG: &str = "svg";
-
 impl TypedStage for Figures {
     type Params = Params;
     const KIND: &'static str = "figures";
@@ -49,22 +45,22 @@ impl TypedStage for Figures {
     const VERSION: u32 = 4;
     const SUMMARY: &'static str = "SVG figures of demos, constraints, GMM, GMR and the reproduction";
     const INPUTS: &'static [Port] = &[
-        Port { name: "constraints", ty: CONSTRAINTS, ext: "json", doc: "task-space constraints (with the demos)" },
-        Port { name: "model", ty: GMM_SET, ext: "json", doc: "the GMMs" },
-        Port { name: "regression", ty: GMR_SET, ext: "json", doc: "the GMR output" },
-        Port { name: "trajectory", ty: REPRODUCTION, ext: "json", doc: "the reproduction" },
+        Port::new::<Constraints>("constraints", "task-space constraints (with the demos)"),
+        Port::new::<GmmSet>("model", "the GMMs"),
+        Port::new::<GmrSet>("regression", "the GMR output"),
+        Port::new::<Reproduction>("trajectory", "the reproduction"),
     ];
     const OUTPUTS: &'static [Port] = &[
-        Port { name: "demos", ty: FIGURE_SVG, ext: FIG, doc: "demonstrations and objects" },
-        Port { name: "constraints", ty: FIGURE_SVG, ext: FIG, doc: "constraints against time, per frame" },
-        Port { name: "gmm", ty: FIGURE_SVG, ext: FIG, doc: "GMM 2σ ellipses over the constraints" },
-        Port { name: "gmr", ty: FIGURE_SVG, ext: FIG, doc: "GMR mean with a ±2σ band" },
-        Port { name: "reproduction", ty: FIGURE_SVG, ext: FIG, doc: "reproduced trajectory for the new objects" },
-        Port { name: "demos_png", ty: FIGURE_PNG, ext: "png", doc: "demonstrations and objects (PNG)" },
-        Port { name: "constraints_png", ty: FIGURE_PNG, ext: "png", doc: "constraints against time (PNG)" },
-        Port { name: "gmm_png", ty: FIGURE_PNG, ext: "png", doc: "GMM ellipses (PNG)" },
-        Port { name: "gmr_png", ty: FIGURE_PNG, ext: "png", doc: "GMR ±2σ (PNG)" },
-        Port { name: "reproduction_png", ty: FIGURE_PNG, ext: "png", doc: "reproduction (PNG)" },
+        Port::new::<FigureSvg>("demos", "demonstrations and objects"),
+        Port::new::<FigureSvg>("constraints", "constraints against time, per frame"),
+        Port::new::<FigureSvg>("gmm", "GMM 2σ ellipses over the constraints"),
+        Port::new::<FigureSvg>("gmr", "GMR mean with a ±2σ band"),
+        Port::new::<FigureSvg>("reproduction", "reproduced trajectory for the new objects"),
+        Port::new::<FigurePng>("demos_png", "demonstrations and objects (PNG)"),
+        Port::new::<FigurePng>("constraints_png", "constraints against time (PNG)"),
+        Port::new::<FigurePng>("gmm_png", "GMM ellipses (PNG)"),
+        Port::new::<FigurePng>("gmr_png", "GMR ±2σ (PNG)"),
+        Port::new::<FigurePng>("reproduction_png", "reproduction (PNG)"),
     ];
 
     fn validate(p: &Params) -> Vec<pipeline::ParamError> {
@@ -84,11 +80,11 @@ impl TypedStage for Figures {
         e
     }
 
-    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
-        let c: Constraints = ctx.input(0)?;
-        let m: GmmSet = ctx.input(1)?;
-        let g: GmrSet = ctx.input(2)?;
-        let r: Reproduction = ctx.input(3)?;
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let c: Constraints = ctx.input("constraints")?;
+        let m: GmmSet = ctx.input("model")?;
+        let g: GmrSet = ctx.input("regression")?;
+        let r: Reproduction = ctx.input("trajectory")?;
         for f in &m.frames {
             if f.model.means.first().map_or(0, Vec::len) != c.dims + 1 {
                 return Err(StageError::new(format!(
@@ -109,21 +105,19 @@ impl TypedStage for Figures {
             return Err(StageError::new("figures need at least 2-D positions"));
         }
         let size = (p.panel_width, p.panel_height);
-        let figures: [&dyn Figure; 5] = [
-            &DemosFigure { c: &c, size },
-            &GridFigure { c: &c, model: None, gmr: None, size, what: "constraint" },
-            &GridFigure { c: &c, model: Some(&m), gmr: None, size, what: "GMM" },
-            &GridFigure { c: &c, model: None, gmr: Some(&g), size, what: "GMR" },
-            &ReproductionFigure { c: &c, r: &r, size },
+        let figures: [(&str, &dyn Figure); 5] = [
+            ("demos", &DemosFigure { c: &c, size }),
+            ("constraints", &GridFigure { c: &c, model: None, gmr: None, size, what: "constraint" }),
+            ("gmm", &GridFigure { c: &c, model: Some(&m), gmr: None, size, what: "GMM" }),
+            ("gmr", &GridFigure { c: &c, model: None, gmr: Some(&g), size, what: "GMR" }),
+            ("reproduction", &ReproductionFigure { c: &c, r: &r, size }),
         ];
-        let mut svgs = Vec::new();
-        let mut pngs = Vec::new();
-        for f in figures {
-            svgs.push(f.svg()?.into_bytes());
-            pngs.push(f.png()?);
+        for (name, f) in figures {
+            ctx.check_cancel()?;
+            ctx.output(name, &FigureSvg(f.svg()?.into_bytes()))?;
+            ctx.output(&format!("{name}_png"), &FigurePng(f.png()?))?;
         }
-        svgs.extend(pngs);
-        Ok(svgs)
+        Ok(())
     }
 }
 

@@ -17,11 +17,11 @@
 //!   params: { components: [2, 3, 4, 5], select: held_out }
 //! ```
 
-use crate::algo::gmm::{GmmFitParams, GmmInit, fit_gmm, log_likelihood};
-use crate::typed::{TypedStage, json};
-use crate::types::{CONSTRAINTS, Candidate, Constraints, FrameModel, GMM_SET, GmmSet};
-use nalgebra::DMatrix;
-use pipeline::{ParamError, Port, StageContext, StageError};
+use crate::algo::gmm::{GmmFitParams, GmmInit};
+use crate::algo::select::{Criterion, Env, FitJob, FrameData, JobResult, SelectError, Stop, select};
+use crate::typed::TypedStage;
+use crate::types::{Candidate, Constraints, FrameModel, GmmSet, facts};
+use pipeline::{Facts, ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -143,11 +143,18 @@ impl TypedStage for Gmm {
     const VERSION: u32 = 1;
     const SUMMARY: &'static str =
         "Fits one GMM per frame over (time, constraint) by EM; K chosen by held-out demos or BIC";
-    const INPUTS: &'static [Port] =
-        &[Port { name: "constraints", ty: CONSTRAINTS, ext: "json", doc: "task-space constraints" }];
+    const INPUTS: &'static [Port] = &[Port::new::<Constraints>("constraints", "task-space constraints")];
     const OUTPUTS: &'static [Port] =
-        &[Port { name: "model", ty: GMM_SET, ext: "json", doc: "one GMM per frame, with scores of every candidate K" }];
-    const RANDOMIZED: bool = true;
+        &[Port::new::<GmmSet>("model", "one GMM per frame, with scores of every candidate K")];
+
+    /// Only k-means initialization draws random numbers; equal time bins are deterministic.
+    fn randomized(p: &Params) -> bool {
+        p.init == Init::Kmeans
+    }
+
+    fn output_facts(_: &Params, inputs: &[&Facts]) -> Vec<Facts> {
+        vec![inputs.first().map_or_else(Facts::new, |c| Facts::new().with_from(c, facts::FRAMES))]
+    }
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
@@ -171,22 +178,17 @@ impl TypedStage for Gmm {
                 format!("`components` must be in 1..={MAX_COMPONENTS}, got {k}"),
             ));
         }
-        if !(p.reg_covar.is_finite() && p.reg_covar >= 0.0) {
-            errors.push(ParamError::new(
-                &["reg_covar"],
-                format!("`reg_covar` must be finite and ≥ 0, got {}", p.reg_covar),
-            ));
+        // The EM settings are checked by the algorithm's own rules (one set of rules), the bounds here.
+        if let Err((name, reason)) = fit_params(p, 1).check() {
+            errors.push(ParamError::new(&[name], format!("`{name}` {reason}")));
         }
-        if !(p.tol.is_finite() && p.tol > 0.0) {
-            errors.push(ParamError::new(&["tol"], format!("`tol` must be finite and > 0, got {}", p.tol)));
-        }
-        if !(1..=MAX_ITER).contains(&p.max_iter) {
+        if p.max_iter > MAX_ITER {
             errors.push(ParamError::new(
                 &["max_iter"],
                 format!("`max_iter` must be in 1..={MAX_ITER}, got {}", p.max_iter),
             ));
         }
-        if !(1..=MAX_RESTARTS).contains(&p.restarts) {
+        if p.restarts > MAX_RESTARTS {
             errors.push(ParamError::new(
                 &["restarts"],
                 format!("`restarts` must be in 1..={MAX_RESTARTS}, got {}", p.restarts),
@@ -195,68 +197,83 @@ impl TypedStage for Gmm {
         errors
     }
 
-    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
-        let c: Constraints = ctx.input(0)?;
-        let set = fit_all(&c, &p, ctx.rng_seed, &|f| ctx.report_progress(f))?;
-        Ok(vec![json(&set)?])
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let c: Constraints = ctx.input("constraints")?;
+        let set = fit_all(&c, p, &StageEnv { ctx, kmeans: p.init == Init::Kmeans })?;
+        for f in &set.frames {
+            for w in f.fit.iter().flat_map(|r| &r.warnings) {
+                ctx.warn(format!("frame `{}`: {w}", f.name));
+            }
+        }
+        ctx.output("model", &set)
     }
 }
 
-/// Fits every frame of the constraints.
-pub fn fit_all(c: &Constraints, p: &Params, seed: u64, progress: &dyn Fn(f64)) -> Result<GmmSet, StageError> {
+/// The engine's side of model selection: labelled seeds, the shared pool, progress and Ctrl-C.
+struct StageEnv<'a, 'c> {
+    ctx: &'a StageContext<'c>,
+    kmeans: bool,
+}
+
+impl Env for StageEnv<'_, '_> {
+    fn seed(&self, job: &FitJob) -> u64 {
+        // Only k-means draws; the stage declares randomness exactly then, so the seed exists.
+        if self.kmeans { self.ctx.seed_for(&job.label()).unwrap_or(0) } else { 0 }
+    }
+    fn map(
+        &self,
+        jobs: &[FitJob],
+        f: &(dyn Fn(&FitJob) -> Option<Result<JobResult, SelectError>> + Sync),
+    ) -> Vec<Option<Result<JobResult, SelectError>>> {
+        self.ctx.par_map(jobs, f)
+    }
+    fn finished(&self, done: usize, total: usize) {
+        self.ctx.progress(done as f64 / total.max(1) as f64, &format!("{done} of {total} fits"));
+    }
+    fn cancelled(&self) -> bool {
+        self.ctx.cancelled()
+    }
+}
+
+/// Fits every frame of the constraints, choosing K per frame.
+pub fn fit_all(c: &Constraints, p: &Params, env: &dyn Env) -> Result<GmmSet, StageError> {
     let ks = p.components.list();
     let demos = c.frames.first().map_or(0, |f| f.demos.len());
     if ks.len() > 1 && p.select == Select::HeldOut && demos < 2 {
         return Err(StageError::new(format!("`select: held_out` needs at least 2 demos, got {demos}"))
             .with_hint("add demos, give one `components` value, or use `select: bic`"));
     }
-    let mut frames = Vec::new();
-    let total = (c.frames.len() * ks.len()).max(1) as f64;
-    for (fi, frame) in c.frames.iter().enumerate() {
-        let all: Vec<usize> = (0..frame.demos.len()).collect();
-        let data = rows(&c.time_secs, &frame.demos, &all);
-        let mut candidates = Vec::new();
-        let mut best: Option<(f64, usize)> = None;
-        for (ki, &k) in ks.iter().enumerate() {
-            let fp = fit_params(p, k, c.time_secs.len() * frame.demos.len());
-            let frame_seed = seed ^ (fi as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-            let (_, report) = fit_gmm(&data, &fp, frame_seed).map_err(|e| fit_error(&frame.name, k, &e))?;
-            let held_out_ll = if ks.len() > 1 && p.select == Select::HeldOut {
-                let mut sum = 0.0;
-                for left in 0..frame.demos.len() {
-                    let train: Vec<usize> = all.iter().copied().filter(|&d| d != left).collect();
-                    let (m, _) = fit_gmm(&rows(&c.time_secs, &frame.demos, &train), &fp, frame_seed)
-                        .map_err(|e| fit_error(&frame.name, k, &e))?;
-                    let test = rows(&c.time_secs, &frame.demos, &[left]);
-                    let ll = log_likelihood(&m, &test).map_err(|e| fit_error(&frame.name, k, &e))?;
-                    sum += ll / test.nrows() as f64;
-                }
-                Some(sum / frame.demos.len() as f64)
-            } else {
-                None
-            };
-            let score = match (p.select, held_out_ll) {
-                (Select::HeldOut, Some(h)) => h,
-                _ => -report.bic,
-            };
-            if best.is_none_or(|(s, _)| score > s) {
-                best = Some((score, k));
-            }
-            candidates.push(Candidate {
-                components: k,
-                log_likelihood: report.log_likelihood,
-                bic: report.bic,
-                aic: report.aic,
-                held_out_ll,
-            });
-            progress((fi * ks.len() + ki + 1) as f64 / total);
-        }
-        let k = best.map_or(ks[0], |b| b.1);
-        let fp = fit_params(p, k, data.nrows());
-        let frame_seed = seed ^ (fi as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-        let (model, fit) = fit_gmm(&data, &fp, frame_seed).map_err(|e| fit_error(&frame.name, k, &e))?;
-        frames.push(FrameModel { name: frame.name.clone(), model, fit: Some(fit), candidates });
-    }
+    let data: Vec<FrameData<'_>> =
+        c.frames.iter().map(|f| FrameData { time: &c.time_secs, demos: &f.demos }).collect();
+    let criterion = match p.select {
+        Select::HeldOut => Criterion::HeldOut,
+        Select::Bic => Criterion::Bic,
+    };
+    let selected = select(&data, &ks, criterion, &|k| fit_params(p, k), env).map_err(|stop| match stop {
+        Stop::Cancelled => StageError::cancelled(),
+        Stop::Fit(e) => fit_error(&c.frames[e.frame].name, e.k, &e.error),
+    })?;
+    let frames = c
+        .frames
+        .iter()
+        .zip(selected)
+        .map(|(f, s)| FrameModel {
+            name: f.name.clone(),
+            model: s.model,
+            fit: Some(s.fit),
+            candidates: s
+                .candidates
+                .into_iter()
+                .map(|c| Candidate {
+                    components: c.k,
+                    log_likelihood: c.report.log_likelihood,
+                    bic: c.report.bic,
+                    aic: c.report.aic,
+                    held_out_ll: c.held_out_ll,
+                })
+                .collect(),
+        })
+        .collect();
     let time_range = match (c.time_secs.first(), c.time_secs.last()) {
         (Some(a), Some(b)) => Some([*a, *b]),
         _ => None,
@@ -264,7 +281,7 @@ pub fn fit_all(c: &Constraints, p: &Params, seed: u64, progress: &dyn Fn(f64)) -
     Ok(GmmSet { time_range, frames })
 }
 
-fn fit_params(p: &Params, k: usize, _n: usize) -> GmmFitParams {
+fn fit_params(p: &Params, k: usize) -> GmmFitParams {
     GmmFitParams {
         components: k,
         init: match p.init {
@@ -283,28 +300,10 @@ fn fit_error(frame: &str, k: usize, e: &crate::algo::gmm::GmmError) -> StageErro
         .with_hint("try fewer components, a larger `reg_covar`, or more demos")
 }
 
-/// Rows (t, y…) of the chosen demos, stacked.
-/// The (t, y) rows of the given demos of one frame, demo after demo.
-pub fn rows(time: &[f64], demos: &[Vec<Vec<f64>>], which: &[usize]) -> DMatrix<f64> {
-    let dims = demos.first().and_then(|d| d.first()).map_or(0, Vec::len);
-    let n = which.len() * time.len();
-    let mut m = DMatrix::zeros(n, dims + 1);
-    let mut r = 0;
-    for &d in which {
-        for (t, y) in time.iter().zip(&demos[d]) {
-            m[(r, 0)] = *t;
-            for (j, v) in y.iter().enumerate() {
-                m[(r, j + 1)] = *v;
-            }
-            r += 1;
-        }
-    }
-    m
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::algo::select::Serial;
     use crate::types::FrameConstraint;
 
     fn base() -> Params {
@@ -344,14 +343,14 @@ mod tests {
     #[test]
     fn fits_each_frame_and_scores_every_candidate() {
         let p = Params { components: Components::Candidates(vec![1, 2, 3]), ..base() };
-        let set = fit_all(&line_constraints(3), &p, 7, &|_| {}).unwrap();
+        let set = fit_all(&line_constraints(3), &p, &Serial { seed: 7 }).unwrap();
         let f = &set.frames[0];
         assert_eq!(f.candidates.len(), 3);
         assert!(f.candidates.iter().all(|c| c.held_out_ll.is_some_and(f64::is_finite)));
         let best = f.candidates.iter().max_by(|a, b| a.held_out_ll.partial_cmp(&b.held_out_ll).unwrap()).unwrap();
         assert_eq!(f.model.priors.len(), best.components);
         assert_eq!(set.time_range, Some([0.0, 1.0]));
-        let again = fit_all(&line_constraints(3), &p, 7, &|_| {}).unwrap();
+        let again = fit_all(&line_constraints(3), &p, &Serial { seed: 7 }).unwrap();
         assert_eq!(serde_json::to_vec(&set).unwrap(), serde_json::to_vec(&again).unwrap());
     }
 
@@ -366,10 +365,10 @@ mod tests {
         }
         c.time_secs = vec![1.0; c.time_secs.len()];
         let p = Params { reg_covar: 0.0, ..base() };
-        let e = fit_all(&c, &p, 0, &|_| {}).unwrap_err();
+        let e = fit_all(&c, &p, &Serial { seed: 0 }).unwrap_err();
         assert!(e.message.starts_with("frame `start`, K = 2: "), "{}", e.message);
         // With the default ridge the same data fits, with finite numbers throughout.
-        let ok = fit_all(&c, &Params { components: Components::One(1), ..base() }, 0, &|_| {}).unwrap();
+        let ok = fit_all(&c, &Params { components: Components::One(1), ..base() }, &Serial { seed: 0 }).unwrap();
         assert!(ok.frames[0].model.covariances[0].iter().flatten().all(|v| v.is_finite()));
     }
 
@@ -388,7 +387,7 @@ mod tests {
     #[test]
     fn held_out_with_one_demo_is_an_error() {
         let p = Params { components: Components::Candidates(vec![1, 2]), ..base() };
-        let e = fit_all(&line_constraints(1), &p, 0, &|_| {}).unwrap_err();
+        let e = fit_all(&line_constraints(1), &p, &Serial { seed: 0 }).unwrap_err();
         assert_eq!(e.message, "`select: held_out` needs at least 2 demos, got 1");
     }
 
@@ -413,7 +412,8 @@ mod tests {
         assert_eq!(paths(Params { components: Components::One(101), ..base() }), ["components"]);
         assert_eq!(paths(Params { reg_covar: -1.0, ..base() }), ["reg_covar"]);
         assert_eq!(paths(Params { reg_covar: f64::NAN, ..base() }), ["reg_covar"]);
-        assert_eq!(paths(Params { tol: 0.0, ..base() }), ["tol"]);
+        assert_eq!(paths(Params { tol: -1e-3, ..base() }), ["tol"]);
+        assert!(paths(Params { tol: 0.0, ..base() }).is_empty(), "tol 0 runs every iteration, as the algorithm allows");
         assert_eq!(paths(Params { max_iter: 0, ..base() }), ["max_iter"]);
         assert_eq!(paths(Params { restarts: 0, ..base() }), ["restarts"]);
         assert_eq!(paths(Params { max_iter: MAX_ITER + 1, ..base() }), ["max_iter"]);

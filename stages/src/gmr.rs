@@ -16,8 +16,8 @@
 //! ```
 
 use crate::algo::gmr::{CovarianceConvention, GmrRegressor};
-use crate::typed::{TypedStage, json};
-use crate::types::{FrameGmr, GMM_SET, GMR_SET, GmmSet, GmrSet};
+use crate::typed::TypedStage;
+use crate::types::{FrameGmr, GmmSet, GmrSet, facts};
 use nalgebra::DMatrix;
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
@@ -73,9 +73,21 @@ impl TypedStage for Gmr {
     const KIND: &'static str = "gmr";
     const VERSION: u32 = 2;
     const SUMMARY: &'static str = "Gaussian Mixture Regression on time: mean and covariance of each frame's constraint";
-    const INPUTS: &'static [Port] = &[Port { name: "model", ty: GMM_SET, ext: "json", doc: "one GMM per frame" }];
+    const INPUTS: &'static [Port] = &[Port::new::<GmmSet>("model", "one GMM per frame")];
     const OUTPUTS: &'static [Port] =
-        &[Port { name: "regression", ty: GMR_SET, ext: "json", doc: "per frame: mean and covariance at each time" }];
+        &[Port::new::<GmrSet>("regression", "per frame: mean and covariance at each time")];
+
+    /// Passes the model's frames on; conditioned on time when `inputs` is `[0]`.
+    fn output_facts(p: &Params, inputs: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
+        let mut out = pipeline::Facts::new();
+        if let Some(model) = inputs.first() {
+            out = out.with_from(model, facts::FRAMES);
+        }
+        if p.inputs == [0] {
+            out = out.with(facts::ON_TIME);
+        }
+        vec![out]
+    }
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
@@ -128,9 +140,9 @@ impl TypedStage for Gmr {
         errors
     }
 
-    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
-        let set: GmmSet = ctx.input(0)?;
-        Ok(vec![json(&regress(&set, &p)?)?])
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let set: GmmSet = ctx.input("model")?;
+        ctx.output("regression", &regress(&set, p)?)
     }
 }
 

@@ -5,36 +5,39 @@ pub mod algo;
 mod typed;
 pub mod types;
 
-mod align;
-mod figures;
-mod gmm;
-mod gmr;
-mod load_demos;
-mod load_gmm;
-mod reproduce;
-mod score;
-mod synth_demos;
-mod task_constraints;
-
 pub use load_demos::load as load_demo_files;
-pub use typed::TypedStage;
+pub use typed::{TypedStage, boxed};
 
 use pipeline::Registry;
 
-/// Every stage kind, one line each.
-pub fn registry() -> Registry {
-    Registry::new(vec![
-        typed::boxed::<load_demos::LoadDemos>(),
-        typed::boxed::<synth_demos::SynthDemos>(),
-        typed::boxed::<align::Align>(),
-        typed::boxed::<task_constraints::TaskConstraints>(),
-        typed::boxed::<gmm::Gmm>(),
-        typed::boxed::<load_gmm::LoadGmm>(),
-        typed::boxed::<gmr::Gmr>(),
-        typed::boxed::<reproduce::Reproduce>(),
-        typed::boxed::<score::Score>(),
-        typed::boxed::<figures::Figures>(),
-    ])
-    .with_canonical(types::GMM_SET, types::canonical_gmm_set)
-    .with_inline(types::METRICS)
+/// Declares the stage kinds: each line names the module (one file per kind) and its type. The module
+/// declarations, the registry, the schema (`lfd schema`) and the stage tables of the README and ARCHITECTURE
+/// (`lfd stages --markdown`, checked by a freshness test) all come from this one list.
+macro_rules! stage_kinds {
+    ($($module:ident::$kind:ident),* $(,)?) => {
+        $(mod $module;)*
+
+        /// Every stage kind.
+        pub fn registry() -> Registry {
+            Registry::new(all())
+        }
+
+        /// Every stage kind, boxed, for a registry that adds its own (tests).
+        pub fn all() -> Vec<Box<dyn pipeline::Stage>> {
+            vec![$(typed::boxed::<$module::$kind>()),*]
+        }
+    };
+}
+
+stage_kinds! {
+    load_demos::LoadDemos,
+    synth_demos::SynthDemos,
+    align::Align,
+    task_constraints::TaskConstraints,
+    gmm::Gmm,
+    load_gmm::LoadGmm,
+    gmr::Gmr,
+    reproduce::Reproduce,
+    score::Score,
+    figures::Figures,
 }

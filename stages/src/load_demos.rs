@@ -16,8 +16,8 @@
 //!     files: data/mouse-3/*.csv
 //! ```
 
-use crate::typed::{TypedStage, json};
-use crate::types::{DEMOS, Demo, Demos, Orientation, Rows};
+use crate::typed::TypedStage;
+use crate::types::{Demo, Demos, Orientation, Rows};
 use pipeline::{FileInput, ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -75,7 +75,7 @@ impl TypedStage for LoadDemos {
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "Reads demonstrations from CSV files, one file per demo";
     const INPUTS: &'static [Port] = &[];
-    const OUTPUTS: &'static [Port] = &[Port { name: "demos", ty: DEMOS, ext: "json", doc: "the demonstrations" }];
+    const OUTPUTS: &'static [Port] = &[Port::new::<Demos>("demos", "the demonstrations")];
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
@@ -109,9 +109,9 @@ impl TypedStage for LoadDemos {
         vec![p.files.clone()]
     }
 
-    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
-        let demos = load_with(ctx.files, &p)?;
-        Ok(vec![json(&demos)?])
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let demos = load_with(ctx.files, p)?;
+        ctx.output("demos", &demos)
     }
 }
 

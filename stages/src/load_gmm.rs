@@ -17,8 +17,8 @@
 //!   params: { file: models/mouse.json }
 //! ```
 
-use crate::typed::{TypedStage, json};
-use crate::types::{FrameModel, GMM_SET, GmmSet};
+use crate::typed::TypedStage;
+use crate::types::{FrameModel, GmmSet};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -52,7 +52,7 @@ impl TypedStage for LoadGmm {
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "Reads one GMM per frame (priors, means, covariances) from a JSON file";
     const INPUTS: &'static [Port] = &[];
-    const OUTPUTS: &'static [Port] = &[Port { name: "model", ty: GMM_SET, ext: "json", doc: "one GMM per frame" }];
+    const OUTPUTS: &'static [Port] = &[Port::new::<GmmSet>("model", "one GMM per frame")];
 
     fn validate(p: &Params) -> Vec<ParamError> {
         // Absolute paths and paths leaving the project are refused by the engine, for every stage that reads files.
@@ -63,9 +63,9 @@ impl TypedStage for LoadGmm {
         vec![p.file.clone()]
     }
 
-    fn compute(_p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
+    fn compute(_p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
         let file = ctx.files.first().ok_or_else(|| StageError::new("no model file was given"))?;
-        Ok(vec![json(&parse(&file.path, &file.read_all()?)?)?])
+        ctx.output("model", &parse(&file.path, &file.read_all()?)?)
     }
 }
 
@@ -153,7 +153,7 @@ mod round_trip {
             demos_ee: vec![],
         };
         let p: crate::gmm::Params = serde_json::from_value(serde_json::json!({"components": 2})).unwrap();
-        let set = crate::gmm::fit_all(&c, &p, 1, &|_| {}).unwrap();
+        let set = crate::gmm::fit_all(&c, &p, &crate::algo::select::Serial { seed: 1 }).unwrap();
         let bytes = serde_json::to_vec_pretty(&set).unwrap();
         let back = super::parse("model.json", &bytes).unwrap();
         assert_eq!(back.frames[0].model, set.frames[0].model);

@@ -26,8 +26,8 @@
 
 use crate::algo::gaussian::product_of_gaussians;
 use crate::task_constraints::rotation_2d;
-use crate::typed::{TypedStage, json};
-use crate::types::{FramePath, GMR_SET, GmrSet, METRICS, Metrics, REPRODUCTION, Reproduction};
+use crate::typed::TypedStage;
+use crate::types::{FramePath, GmrSet, Metrics, Reproduction, facts};
 use nalgebra::{DMatrix, DVector};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
@@ -143,10 +143,10 @@ impl TypedStage for Reproduce {
     const SUMMARY: &'static str =
         "Trajectory for new (and moving) object positions: product of the frames' GMR Gaussians";
     const INPUTS: &'static [Port] =
-        &[Port { name: "regression", ty: GMR_SET, ext: "json", doc: "per frame GMR mean and covariance" }];
+        &[Port::new::<GmrSet>("regression", "per frame GMR mean and covariance").requiring(&[facts::NEEDS_ON_TIME])];
     const OUTPUTS: &'static [Port] = &[
-        Port { name: "trajectory", ty: REPRODUCTION, ext: "json", doc: "mean and covariance per time step" },
-        Port { name: "metrics", ty: METRICS, ext: "json", doc: "reach distances, path length, smoothness" },
+        Port::new::<Reproduction>("trajectory", "mean and covariance per time step"),
+        Port::new::<Metrics>("metrics", "reach distances, path length, smoothness"),
     ];
 
     fn validate(p: &Params) -> Vec<ParamError> {
@@ -209,15 +209,53 @@ impl TypedStage for Reproduce {
         errors
     }
 
-    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
-        let set: GmrSet = ctx.input(0)?;
-        let (traj, metrics) = reproduce(&set, &p)?;
-        let outputs = vec![json(&traj)?, json(&metrics)?];
-        // A missed target fails the stage, but its trajectory is kept so that the figures show what went wrong.
-        match check_reach(&set, &metrics, &p) {
-            Ok(()) => Ok(outputs),
-            Err(e) => Err(e.with_outputs(outputs)),
+    /// When the regression's frames are known at load time, every object must be one of them and every frame
+    /// must have a position: the mismatch is an error before anything runs.
+    fn check_inputs(p: &Params, inputs: &[&pipeline::Facts]) -> Vec<ParamError> {
+        let Some(frames) = inputs.first().and_then(|f| f.values(facts::FRAMES)) else { return Vec::new() };
+        let mut errors = Vec::new();
+        for name in p.objects.keys() {
+            if !frames.contains(name) {
+                errors.push(
+                    ParamError::new(
+                        &["objects", name],
+                        format!("object `{name}` is not a frame of the model (frames: {})", frames.join(", ")),
+                    )
+                    .with_hint(match pipeline::diag::nearest(name, frames.iter().map(String::as_str)) {
+                        Some(near) => format!("did you mean `{near}`?"),
+                        None => "name the objects as `task_constraints` does".to_owned(),
+                    }),
+                );
+            }
         }
+        for f in frames {
+            let missing = match f.as_str() {
+                "world" => false,
+                "start" => p.start.is_none(),
+                other => !p.objects.contains_key(other),
+            };
+            if missing {
+                let (path, hint) = if f == "start" {
+                    (vec!["start"], "add `start: [x, y]`".to_owned())
+                } else {
+                    (vec!["objects"], format!("add `{f}: [x, y]` under `objects`"))
+                };
+                errors.push(
+                    ParamError::new(&path, format!("the model has a frame `{f}` but no position is given for it"))
+                        .with_hint(hint),
+                );
+            }
+        }
+        errors
+    }
+
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let set: GmrSet = ctx.input("regression")?;
+        let (traj, metrics) = reproduce(&set, p)?;
+        ctx.output("trajectory", &traj)?;
+        ctx.output("metrics", &metrics)?;
+        // A missed target fails the stage, but its trajectory is kept so that the figures show what went wrong.
+        check_reach(&set, &metrics, p).map_err(StageError::with_outputs)
     }
 }
 

@@ -13,8 +13,8 @@
 //! ```
 
 use crate::algo::gmm::{n_free_parameters, score_samples};
-use crate::typed::{TypedStage, json};
-use crate::types::{CONSTRAINTS, Constraints, GMM_SET, GmmSet, METRICS, Metrics};
+use crate::typed::TypedStage;
+use crate::types::{Constraints, GmmSet, Metrics};
 use pipeline::{Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -33,16 +33,16 @@ impl TypedStage for Score {
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "Log-likelihood of task-space data under a GMM per frame (fitted or loaded)";
     const INPUTS: &'static [Port] = &[
-        Port { name: "model", ty: GMM_SET, ext: "json", doc: "one GMM per frame" },
-        Port { name: "constraints", ty: CONSTRAINTS, ext: "json", doc: "the data to score" },
+        Port::new::<GmmSet>("model", "one GMM per frame"),
+        Port::new::<Constraints>("constraints", "the data to score"),
     ];
     const OUTPUTS: &'static [Port] =
-        &[Port { name: "metrics", ty: METRICS, ext: "json", doc: "log-likelihood, per sample and BIC per frame" }];
+        &[Port::new::<Metrics>("metrics", "log-likelihood, per sample and BIC per frame")];
 
-    fn compute(_p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
-        let set: GmmSet = ctx.input(0)?;
-        let c: Constraints = ctx.input(1)?;
-        Ok(vec![json(&score(&set, &c)?)?])
+    fn compute(_p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let set: GmmSet = ctx.input("model")?;
+        let c: Constraints = ctx.input("constraints")?;
+        ctx.output("metrics", &score(&set, &c)?)
     }
 }
 
@@ -60,7 +60,7 @@ pub fn score(set: &GmmSet, c: &Constraints) -> Result<Metrics, StageError> {
             )));
         };
         let all: Vec<usize> = (0..data.demos.len()).collect();
-        let rows = crate::gmm::rows(&c.time_secs, &data.demos, &all);
+        let rows = crate::algo::select::rows(&c.time_secs, &data.demos, &all);
         let scores = score_samples(&f.model, &rows).map_err(|e| StageError::new(format!("frame `{}`: {e}", f.name)))?;
         let n = scores.len();
         if n == 0 {

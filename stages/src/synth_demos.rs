@@ -10,8 +10,8 @@
 //! ```
 
 use crate::algo::synth::{MouseParams, ObstacleParams, SynthDemo, mouse_demos, obstacle_demos};
-use crate::typed::{TypedStage, json};
-use crate::types::{DEMOS, Demo, Demos, Orientation, Rows};
+use crate::typed::TypedStage;
+use crate::types::{Demo, Demos, Orientation, Rows};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -45,8 +45,11 @@ impl TypedStage for SynthDemos {
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "Generates human-like 2-D demonstrations of the mouse or obstacle task";
     const INPUTS: &'static [Port] = &[];
-    const OUTPUTS: &'static [Port] = &[Port { name: "demos", ty: DEMOS, ext: "json", doc: "the generated demos" }];
-    const RANDOMIZED: bool = true;
+    const OUTPUTS: &'static [Port] = &[Port::new::<Demos>("demos", "the generated demos")];
+
+    fn randomized(_: &Params) -> bool {
+        true
+    }
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let result = match p.task {
@@ -59,12 +62,12 @@ impl TypedStage for SynthDemos {
         }
     }
 
-    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
         let raw = match p.task {
-            Task::Mouse => mouse_demos(&p.mouse, ctx.rng_seed),
-            Task::Obstacle => obstacle_demos(&p.obstacle, ctx.rng_seed),
+            Task::Mouse => mouse_demos(&p.mouse, ctx.seed()?),
+            Task::Obstacle => obstacle_demos(&p.obstacle, ctx.seed()?),
         };
-        Ok(vec![json(&to_demos(&raw))?])
+        ctx.output("demos", &to_demos(&raw))
     }
 }
 

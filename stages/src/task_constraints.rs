@@ -13,8 +13,8 @@
 //!   params: { objects: [file, bin] }
 //! ```
 
-use crate::typed::{TypedStage, json};
-use crate::types::{CONSTRAINTS, Constraints, DEMOS, Demo, Demos, FrameConstraint, Orientation};
+use crate::typed::TypedStage;
+use crate::types::{Constraints, Demo, Demos, FrameConstraint, Orientation, facts};
 use nalgebra::{DVector, Matrix2, Matrix3, Quaternion, UnitQuaternion};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
@@ -64,9 +64,23 @@ impl TypedStage for TaskConstraints {
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "End effector relative to each object (in its frame) over time, per aligned demo";
     const INPUTS: &'static [Port] =
-        &[Port { name: "demos", ty: DEMOS, ext: "json", doc: "aligned demonstrations (equal lengths)" }];
-    const OUTPUTS: &'static [Port] =
-        &[Port { name: "constraints", ty: CONSTRAINTS, ext: "json", doc: "one constraint per frame and demo" }];
+        &[Port::new::<Demos>("demos", "aligned demonstrations (equal lengths)").requiring(&[facts::NEEDS_ALIGNED])];
+    const OUTPUTS: &'static [Port] = &[Port::new::<Constraints>("constraints", "one constraint per frame and demo")];
+
+    /// The frames are known at load time when `objects` names them.
+    fn output_facts(p: &Params, _: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
+        let out = pipeline::Facts::new();
+        let Some(objects) = &p.objects else { return vec![out] };
+        let mut frames: Vec<String> = Vec::new();
+        if p.include_world {
+            frames.push("world".into());
+        }
+        if p.include_start {
+            frames.push("start".into());
+        }
+        frames.extend(objects.iter().cloned());
+        vec![out.with_values(facts::FRAMES, frames)]
+    }
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
@@ -98,9 +112,9 @@ impl TypedStage for TaskConstraints {
         errors
     }
 
-    fn compute(p: Params, ctx: &StageContext<'_>) -> Result<Vec<Vec<u8>>, StageError> {
-        let demos: Demos = ctx.input(0)?;
-        Ok(vec![json(&constraints(&demos, &p)?)?])
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let demos: Demos = ctx.input("demos")?;
+        ctx.output("constraints", &constraints(&demos, p)?)
     }
 }
 

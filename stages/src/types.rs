@@ -1,11 +1,7 @@
-//! Artifact types that flow between stages, with their port type names. Plain data: no IO, no algorithm.
+//! Artifact types that flow between stages, each declared as an [`pipeline::Artifact`] (its type name, codec
+//! and role), and the facts stages attach to them at load time. Plain data: no IO, no algorithm.
 
 use serde::{Deserialize, Serialize};
-
-/// Port type name of [`Demos`].
-pub const DEMOS: &str = "Demos";
-/// Port type name of [`AlignReport`].
-pub const ALIGN_REPORT: &str = "AlignReport";
 
 /// A set of demonstrations that share one column layout.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -285,21 +281,6 @@ pub struct AlignedDemo {
     pub dtw_cost: f64,
 }
 
-/// Port type name of [`Constraints`].
-pub const CONSTRAINTS: &str = "Constraints";
-/// Port type name of [`GmmSet`].
-pub const GMM_SET: &str = "GmmSet";
-/// Port type name of [`GmrSet`].
-pub const GMR_SET: &str = "GmrSet";
-/// Port type name of [`Reproduction`].
-pub const REPRODUCTION: &str = "Reproduction";
-/// Port type name of [`Metrics`].
-pub const METRICS: &str = "Metrics";
-/// Port type name of an SVG figure.
-pub const FIGURE_SVG: &str = "FigureSvg";
-/// Port type name of a PNG figure.
-pub const FIGURE_PNG: &str = "FigurePng";
-
 /// Task-space constraints: the end effector relative to each frame (object), per aligned demo.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -406,6 +387,45 @@ pub struct FramePath {
 #[serde(deny_unknown_fields)]
 pub struct Metrics {
     pub values: std::collections::BTreeMap<String, f64>,
+}
+
+pipeline::json_artifact!(Demos, "Demos");
+pipeline::json_artifact!(AlignReport, "AlignReport");
+pipeline::json_artifact!(Constraints, "Constraints");
+pipeline::json_artifact!(GmmSet, "GmmSet", Data, canonical_gmm_set);
+pipeline::json_artifact!(GmrSet, "GmrSet");
+pipeline::json_artifact!(Reproduction, "Reproduction");
+pipeline::json_artifact!(Metrics, "Metrics", Metrics);
+
+/// An SVG figure (the bytes of the file).
+pub struct FigureSvg(pub Vec<u8>);
+pipeline::bytes_artifact!(FigureSvg, "FigureSvg", "svg", Figure);
+
+/// A PNG figure (the bytes of the file).
+pub struct FigurePng(pub Vec<u8>);
+pipeline::bytes_artifact!(FigurePng, "FigurePng", "png", Figure);
+
+/// Facts stages attach to their outputs at load time (see [`pipeline::Facts`]).
+pub mod facts {
+    use pipeline::Requirement;
+
+    /// Demos resampled to a common time base (every demo has the same samples).
+    pub const ALIGNED: &str = "aligned";
+    /// The frames (objects) of constraints, models and regressions, by name.
+    pub const FRAMES: &str = "frames";
+    /// A regression conditioned on time (dimension 0 of the model).
+    pub const ON_TIME: &str = "conditioned_on_time";
+
+    pub const NEEDS_ALIGNED: Requirement = Requirement {
+        fact: ALIGNED,
+        meaning: "aligned to a common time (equal lengths)",
+        hint: "wire the demos through an `align` stage first",
+    };
+    pub const NEEDS_ON_TIME: Requirement = Requirement {
+        fact: ON_TIME,
+        meaning: "conditioned on time",
+        hint: "leave `gmr`'s `inputs` at its default `[0]` (time) for a reproduction",
+    };
 }
 
 /// Canonical form of a `GmmSet` for comparison: each frame's components sorted by mean (then prior), so a model whose

@@ -502,7 +502,19 @@ fn best_of_restarts(
 }
 
 fn validate_params(p: &GmmFitParams) -> Result<(), GmmError> {
-    let invalid = |name, reason: String| Err(GmmError::InvalidParameter { name, reason });
+    p.check().map_err(|(name, reason)| GmmError::InvalidParameter { name, reason })
+}
+
+impl GmmFitParams {
+    /// The one set of rules for EM settings (the `gmm` stage checks its params with it): the offending field and
+    /// why.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        check_fit_params(self)
+    }
+}
+
+fn check_fit_params(p: &GmmFitParams) -> Result<(), (&'static str, String)> {
+    let invalid = |name, reason: String| Err((name, reason));
     if p.components == 0 {
         return invalid("components", "must be at least 1".into());
     }

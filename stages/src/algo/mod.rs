@@ -5,4 +5,5 @@ pub mod gaussian;
 pub mod gmm;
 pub mod gmr;
 pub mod kmeans;
+pub mod select;
 pub mod synth;
