@@ -55,6 +55,12 @@ pub struct StageRecord {
     /// The experiment seed of this instance where a `seed` override or matrix value changed it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
+    /// The stage's `description:` from the experiment.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    /// Warnings the stage gave when it computed these outputs (kept with the cache entry, so a hit has them too).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 impl StageRecord {
@@ -99,6 +105,8 @@ pub fn build(plan: &Plan<'_>, report: &Report, jobs: usize, started_unix_ms: u12
                 duration_ms: 0.0,
                 error: None,
                 seed: (n.seed != plan.seed).then_some(n.seed),
+                description: n.description.clone(),
+                warnings: Vec::new(),
             };
             match &report.outcomes[node.index()] {
                 Outcome::Done(d) => {
@@ -108,6 +116,7 @@ pub fn build(plan: &Plan<'_>, report: &Report, jobs: usize, started_unix_ms: u12
                     rec.files.clone_from(&d.files);
                     rec.outputs.clone_from(&d.outputs);
                     rec.duration_ms = d.duration.as_secs_f64() * 1e3;
+                    rec.warnings.clone_from(&d.warnings);
                 }
                 Outcome::Failed(e) => {
                     rec.result = "failed".into();
@@ -121,6 +130,7 @@ pub fn build(plan: &Plan<'_>, report: &Report, jobs: usize, started_unix_ms: u12
                     rec.files.clone_from(&d.files);
                     rec.outputs.clone_from(&d.outputs);
                     rec.duration_ms = d.duration.as_secs_f64() * 1e3;
+                    rec.warnings.clone_from(&d.warnings);
                 }
                 Outcome::Skipped(up) => {
                     rec.result = "skipped".into();

@@ -1,6 +1,7 @@
 //! `lfd dag`: the stage graph as text, Mermaid or DOT.
 
 use crate::cli::{Code, ExpArgs};
+use petgraph::dot::{Config, Dot, RankDir};
 use pipeline::Registry;
 use pipeline::plan::NodeIndex;
 use std::fmt::Write as _;
@@ -56,6 +57,9 @@ pub fn render(plan: &pipeline::Plan<'_>, format: Format) -> String {
         Format::Text => {
             for node in plan.order() {
                 let _ = writeln!(out, "{} ({})", plan.label(node), plan.graph[node].stage.kind());
+                if let Some(d) = &plan.graph[node].description {
+                    let _ = writeln!(out, "  # {d}");
+                }
                 for w in wires.iter().filter(|w| w.to == node) {
                     let _ = writeln!(out, "  {} <- {}/{} ({})", w.port, plan.label(w.from), w.output, w.ty);
                 }
@@ -77,20 +81,20 @@ pub fn render(plan: &pipeline::Plan<'_>, format: Format) -> String {
             }
         }
         Format::Dot => {
-            out.push_str("digraph lfd {\n  rankdir=LR;\n  node [shape=box];\n");
+            // petgraph writes (and escapes) the graph; node n is plan node n, so ids match the other formats.
+            let mut g = petgraph::graph::DiGraph::<String, String>::new();
             for node in plan.order() {
-                let _ = writeln!(
-                    out,
-                    "  {} [label=\"{}\\n({})\"];",
-                    id(node),
-                    plan.label(node),
-                    plan.graph[node].stage.kind()
-                );
+                g.add_node(format!("{} ({})", plan.label(node), plan.graph[node].stage.kind()));
             }
             for w in &wires {
-                let _ = writeln!(out, "  {} -> {} [label=\"{} → {}\"];", id(w.from), id(w.to), w.output, w.port);
+                g.add_edge(w.from, w.to, format!("{} → {}", w.output, w.port));
             }
-            out.push_str("}\n");
+            let config = [Config::RankDir(RankDir::LR)];
+            let _ = write!(
+                out,
+                "{}",
+                Dot::with_attr_getters(&g, &config, &|_, _| String::new(), &|_, _| "shape = box ".into())
+            );
         }
     }
     out

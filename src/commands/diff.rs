@@ -279,34 +279,42 @@ pub fn markdown(r: &DiffReport) -> String {
     s
 }
 
+#[derive(serde::Serialize)]
+struct Page {
+    old: String,
+    new: String,
+    figures: Vec<SideBySide>,
+}
+
+#[derive(serde::Serialize)]
+struct SideBySide {
+    label: String,
+    name: String,
+    same: bool,
+    left: Option<String>,
+    left_missing: &'static str,
+    right: Option<String>,
+}
+
+/// Every SVG figure of the new side beside the old one (`templates/diff.html`).
 fn side_by_side(r: &DiffReport, old: &Lock, new: &Lock, ws: &Workspace) -> String {
-    let mut h = String::from(
-        "<!doctype html><html><head><meta charset=\"utf-8\"><title>lfd diff</title><style>body{font-family:sans-serif;margin:2em}\
-.row{display:flex;gap:1em}.row div{flex:1}svg{max-width:100%;height:auto;border:1px solid #ddd}</style></head><body>",
-    );
-    let esc = |s: &str| s.replace('&', "&amp;").replace('<', "&lt;");
-    let _ = write!(h, "<h1>lfd diff</h1><p>left: {} · right: {}</p>", esc(&r.old), esc(&r.new));
+    let fetch = |h: &pipeline::hash::ContentHash| {
+        ws.cache.object(h).ok().flatten().map(|b| String::from_utf8_lossy(&b).into_owned())
+    };
+    let mut figures = Vec::new();
     for (label, s) in &new.stages {
         for (name, o) in s.outputs.iter().filter(|(_, o)| o.ty == stages::types::FigureSvg::TYPE) {
             let left = old.stages.get(label).and_then(|x| x.outputs.get(name));
-            let fetch = |h: &pipeline::hash::ContentHash| {
-                ws.cache.object(h).ok().flatten().map_or_else(
-                    || "<p>(not in the local cache)</p>".to_owned(),
-                    |b| String::from_utf8_lossy(&b).into_owned(),
-                )
-            };
-            let same = left.is_some_and(|l| l.hash == o.hash);
-            let _ = write!(
-                h,
-                "<h2>{} · {}{}</h2><div class=\"row\"><div>{}</div><div>{}</div></div>",
-                esc(label),
-                esc(name),
-                if same { " (identical)" } else { "" },
-                left.map_or_else(|| "<p>(absent)</p>".to_owned(), |l| fetch(&l.hash)),
-                fetch(&o.hash)
-            );
+            figures.push(SideBySide {
+                label: label.clone(),
+                name: name.clone(),
+                same: left.is_some_and(|l| l.hash == o.hash),
+                left: left.and_then(|l| fetch(&l.hash)),
+                left_missing: if left.is_some() { "not in the local cache" } else { "absent" },
+                right: fetch(&o.hash),
+            });
         }
     }
-    h.push_str("</body></html>\n");
-    h
+    let page = Page { old: r.old.clone(), new: r.new.clone(), figures };
+    super::html::render("diff.html", include_str!("../templates/diff.html"), &page)
 }

@@ -8,6 +8,7 @@ pub mod dag;
 pub mod diff;
 pub mod gc;
 pub mod generate;
+pub mod html;
 pub mod report;
 pub mod run;
 pub mod runs;

@@ -4,8 +4,8 @@ use crate::cli::{Code, ExpArgs};
 use pipeline::exec::Workspace;
 use pipeline::record::RunRecord;
 use pipeline::{Artifact as _, Plan, Registry, Role};
+use serde::Serialize;
 use stages::types::GmmSet;
-use std::fmt::Write as _;
 use std::path::PathBuf;
 
 pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs) -> anyhow::Result<Code> {
@@ -61,170 +61,229 @@ fn significant(x: f64) -> String {
     if x.abs() >= 1e6 || x.abs() < 1e-4 { format!("{x:.3e}") } else { format!("{x:.digits$}") }
 }
 
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+/// The page's data; `templates/report.html` lays it out and escapes every value but the inline SVGs.
+#[derive(Serialize)]
+struct Page {
+    title: String,
+    description: Option<String>,
+    status: String,
+    seed: u64,
+    version: String,
+    instances: usize,
+    wall: String,
+    overrides: String,
+    sweep: Option<Sweep>,
+    selections: Vec<Selection>,
+    warnings: Vec<Warning>,
+    metrics: Vec<MetricGroup>,
+    figure_groups: Vec<FigureGroup>,
+    stages: Vec<StageRow>,
+    params: String,
+    experiment: String,
 }
+
+#[derive(Serialize)]
+struct Sweep {
+    variants: usize,
+    columns: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+#[derive(Serialize)]
+struct Selection {
+    label: String,
+    rows: Vec<SelectionRow>,
+}
+
+#[derive(Serialize)]
+struct SelectionRow {
+    frame: String,
+    k_chosen: usize,
+    k: usize,
+    chosen: bool,
+    ll: String,
+    bic: String,
+    aic: String,
+    held_out: String,
+}
+
+#[derive(Serialize)]
+struct Warning {
+    label: String,
+    message: String,
+}
+
+#[derive(Serialize)]
+struct MetricGroup {
+    label: String,
+    values: Vec<MetricRow>,
+}
+
+#[derive(Serialize)]
+struct MetricRow {
+    name: String,
+    value: String,
+    unit: &'static str,
+}
+
+#[derive(Serialize)]
+struct FigureGroup {
+    label: String,
+    /// In a sweep each variant's figures fold away under its name; the table above compares the variants.
+    fold: bool,
+    figures: Vec<Figure>,
+}
+
+#[derive(Serialize)]
+struct Figure {
+    name: String,
+    svg: String,
+}
+
+#[derive(Serialize)]
+struct StageRow {
+    label: String,
+    kind: String,
+    description: String,
+    failed: bool,
+    result: String,
+    error: Option<String>,
+    ms: String,
+    key: String,
+    params: String,
+}
+
+const TEMPLATE: &str = include_str!("../templates/report.html");
 
 fn render(ws: &Workspace, plan: &Plan<'_>, rec: &RunRecord) -> String {
     let role = |ty: &str| plan.artifact(ty).map(|a| a.role);
     let is_svg_figure = |ty: &str| plan.artifact(ty).is_some_and(|a| a.role == Role::Figure && a.ext == "svg");
-    let mut h = String::new();
-    let title = format!("lfd report: {}", plan.name);
-    let _ = write!(
-        h,
-        "<!doctype html><html><head><meta charset=\"utf-8\"><title>{}</title><style>\
-body{{font-family:sans-serif;margin:2em auto;max-width:1100px;color:#222}}\
-table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:90%}}\
-th{{background:#f3f3f3}}pre{{background:#f7f7f7;padding:1em;overflow:auto;font-size:85%}}\
-figure{{margin:1em 0}}figure svg{{max-width:100%;height:auto;border:1px solid #eee}}figcaption{{color:#555}}\
-.fail{{color:#b00}}</style></head><body>",
-        esc(&title)
-    );
-    let _ = write!(h, "<h1>{}</h1>", esc(&title));
-    if let Some(d) = &plan.description {
-        let _ = write!(h, "<p>{}</p>", esc(d));
-    }
-    let _ = write!(
-        h,
-        "<p>status <b>{}</b> · seed {} · lfd {} · {} stage instances · wall {:.1} ms · overrides: {}</p>",
-        esc(&rec.status),
-        rec.seed,
-        esc(&rec.lfd_version),
-        rec.stages.len(),
-        rec.wall_ms,
-        if rec.overrides.is_empty() { "none".into() } else { esc(&rec.overrides.join(" ")) }
-    );
-    // A sweep first: one row per variant, its values and metrics, so that variants compare at a glance.
-    if plan.variants.len() > 1 {
-        let t = super::table::build(plan, rec, ws, &|ty| plan.artifact(ty).is_some_and(|a| a.role == Role::Metrics));
-        let _ = write!(h, "<h2>Sweep: {} variants</h2><table><tr>", plan.variants.len());
-        for c in t.params.iter().chain(&t.metrics) {
-            let _ = write!(h, "<th>{}</th>", esc(c));
+    let view = |o: &pipeline::cache::OutputRef| {
+        let bytes = ws.cache.object(&o.hash).ok().flatten()?;
+        plan.artifact(&o.ty).and_then(|a| a.raw_view(&bytes)).and_then(Result::ok)
+    };
+    let pretty = |v: &serde_json::Value| serde_json::to_string_pretty(v).unwrap_or_else(|e| e.to_string());
+    let sweep = (plan.variants.len() > 1).then(|| {
+        let t = super::table::build(plan, rec, ws, &|ty| role(ty) == Some(Role::Metrics));
+        Sweep {
+            variants: plan.variants.len(),
+            columns: t.params.iter().chain(&t.metrics).cloned().collect(),
+            rows: t
+                .rows
+                .iter()
+                .map(|(cells, values)| {
+                    let metrics =
+                        t.metrics.iter().map(|m| values.get(m).map(|x| format!("{x:.6}")).unwrap_or_default());
+                    cells.iter().cloned().chain(metrics).collect()
+                })
+                .collect(),
         }
-        h.push_str("</tr>");
-        for (cells, values) in &t.rows {
-            h.push_str("<tr>");
-            for c in cells {
-                let _ = write!(h, "<td>{}</td>", esc(c));
-            }
-            for m in &t.metrics {
-                let _ = write!(h, "<td>{}</td>", values.get(m).map(|x| format!("{x:.6}")).unwrap_or_default());
-            }
-            h.push_str("</tr>");
-        }
-        h.push_str("</table>");
-    }
+    });
     // Model selection: the chosen number of components per frame, with every candidate's scores.
+    let mut selections = Vec::new();
     for s in &rec.stages {
         for o in s.outputs.iter().filter(|o| o.ty == GmmSet::TYPE) {
-            let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
-            let Some(Ok(v)) = plan.artifact(&o.ty).and_then(|a| a.raw_view(&bytes)) else { continue };
-            let Some(frames) = v.get("frames").and_then(|f| f.as_array()) else { continue };
-            let _ = write!(h, "<h2>Model selection: {}</h2>", esc(&s.label()));
-            h.push_str("<table><tr><th>frame</th><th>K chosen</th><th>K</th><th>log-likelihood</th><th>BIC</th><th>AIC</th><th>held-out log-likelihood per sample</th></tr>");
-            for f in frames {
-                let name = f.get("name").and_then(|n| n.as_str()).unwrap_or("?");
-                let chosen = f.pointer("/model/priors").and_then(|p| p.as_array()).map_or(0, Vec::len);
-                for c in f.get("candidates").and_then(|c| c.as_array()).into_iter().flatten() {
-                    let k = c.get("components").and_then(serde_json::Value::as_u64).unwrap_or(0);
-                    let num = |key: &str| {
-                        c.get(key).and_then(serde_json::Value::as_f64).map_or_else(|| "—".into(), |x| format!("{x:.4}"))
-                    };
-                    let mark = if k as usize == chosen { " style=\"font-weight:bold\"" } else { "" };
-                    let _ = write!(
-                        h,
-                        "<tr{mark}><td>{}</td><td>{chosen}</td><td>{k}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-                        esc(name),
-                        num("log_likelihood"),
-                        num("bic"),
-                        num("aic"),
-                        num("held_out_ll")
-                    );
-                }
-            }
-            h.push_str("</table>");
+            let Some(set) = ws.cache.object(&o.hash).ok().flatten().and_then(|b| GmmSet::decode(&b).ok()) else {
+                continue;
+            };
+            let num = |x: Option<f64>| x.map_or_else(|| "—".into(), |x| format!("{x:.4}"));
+            let rows = set
+                .frames
+                .iter()
+                .flat_map(|f| {
+                    let chosen = f.model.priors.len();
+                    f.candidates.iter().map(move |c| SelectionRow {
+                        frame: f.name.clone(),
+                        k_chosen: chosen,
+                        k: c.components,
+                        chosen: c.components == chosen,
+                        ll: num(Some(c.log_likelihood)),
+                        bic: num(Some(c.bic)),
+                        aic: num(Some(c.aic)),
+                        held_out: num(c.held_out_ll),
+                    })
+                })
+                .collect();
+            selections.push(Selection { label: s.label(), rows });
         }
     }
-    // Metrics.
-    let metrics: Vec<_> = rec
+    let warnings = rec
+        .stages
+        .iter()
+        .flat_map(|s| s.warnings.iter().map(|w| Warning { label: s.label(), message: w.clone() }))
+        .collect();
+    let metrics = rec
         .stages
         .iter()
         .flat_map(|s| s.outputs.iter().filter(|o| role(&o.ty) == Some(Role::Metrics)).map(move |o| (s, o)))
+        .filter_map(|(s, o)| {
+            let v = view(o)?;
+            let values = v.get("values").and_then(|x| x.as_object()).map_or_else(Vec::new, |values| {
+                values
+                    .iter()
+                    .map(|(k, x)| MetricRow {
+                        name: k.clone(),
+                        value: x.as_f64().map_or_else(|| x.to_string(), significant),
+                        unit: unit(k),
+                    })
+                    .collect()
+            });
+            Some(MetricGroup { label: s.label(), values })
+        })
         .collect();
-    if !metrics.is_empty() {
-        h.push_str("<h2>Metrics</h2>");
-        for (s, o) in metrics {
-            let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
-            let Some(Ok(v)) = plan.artifact(&o.ty).and_then(|a| a.raw_view(&bytes)) else { continue };
-            let _ = write!(h, "<h3>{}</h3><table><tr><th>metric</th><th>value</th><th>unit</th></tr>", esc(&s.label()));
-            if let Some(values) = v.get("values").and_then(|x| x.as_object()) {
-                for (k, x) in values {
-                    let shown = x.as_f64().map_or_else(|| x.to_string(), significant);
-                    let _ = write!(h, "<tr><td>{}</td><td>{}</td><td>{}</td></tr>", esc(k), esc(&shown), unit(k));
-                }
-            }
-            h.push_str("</table>");
+    let sweep_folds = plan.variants.len() > 1;
+    let mut figure_groups: Vec<FigureGroup> = Vec::new();
+    for s in &rec.stages {
+        let figures: Vec<Figure> = s
+            .outputs
+            .iter()
+            .filter(|o| is_svg_figure(&o.ty))
+            .filter_map(|o| {
+                let bytes = ws.cache.object(&o.hash).ok().flatten()?;
+                let svg = String::from_utf8_lossy(&bytes);
+                let svg = svg.trim_start_matches(|c| c != '<').to_owned();
+                Some(Figure { name: o.name.clone(), svg })
+            })
+            .collect();
+        if !figures.is_empty() {
+            figure_groups.push(FigureGroup { label: s.label(), fold: sweep_folds, figures });
         }
     }
-    // Figures.
-    let figures: Vec<_> = rec
+    let stages = rec
         .stages
         .iter()
-        .flat_map(|s| s.outputs.iter().filter(|o| is_svg_figure(&o.ty)).map(move |o| (s, o)))
+        .map(|s| StageRow {
+            label: s.label(),
+            kind: s.kind.clone(),
+            description: s.description.clone().unwrap_or_default(),
+            failed: !s.result.starts_with("done"),
+            result: s.result.clone(),
+            error: s.error.clone(),
+            ms: format!("{:.1}", s.duration_ms),
+            key: s.key.map(|k| k.short()).unwrap_or_default(),
+            params: pretty(&s.params),
+        })
         .collect();
-    if !figures.is_empty() {
-        h.push_str("<h2>Figures</h2>");
-        // In a sweep each variant's figures fold away under its name; the table above compares the variants.
-        let sweep = plan.variants.len() > 1;
-        let mut open: Option<String> = None;
-        for (s, o) in figures {
-            let Ok(Some(bytes)) = ws.cache.object(&o.hash) else { continue };
-            if sweep && open.as_deref() != Some(&s.label()) {
-                if open.is_some() {
-                    h.push_str("</details>");
-                }
-                let _ = write!(h, "<details><summary>{}</summary>", esc(&s.label()));
-                open = Some(s.label());
-            }
-            let svg = String::from_utf8_lossy(&bytes);
-            let svg = svg.trim_start_matches(|c| c != '<');
-            let _ = write!(h, "<figure>{svg}<figcaption>{} · {}</figcaption></figure>", esc(&s.label()), esc(&o.name));
-        }
-        if open.is_some() {
-            h.push_str("</details>");
-        }
-    }
-    // Stages.
-    h.push_str(
-        "<h2>Stages</h2><table><tr><th>stage</th><th>kind</th><th>result</th><th>ms</th><th>cache key</th></tr>",
-    );
-    for s in &rec.stages {
-        let class = if s.result.starts_with("done") { "" } else { " class=\"fail\"" };
-        let _ = write!(
-            h,
-            "<tr><td>{}</td><td>{}</td><td{class}>{}{}</td><td>{:.1}</td><td><code>{}</code></td></tr>",
-            esc(&s.label()),
-            esc(&s.kind),
-            esc(&s.result),
-            s.error.as_ref().map(|e| format!(": {}", esc(e))).unwrap_or_default(),
-            s.duration_ms,
-            s.key.map(|k| k.short()).unwrap_or_default()
-        );
-    }
-    h.push_str("</table>");
-    let _ =
-        write!(h, "<h2>Params</h2><pre>{}</pre>", esc(&serde_json::to_string_pretty(&plan.params).unwrap_or_default()));
-    for s in &rec.stages {
-        let _ = write!(
-            h,
-            "<details><summary>{} params</summary><pre>{}</pre></details>",
-            esc(&s.label()),
-            esc(&serde_json::to_string_pretty(&s.params).unwrap_or_default())
-        );
-    }
-    let text = std::fs::read_to_string(&plan.file).unwrap_or_default();
-    let _ = writeln!(h, "<h2>Experiment file</h2><pre>{}</pre></body></html>", esc(&text));
-    h
+    let title = format!("lfd report: {}", plan.name);
+    let page = Page {
+        title,
+        description: plan.description.clone(),
+        status: rec.status.clone(),
+        seed: rec.seed,
+        version: rec.lfd_version.clone(),
+        instances: rec.stages.len(),
+        wall: format!("{:.1}", rec.wall_ms),
+        overrides: if rec.overrides.is_empty() { "none".into() } else { rec.overrides.join(" ") },
+        sweep,
+        selections,
+        warnings,
+        metrics,
+        figure_groups,
+        stages,
+        params: pretty(&plan.params),
+        experiment: std::fs::read_to_string(&plan.file).unwrap_or_else(|e| format!("(cannot read the file: {e})")),
+    };
+    super::html::render("report.html", TEMPLATE, &page)
 }
 
 #[cfg(test)]
