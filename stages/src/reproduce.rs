@@ -24,11 +24,10 @@
 //!     reach_tolerance: 0.02
 //! ```
 
-use crate::algo::gaussian::product_of_gaussians;
-use crate::task_constraints::rotation_2d;
+use crate::algo::frames::{Rotation, WorldFromObject};
+use crate::algo::reproduce::{FrameTrack, combine};
 use crate::typed::TypedStage;
 use crate::types::{FramePath, GmrSet, Metrics, Reproduction, facts};
-use nalgebra::{DMatrix, DVector};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -328,37 +327,25 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
         }
         paths.push(moves);
     }
-    let mut mean = Vec::with_capacity(n);
-    let mut covariance = Vec::with_capacity(n);
-    let mut origins: Vec<Vec<Vec<f64>>> = vec![Vec::with_capacity(n); set.frames.len()];
-    let mut targets: Vec<Vec<Vec<f64>>> = vec![Vec::with_capacity(n); set.frames.len()];
-    for (i, &t) in set.time_secs.iter().enumerate() {
-        let mut factors = Vec::with_capacity(set.frames.len());
-        for (h, f) in set.frames.iter().enumerate() {
-            let m = pose_at(&paths[h], t);
-            let r = rotation(dims, m);
-            let y = DVector::from_column_slice(&f.means[i]);
-            let s = DMatrix::from_fn(dims, dims, |a, b| f.covariances[i][a][b]);
-            let o = DVector::from_column_slice(&m.position);
-            let target = o + &r * y;
-            targets[h].push(target.as_slice().to_vec());
-            factors.push((target, &r * s * r.transpose()));
-            origins[h].push(m.position.clone());
-        }
-        let (mu, sigma) = product_of_gaussians(&factors).map_err(|e| {
-            StageError::new(format!("at t = {t:.3} s: {e}"))
-                .with_hint("a frame's covariance is singular; raise `reg_covar` in `gmm`")
-        })?;
-        mean.push(mu.as_slice().to_vec());
-        covariance.push((0..dims).map(|a| (0..dims).map(|b| sigma[(a, b)]).collect()).collect());
-    }
+    let tracks: Vec<FrameTrack<'_>> =
+        set.frames.iter().map(|f| FrameTrack { means: &f.means, covariances: &f.covariances }).collect();
+    let pose = |h: usize, i: usize| world_from_object(pose_at(&paths[h], set.time_secs[i]));
+    let combined = combine(&tracks, n, dims, &pose).map_err(|(i, e)| {
+        StageError::new(format!("at t = {:.3} s: {e}", set.time_secs[i]))
+            .with_hint("a frame's covariance is singular; raise `reg_covar` in `gmm`")
+    })?;
     let traj = Reproduction {
         time_secs: set.time_secs.clone(),
-        mean,
-        covariance,
-        frames: set.frames.iter().zip(origins).map(|(f, origin)| FramePath { name: f.name.clone(), origin }).collect(),
+        mean: combined.mean,
+        covariance: combined.covariance,
+        frames: set
+            .frames
+            .iter()
+            .zip(combined.origins)
+            .map(|(f, origin)| FramePath { name: f.name.clone(), origin })
+            .collect(),
     };
-    let metrics = measure(set, &traj, &targets);
+    let metrics = measure(set, &traj, &combined.targets);
     Ok((traj, metrics))
 }
 
@@ -383,19 +370,14 @@ fn pose_at(moves: &[Move], t: f64) -> &Move {
     moves.iter().rev().find(|m| m.at_secs <= t).unwrap_or(&moves[0])
 }
 
-/// The object's rotation: a 2-D angle, or a 3-D unit quaternion; identity otherwise.
-fn rotation(dims: usize, m: &Move) -> DMatrix<f64> {
-    match (dims, m.quaternion) {
-        (3, Some(q)) => {
-            let r = crate::task_constraints::rotation_3d(&q);
-            DMatrix::from_fn(3, 3, |a, b| r[(a, b)])
-        }
-        (2, _) if m.angle != 0.0 => {
-            let r = rotation_2d(m.angle);
-            DMatrix::from_fn(2, 2, |a, b| r[(a, b)])
-        }
-        _ => DMatrix::identity(dims, dims),
-    }
+/// The object's pose from a move: turned by a 3-D unit quaternion or a non-zero 2-D angle, else only placed.
+fn world_from_object(m: &Move) -> WorldFromObject {
+    let rotation = match m.quaternion {
+        Some(q) => Rotation::Spatial(q),
+        None if m.angle != 0.0 => Rotation::Planar(m.angle),
+        None => Rotation::Identity,
+    };
+    WorldFromObject { origin: m.position.clone(), rotation }
 }
 
 /// Reach distances, path length and mean squared jerk of a reproduction.

@@ -15,7 +15,7 @@
 
 use crate::typed::TypedStage;
 use crate::types::{Constraints, Demo, Demos, FrameConstraint, Orientation, facts};
-use nalgebra::{DVector, Matrix2, Matrix3, Quaternion, UnitQuaternion};
+use crate::algo::frames::{Rotation, WorldFromObject};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -193,32 +193,21 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
 
 /// Rᵀ(x − o) for object `h` of demo `d` at sample `at`.
 fn in_frame(demos: &Demos, d: &Demo, h: usize, at: usize, x: &[f64]) -> Vec<f64> {
-    let o = &d.objects[h][at];
-    let diff = DVector::from_iterator(x.len(), x.iter().zip(o).map(|(a, b)| a - b));
-    match demos.orientation {
-        Orientation::Angle if d.object_orientations.get(h).is_some_and(|v| !v.is_empty()) => {
-            { rotation_2d(d.object_orientations[h][at][0]).transpose() * nalgebra::Vector2::new(diff[0], diff[1]) }
-                .as_slice()
-                .to_vec()
-        }
-        Orientation::Quaternion if d.object_orientations.get(h).is_some_and(|v| !v.is_empty()) => {
+    world_from_object(demos, d, h, at).point_to_object(x)
+}
+
+/// Object `h`'s pose in demo `d` at sample `at`.
+fn world_from_object(demos: &Demos, d: &Demo, h: usize, at: usize) -> WorldFromObject {
+    let turned = d.object_orientations.get(h).is_some_and(|v| !v.is_empty());
+    let rotation = match demos.orientation {
+        Orientation::Angle if turned => Rotation::Planar(d.object_orientations[h][at][0]),
+        Orientation::Quaternion if turned => {
             let q = &d.object_orientations[h][at];
-            let r = rotation_3d(q);
-            (r.transpose() * nalgebra::Vector3::new(diff[0], diff[1], diff[2])).as_slice().to_vec()
+            Rotation::Spatial([q[0], q[1], q[2], q[3]])
         }
-        _ => diff.as_slice().to_vec(),
-    }
-}
-
-/// Rotation by `angle` radians (counter-clockwise).
-pub fn rotation_2d(angle: f64) -> Matrix2<f64> {
-    let (s, c) = angle.sin_cos();
-    Matrix2::new(c, -s, s, c)
-}
-
-/// Rotation of a unit quaternion (w, x, y, z).
-pub fn rotation_3d(q: &[f64]) -> Matrix3<f64> {
-    UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])).to_rotation_matrix().into_inner()
+        _ => Rotation::Identity,
+    };
+    WorldFromObject { origin: d.objects[h][at].to_vec(), rotation }
 }
 
 #[cfg(test)]
@@ -287,7 +276,7 @@ mod tests {
         let c = constraints(&demos(Orientation::Angle, std::f64::consts::FRAC_PI_2), &params()).unwrap();
         let y = &c.frames[1].demos[0][1]; // world offset (2, 1)
         assert!((y[0] - 1.0).abs() < 1e-12 && (y[1] + 2.0).abs() < 1e-12, "{y:?}");
-        let r = rotation_3d(&[std::f64::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2]);
+        let r = crate::algo::frames::rotation_3d(&[std::f64::consts::FRAC_1_SQRT_2, 0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2]);
         let v = r.transpose() * nalgebra::Vector3::new(1.0, 0.0, 0.0);
         assert!((v - nalgebra::Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-12);
     }

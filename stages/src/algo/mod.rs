@@ -1,9 +1,11 @@
 //! Numerical algorithms as free functions over explicit inputs. Pure: no IO, no params parsing.
 
 pub mod dtw;
+pub mod frames;
 pub mod gaussian;
 pub mod gmm;
 pub mod gmr;
 pub mod kmeans;
+pub mod reproduce;
 pub mod select;
 pub mod synth;
