@@ -169,6 +169,17 @@ pub fn commit_temp(root: &Path, tmp: &Path, path: &Path) -> io::Result<()> {
 /// Puts the file `src` at `dst` (inside `root`) atomically as a hard link when the filesystem allows, else as a
 /// streamed copy. A link planted at `dst` is replaced, never followed.
 pub fn link_or_copy_in(root: &Path, src: &Path, dst: &Path) -> io::Result<()> {
+    // A concurrent `lfd clean` may remove a folder that has just been made and is still empty; make it again.
+    let mut tries = 0;
+    loop {
+        match link_or_copy_once(root, src, dst) {
+            Err(e) if e.kind() == io::ErrorKind::NotFound && tries < 5 && src.exists() => tries += 1,
+            other => return other,
+        }
+    }
+}
+
+fn link_or_copy_once(root: &Path, src: &Path, dst: &Path) -> io::Result<()> {
     let dir = parent(dst);
     ensure_dir(root, &dir)?;
     let name = dst.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();

@@ -1,0 +1,225 @@
+//! The EM iterations on flat row-major buffers: initialization (time bins or k-means), restarts, stopping.
+
+use super::kernels::{e_step, m_step};
+use super::{
+    DMatrix, GmmError, GmmFitParams, GmmInit, KMEANS_INIT_MAX_ITER, KMeansParams, SeedableRng, Xoshiro256PlusPlus,
+    cholesky_lower, invert_lower, kmeans_rows, log_normaliser, restart_seed,
+};
+
+/// Mixture parameters: `weights[k]`, `means[k·d + i]`, `covs[k·d·d + i·d + j]`.
+#[derive(Debug, Clone)]
+pub(super) struct EmState {
+    pub(super) weights: Vec<f64>,
+    pub(super) means: Vec<f64>,
+    pub(super) covs: Vec<f64>,
+}
+
+/// Per-component quantities for fast density evaluation.
+pub(super) struct Prepared {
+    /// `ln π_k − (d/2) ln 2π − ½ ln |Σ_k|`.
+    pub(super) log_coef: Vec<f64>,
+    pub(super) means: Vec<f64>,
+    /// Row-major lower-triangular `L_k⁻¹`, `d × d` per component.
+    pub(super) linv: Vec<f64>,
+}
+
+impl Prepared {
+    pub(super) fn new(k: usize, d: usize) -> Self {
+        Self { log_coef: vec![0.0; k], means: vec![0.0; k * d], linv: vec![0.0; k * d * d] }
+    }
+
+    /// Factorises every covariance; `Err(component)` if one is not PD.
+    pub(super) fn load(&mut self, s: &EmState, k: usize, d: usize, l: &mut [f64]) -> Result<(), usize> {
+        self.means.copy_from_slice(&s.means);
+        let dd = d * d;
+        for c in 0..k {
+            if !cholesky_lower(&s.covs[c * dd..(c + 1) * dd], d, l) {
+                return Err(c);
+            }
+            invert_lower(l, d, &mut self.linv[c * dd..(c + 1) * dd]);
+            self.log_coef[c] = s.weights[c].ln() + log_normaliser(l, d);
+        }
+        Ok(())
+    }
+}
+
+pub(super) struct RunOutcome {
+    pub(super) state: EmState,
+    pub(super) ll: f64,
+    pub(super) history: Vec<f64>,
+    pub(super) iterations: usize,
+    pub(super) converged: bool,
+}
+
+/// Runs EM from every initialisation and keeps the highest final log-likelihood
+/// (lowest restart index on ties). Failed restarts become warnings; if all fail, the
+/// first error is returned.
+pub(super) fn best_of_restarts(
+    rows: &[f64],
+    n: usize,
+    d: usize,
+    params: &GmmFitParams,
+    seed: u64,
+    warnings: &mut Vec<String>,
+) -> Result<(RunOutcome, usize), GmmError> {
+    let k = params.components;
+    let runs = match params.init {
+        GmmInit::KMeans => params.restarts,
+        GmmInit::TimeBins { .. } => 1,
+    };
+    let mut best: Option<(RunOutcome, usize)> = None;
+    let mut first_error = None;
+    for r in 0..runs {
+        let labels = match params.init {
+            GmmInit::KMeans => {
+                let mut rng = Xoshiro256PlusPlus::seed_from_u64(restart_seed(seed, r));
+                let kp = KMeansParams { k, max_iter: KMEANS_INIT_MAX_ITER, tol: crate::algo::kmeans::DEFAULT_TOL };
+                kmeans_rows(rows, n, d, &kp, &mut rng).labels
+            }
+            GmmInit::TimeBins { dim } => time_bin_labels(rows, n, d, k, dim),
+        };
+        let outcome = state_from_labels(rows, n, d, k, &labels, params.reg_covar)
+            .and_then(|state| run_em(rows, n, d, k, params, state));
+        match outcome {
+            Ok(o) => {
+                let better = best.as_ref().is_none_or(|(b, _)| o.ll > b.ll);
+                if better {
+                    best = Some((o, r));
+                }
+            }
+            Err(e) => {
+                warnings.push(format!("restart {r} failed: {e}"));
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    // `runs ≥ 1`, so without a successful run there is a first error.
+    best.ok_or_else(|| {
+        first_error.unwrap_or(GmmError::InvalidParameter { name: "restarts", reason: "no run was made".into() })
+    })
+}
+
+/// Copies `data` into row-major storage, rejecting non-finite entries.
+pub(super) fn to_rows(data: &DMatrix<f64>) -> Result<Vec<f64>, GmmError> {
+    let (n, d) = data.shape();
+    let mut rows = vec![0.0; n * d];
+    for r in 0..n {
+        for c in 0..d {
+            let v = data[(r, c)];
+            if !v.is_finite() {
+                return Err(GmmError::NonFiniteData { row: r, col: c });
+            }
+            rows[r * d + c] = v;
+        }
+    }
+    Ok(rows)
+}
+
+/// Two-pass population variance of every column.
+pub(super) fn column_variances(rows: &[f64], n: usize, d: usize) -> Vec<f64> {
+    let nf = n as f64;
+    (0..d)
+        .map(|c| {
+            let mean = (0..n).map(|i| rows[i * d + c]).sum::<f64>() / nf;
+            (0..n)
+                .map(|i| {
+                    let e = rows[i * d + c] - mean;
+                    e * e
+                })
+                .sum::<f64>()
+                / nf
+        })
+        .collect()
+}
+
+/// Labels from `k` equal-width bins of column `dim` (last bin closed on the right).
+pub(super) fn time_bin_labels(rows: &[f64], n: usize, d: usize, k: usize, dim: usize) -> Vec<usize> {
+    let col = (0..n).map(|i| rows[i * d + dim]);
+    let lo = col.clone().fold(f64::INFINITY, f64::min);
+    let hi = col.clone().fold(f64::NEG_INFINITY, f64::max);
+    let width = (hi - lo) / k as f64;
+    col.map(|t| {
+        if width > 0.0 {
+            // (t − lo)/width lies in [0, k] for t in [lo, hi], so the cast is exact
+            // truncation of a small non-negative number.
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let b = ((t - lo) / width).floor() as usize;
+            b.min(k - 1)
+        } else {
+            0
+        }
+    })
+    .collect()
+}
+
+/// Initial parameters from hard assignments (one M-step on one-hot responsibilities).
+pub(super) fn state_from_labels(
+    rows: &[f64],
+    n: usize,
+    d: usize,
+    k: usize,
+    labels: &[usize],
+    reg: f64,
+) -> Result<EmState, GmmError> {
+    let mut resp = vec![0.0; n * k];
+    for (i, &l) in labels.iter().enumerate() {
+        resp[i * k + l] = 1.0;
+    }
+    let mut state = EmState { weights: vec![0.0; k], means: vec![0.0; k * d], covs: vec![0.0; k * d * d] };
+    let mut nk = vec![0.0; k];
+    let mut diff = vec![0.0; d];
+    m_step(rows, n, d, k, &resp, reg, &mut state, &mut nk, &mut diff, 0)?;
+    Ok(state)
+}
+
+/// EM iterations from `state` until the mean log-likelihood change drops below `tol`.
+pub(super) fn run_em(
+    rows: &[f64],
+    n: usize,
+    d: usize,
+    k: usize,
+    params: &GmmFitParams,
+    mut state: EmState,
+) -> Result<RunOutcome, GmmError> {
+    let mut prep = Prepared::new(k, d);
+    let mut l = vec![0.0; d * d];
+    let mut resp = vec![0.0; n * k];
+    let mut nk = vec![0.0; k];
+    let mut diff = vec![0.0; d];
+    let mut history = Vec::with_capacity(params.max_iter.min(1024) + 1);
+    prep.load(&state, k, d, &mut l)
+        .map_err(|c| GmmError::CovarianceNotPositiveDefinite { component: c, iteration: 0 })?;
+    let mut ll = e_step(rows, n, d, k, &prep, &mut resp, &mut diff);
+    if !ll.is_finite() {
+        return Err(GmmError::NumericalFailure { iteration: 0 });
+    }
+    history.push(ll);
+    let nf = n as f64;
+    let mut iterations = 0;
+    let mut converged = false;
+    for it in 1..=params.max_iter {
+        m_step(rows, n, d, k, &resp, params.reg_covar, &mut state, &mut nk, &mut diff, it)?;
+        prep.load(&state, k, d, &mut l)
+            .map_err(|c| GmmError::CovarianceNotPositiveDefinite { component: c, iteration: it })?;
+        let new_ll = e_step(rows, n, d, k, &prep, &mut resp, &mut diff);
+        if !new_ll.is_finite() {
+            return Err(GmmError::NumericalFailure { iteration: it });
+        }
+        history.push(new_ll);
+        iterations = it;
+        let change = (new_ll - ll) / nf;
+        ll = new_ll;
+        if change.abs() < params.tol {
+            converged = true;
+            break;
+        }
+    }
+    Ok(RunOutcome { state, ll, history, iterations, converged })
+}
+
+pub(super) fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
