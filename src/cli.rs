@@ -18,6 +18,18 @@ pub enum Code {
     Interrupted = 130,
 }
 
+impl From<pipeline::session::Exit> for Code {
+    fn from(e: pipeline::session::Exit) -> Self {
+        match e {
+            pipeline::session::Exit::Ok => Self::Ok,
+            pipeline::session::Exit::Failed => Self::Failed,
+            pipeline::session::Exit::Invalid => Self::Invalid,
+            pipeline::session::Exit::Io => Self::Io,
+            pipeline::session::Exit::Interrupted => Self::Interrupted,
+        }
+    }
+}
+
 #[derive(Parser)]
 #[command(
     name = "lfd",

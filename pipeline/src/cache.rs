@@ -42,6 +42,16 @@ pub struct OutputRef {
     pub size: u64,
 }
 
+/// Why a cache file could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum CacheError {
+    #[error("cannot read `{}`: {source}", path.display())]
+    Read { path: PathBuf, source: io::Error },
+    /// The file is there but is not what its name says (a flipped bit, a truncated write, an edit).
+    #[error("`{}` {why}", path.display())]
+    Corrupt { path: PathBuf, why: String },
+}
+
 /// The answer to a lookup.
 #[derive(Debug)]
 pub enum Lookup {
@@ -69,20 +79,20 @@ impl Cache {
     }
 
     /// Reads and verifies the entry only (not its blobs).
-    pub fn entry(&self, key: &ContentHash) -> Result<Option<Entry>, String> {
+    pub fn entry(&self, key: &ContentHash) -> Result<Option<Entry>, CacheError> {
         let path = self.entry_path(key);
         let bytes = match fs::read(&path) {
             Ok(b) => b,
             Err(e) if absent(&e) => return Ok(None),
-            Err(e) => return Err(format!("cannot read `{}`: {e}", path.display())),
+            Err(source) => return Err(CacheError::Read { path, source }),
         };
-        let entry: Entry =
-            serde_json::from_slice(&bytes).map_err(|e| format!("entry `{}` does not parse: {e}", path.display()))?;
-        if entry.checksum != entry_checksum(&entry) {
-            return Err(format!("entry `{}` fails its checksum", path.display()));
+        let corrupt = |why: String| CacheError::Corrupt { path: path.clone(), why };
+        let entry: Entry = serde_json::from_slice(&bytes).map_err(|e| corrupt(format!("does not parse: {e}")))?;
+        if entry_checksum(&entry).map_err(|e| corrupt(e.to_string()))? != entry.checksum {
+            return Err(corrupt("fails its checksum".into()));
         }
         if entry.key != *key {
-            return Err(format!("entry `{}` holds key {}", path.display(), entry.key.short()));
+            return Err(corrupt(format!("holds key {}", entry.key.short())));
         }
         Ok(Some(entry))
     }
@@ -92,7 +102,7 @@ impl Cache {
         let entry = match self.entry(key) {
             Ok(Some(e)) => e,
             Ok(None) => return Lookup::Miss,
-            Err(reason) => return Lookup::Corrupt(reason),
+            Err(reason) => return Lookup::Corrupt(reason.to_string()),
         };
         for out in &entry.outputs {
             let path = self.object_path(&out.hash);
@@ -115,13 +125,13 @@ impl Cache {
     }
 
     /// Reads a blob and checks that its bytes hash to its name.
-    pub fn object(&self, hash: &ContentHash) -> Result<Option<Vec<u8>>, String> {
+    pub fn object(&self, hash: &ContentHash) -> Result<Option<Vec<u8>>, CacheError> {
         let path = self.object_path(hash);
         match fs::read(&path) {
             Ok(b) if ContentHash::of(&b) == *hash => Ok(Some(b)),
-            Ok(_) => Err(format!("blob `{}` does not match its hash", path.display())),
+            Ok(_) => Err(CacheError::Corrupt { path, why: "does not match its hash".into() }),
             Err(e) if absent(&e) => Ok(None),
-            Err(e) => Err(format!("cannot read `{}`: {e}", path.display())),
+            Err(source) => Err(CacheError::Read { path, source }),
         }
     }
 
@@ -164,7 +174,7 @@ impl Cache {
 
     /// Stores the entry that names blobs already written, so a reader never sees an entry without its blobs.
     pub fn put_entry(&self, mut entry: Entry) -> io::Result<Entry> {
-        entry.checksum = entry_checksum(&entry);
+        entry.checksum = entry_checksum(&entry).map_err(io::Error::other)?;
         let json = serde_json::to_vec_pretty(&entry).map_err(io::Error::other)?;
         let path = self.entry_path(&entry.key);
         write_atomic_in(&self.guard, &path, &json)?;
@@ -293,7 +303,9 @@ impl BlobStore for Cache {
         self.write_blob(write).map_err(|e| format!("cannot write the cache `{}`: {e}", self.root.display()))
     }
     fn read(&self, hash: &ContentHash) -> Result<Vec<u8>, String> {
-        self.object(hash)?.ok_or_else(|| format!("blob {} is missing from the cache", hash.short()))
+        self.object(hash)
+            .map_err(|e| e.to_string())?
+            .ok_or_else(|| format!("blob {} is missing from the cache", hash.short()))
     }
 }
 
@@ -373,10 +385,10 @@ fn absent(e: &io::Error) -> bool {
 }
 
 /// The checksum of an entry: its JSON with the checksum field zeroed.
-pub fn entry_checksum(entry: &Entry) -> ContentHash {
+pub fn entry_checksum(entry: &Entry) -> Result<ContentHash, serde_json::Error> {
     let mut copy = entry.clone();
     copy.checksum = ContentHash([0; 32]);
-    ContentHash::of(&serde_json::to_vec(&copy).unwrap_or_default())
+    Ok(ContentHash::of(&serde_json::to_vec(&copy)?))
 }
 
 #[cfg(test)]
@@ -410,7 +422,7 @@ mod tests {
         cache.put(entry(key, b"data"), &[b"data"]).unwrap();
         let Lookup::Hit(e) = cache.get(&key) else { panic!("hit") };
         assert_eq!(cache.object(&e.outputs[0].hash).unwrap().unwrap(), b"data".to_vec());
-        assert_eq!(e.checksum, entry_checksum(&e));
+        assert_eq!(e.checksum, entry_checksum(&e).unwrap());
     }
 
     #[test]

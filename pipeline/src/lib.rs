@@ -11,6 +11,7 @@ pub mod lock;
 pub mod paths;
 pub mod plan;
 pub mod record;
+pub mod session;
 pub mod spec;
 pub mod stage;
 pub mod yaml;

@@ -133,9 +133,11 @@ pub fn from_record(rec: &RunRecord, cache: &Cache, registry: &Registry) -> Lock 
 }
 
 /// The lock as text: a header comment, then YAML with one block per stage.
-pub fn to_text(lock: &Lock) -> String {
-    let body = crate::yaml::to_string(lock).unwrap_or_default();
-    format!("# lfd lock file: written by `lfd run`, verified by `lfd check`. Commit it to pin these results.\n{body}")
+pub fn to_text(lock: &Lock) -> Result<String, crate::yaml::WriteError> {
+    let body = crate::yaml::to_string(lock)?;
+    Ok(format!(
+        "# lfd lock file: written by `lfd run`, verified by `lfd check`. Commit it to pin these results.\n{body}"
+    ))
 }
 
 /// Reads a lock file; a malformed or hand-broken file is a diagnostic with its place.

@@ -192,15 +192,22 @@ pub fn save(ws: &Workspace, folder: &str, record: &RunRecord) -> std::io::Result
     Ok(path)
 }
 
+/// Why a run record could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("cannot read `{}`: {source}", path.display())]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("`{}` does not parse: {source}", path.display())]
+    Parse { path: PathBuf, source: serde_json::Error },
+}
+
 /// The latest run record of an experiment, if any.
-pub fn latest(ws: &Workspace, experiment: &str) -> Result<Option<RunRecord>, String> {
+pub fn latest(ws: &Workspace, experiment: &str) -> Result<Option<RunRecord>, RecordError> {
     let path = ws.runs_dir(experiment).join("latest.json");
     match std::fs::read(&path) {
-        Ok(bytes) => {
-            serde_json::from_slice(&bytes).map(Some).map_err(|e| format!("`{}` does not parse: {e}", path.display()))
-        }
+        Ok(bytes) => serde_json::from_slice(&bytes).map(Some).map_err(|source| RecordError::Parse { path, source }),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-        Err(e) => Err(format!("cannot read `{}`: {e}", path.display())),
+        Err(source) => Err(RecordError::Read { path, source }),
     }
 }
 

@@ -441,7 +441,7 @@ impl<'a> StageContext<'a> {
 
     /// The outputs written so far, by port index.
     pub fn produced(&self) -> Vec<Option<Blob>> {
-        self.produced.lock().map(|p| p.clone()).unwrap_or_default()
+        self.produced.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
     }
 
     /// The stage's main random stream (Xoshiro256++ seeded from the stage seed). Only for stages that declare
@@ -489,7 +489,7 @@ impl<'a> StageContext<'a> {
 
     /// Warnings given so far.
     pub fn warnings(&self) -> Vec<String> {
-        self.warnings.lock().map(|w| w.clone()).unwrap_or_default()
+        self.warnings.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
     }
 
     /// True once the user asked to stop (Ctrl-C).

@@ -261,9 +261,14 @@ impl<'de> Visitor<'de> for RawVisitor {
     }
 }
 
+/// A value that cannot be written as YAML.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write YAML: {0}")]
+pub struct WriteError(String);
+
 /// Writes a value as YAML (lock files).
-pub fn to_string<T: serde::Serialize>(value: &T) -> Result<String, String> {
-    serde_saphyr::to_string(value).map_err(|e| e.to_string())
+pub fn to_string<T: serde::Serialize>(value: &T) -> Result<String, WriteError> {
+    serde_saphyr::to_string(value).map_err(|e| WriteError(e.to_string()))
 }
 
 /// Reads a typed value from YAML; an error carries its place (line, column) and the message.

@@ -2,8 +2,9 @@
 
 use crate::cli::{Code, ExpArgs};
 use crate::ui::Progress;
-use pipeline::exec::{RunOptions, Workspace, execute};
+use pipeline::exec::{RunOptions, Workspace};
 use pipeline::lock::{self, StageDiff};
+use pipeline::session;
 use pipeline::{Plan, Registry};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -52,32 +53,15 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
     };
     let scratch = Workspace::new(&temp);
     say!("checking `{}` against {} from scratch (-j {jobs})", plan.name, lock_file.display());
-    let report = execute(
-        &plan,
-        &scratch,
-        &RunOptions { trusted: Some(ws.cache.clone()), ..RunOptions::new(jobs, Arc::new(AtomicBool::new(false))) },
-        &Progress::new(),
-    );
+    let options =
+        RunOptions { trusted: Some(ws.cache.clone()), ..RunOptions::new(jobs, Arc::new(AtomicBool::new(false))) };
+    let report = session::run(&plan, &scratch, &options, &Progress::new()).report;
     if !report.succeeded() {
-        let mut io = false;
-        for node in plan.order() {
-            if let pipeline::exec::Outcome::Failed(e) | pipeline::exec::Outcome::CheckFailed(_, e) =
-                &report.outcomes[node.index()]
-            {
-                io |= e.is_io();
-                say!("error: stage `{}` failed: {}", plan.label(node), e.message);
-                if let Some(h) = &e.hint {
-                    say!("  = hint: {h}");
-                }
-            }
-        }
+        super::print_failures(&session::failures(&plan, &report));
         cleanup(o.keep, &temp);
-        return Ok(if io {
-            Code::Io
-        } else if report.cancelled() {
-            Code::Interrupted
-        } else {
-            Code::Failed
+        return Ok(match session::exit_of(&report) {
+            session::Exit::Ok => Code::Failed,
+            exit => Code::from(exit),
         });
     }
     let new = lock::from_report(&plan, &report, &scratch.cache);

@@ -148,7 +148,8 @@ fn resolve(registry: &Registry, ws: &Workspace, o: &Options<'_>) -> Result<Resol
             }
             Some("yaml" | "yml") => {
                 let plan = pipeline::load(p, &[], registry).map_err(|d| d.to_string())?;
-                let rec = pipeline::record::latest(ws, &plan.output_name())?
+                let rec = pipeline::record::latest(ws, &plan.output_name())
+                    .map_err(|e| e.to_string())?
                     .ok_or_else(|| format!("`{}` has not been run yet", plan.name))?;
                 Ok(lock::from_record(&rec, &ws.cache, registry))
             }

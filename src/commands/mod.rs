@@ -46,3 +46,13 @@ pub fn latest_run(ws: &Workspace, plan: &Plan<'_>, file: &std::path::Path) -> Re
         }
     }
 }
+
+/// Prints each failed stage with its hint.
+pub fn print_failures(failures: &[pipeline::session::Failure]) {
+    for f in failures {
+        say!("error: stage `{}` failed: {}", f.label, f.error.message);
+        if let Some(h) = &f.error.hint {
+            say!("  = hint: {h}");
+        }
+    }
+}

@@ -2,8 +2,8 @@
 
 use crate::cli::{Code, ExpArgs};
 use crate::ui::{Progress, format_duration};
-use pipeline::exec::{Outcome, RunOptions, Workspace, execute};
-use pipeline::{Registry, record};
+use pipeline::exec::{Outcome, RunOptions, Workspace};
+use pipeline::{Registry, record, session};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -31,32 +31,14 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
             say!("stopping after the running stages finish (Ctrl-C again to stop now)");
         });
     }
-    let started = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis());
     let variants = if plan.variants.len() > 1 { format!(", {} variants", plan.variants.len()) } else { String::new() };
     say!("running `{}` ({} stages{variants}, -j {jobs})", plan.name, plan.graph.node_count());
-    // Temp files of runs killed earlier, in this experiment's own folders.
-    pipeline::fsutil::sweep_stale_temps(&ws.outputs_dir(&plan.output_name()));
-    pipeline::fsutil::sweep_stale_temps(&ws.runs_dir(&plan.output_name()));
     let progress = Progress::new();
-    let report = execute(&plan, ws, &RunOptions::new(jobs, Arc::clone(&cancel)), &progress);
-    pipeline::exec::unpublish_unfinished(&plan, ws, &report);
-    let mut rec = record::build(&plan, &report, jobs, started);
+    let session::Run { report, record: mut rec } =
+        session::run(&plan, ws, &RunOptions::new(jobs, Arc::clone(&cancel)), &progress);
     rec.git_commit = git_head(&exp.experiment);
     let saved = record::save(ws, &plan.output_name(), &rec);
-    let mut failed = false;
-    let mut io_failed = false;
-    let mut invalid = false;
-    for node in plan.order() {
-        if let Outcome::Failed(e) | Outcome::CheckFailed(_, e) = &report.outcomes[node.index()] {
-            failed = true;
-            io_failed |= e.is_io();
-            invalid |= e.is_invalid();
-            say!("error: stage `{}` failed: {}", plan.label(node), e.message);
-            if let Some(h) = &e.hint {
-                say!("  = hint: {h}");
-            }
-        }
-    }
+    super::print_failures(&session::failures(&plan, &report));
     let hits = report.outcomes.iter().filter(|o| matches!(o, Outcome::Done(d) if d.hit)).count();
     let ran = report.outcomes.iter().filter(|o| matches!(o, Outcome::Done(d) if !d.hit)).count();
     say!(
@@ -67,20 +49,17 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     );
     if report.succeeded() && exp.set.is_empty() {
         let lock_path = pipeline::lock::lock_path(&exp.experiment);
-        // A run killed while writing a lock file leaves its temp file beside the experiment; tidy up only the
-        // temp files of this experiment's own lock file (the folder is the user's).
-        if let (Some(dir), Some(name)) = (lock_path.parent(), lock_path.file_name().and_then(|n| n.to_str())) {
-            let dir = if dir.as_os_str().is_empty() { std::path::Path::new(".") } else { dir };
-            pipeline::fsutil::remove_stale_temps(dir, |target| target == name);
-        }
-        let text = pipeline::lock::to_text(&pipeline::lock::from_report(&plan, &report, &ws.cache));
-        let old = std::fs::read_to_string(&lock_path).ok();
-        if old.as_deref() != Some(text.as_str()) {
-            if let Err(e) = pipeline::fsutil::write_atomic(&lock_path, text.as_bytes()) {
+        match session::write_lock(&plan, &report, ws, &exp.experiment) {
+            Ok(session::LockWrite::Unchanged) => {}
+            Ok(w) => say!(
+                "lock file {} {}",
+                lock_path.display(),
+                if w == session::LockWrite::Updated { "updated" } else { "written" }
+            ),
+            Err(e) => {
                 say!("error: cannot write the lock file `{}`: {e}", lock_path.display());
                 return Ok(if pipeline::fsutil::is_refusal(&e) { Code::Invalid } else { Code::Io });
             }
-            say!("lock file {} {}", lock_path.display(), if old.is_some() { "updated" } else { "written" });
         }
     }
     let page = if saved.is_ok() { super::report::write(ws, &plan, &rec).map(Some) } else { Ok(None) };
@@ -92,17 +71,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
         say!("error: cannot write the run record under `{}`: {e}", ws.runs_dir(&plan.output_name()).display());
         return Ok(if pipeline::fsutil::is_refusal(&e) { Code::Invalid } else { Code::Io });
     }
-    Ok(if invalid {
-        Code::Invalid
-    } else if io_failed {
-        Code::Io
-    } else if failed {
-        Code::Failed
-    } else if report.cancelled() {
-        Code::Interrupted
-    } else {
-        Code::Ok
-    })
+    Ok(Code::from(session::exit_of(&report)))
 }
 
 /// The commit checked out in the experiment's git work tree, if it is in one (for the run history). Read from

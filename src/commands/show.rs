@@ -76,7 +76,7 @@ fn from_run(
         return Err((Code::Invalid, "name the artifact: `lfd show EXP STAGE[/OUTPUT]`".into()));
     };
     let (stage, output) = artifact.split_once('/').map_or((artifact, None), |(s, o)| (s, Some(o)));
-    let rec = record::latest(ws, &plan.output_name()).map_err(|e| (Code::Io, e))?.ok_or_else(|| {
+    let rec = record::latest(ws, &plan.output_name()).map_err(|e| (Code::Io, e.to_string()))?.ok_or_else(|| {
         (Code::Failed, format!("`{}` has not been run yet; run `lfd run {}` first", plan.name, file.display()))
     })?;
     let mut candidates = rec.stages.iter().filter(|s| s.stage == stage).peekable();
@@ -110,7 +110,7 @@ fn from_run(
             (Code::Failed, format!("stage `{stage}` has no outputs in the latest run ({})", s.result))
         })?,
     };
-    let bytes = ws.cache.object(&out.hash).map_err(|e| (Code::Io, e))?.ok_or_else(|| {
+    let bytes = ws.cache.object(&out.hash).map_err(|e| (Code::Io, e.to_string()))?.ok_or_else(|| {
         (Code::Failed, format!("`{stage}/{}` is no longer in the cache; rerun the experiment", out.name))
     })?;
     Ok((bytes, out.ty.clone()))
