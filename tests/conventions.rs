@@ -283,3 +283,23 @@ stages:
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     assert_eq!(read("artifacts/loaded/scored/metrics.json"), metrics);
 }
+
+#[test]
+fn warnings_of_a_fit_reach_the_terminal_the_run_record_and_the_report_also_from_the_cache() {
+    let text = SWEEP
+        .split("matrix:")
+        .next()
+        .unwrap()
+        .replace("params: { components: 3 }", "params: { components: 3, max_iter: 1 }");
+    let dir = project(&text);
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let warning = "EM did not converge within 1 iterations";
+    assert!(stderr(&out).contains(&format!("warning: stage `gmm`: frame `start`: {warning}")), "{}", stderr(&out));
+    let again = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert!(stderr(&again).contains("cached  gmm"), "{}", stderr(&again));
+    let record = std::fs::read_to_string(dir.path().join("artifacts/runs/sweep/latest.json")).unwrap();
+    assert!(record.contains(warning), "a cache hit keeps the warnings in the record");
+    let report = std::fs::read_to_string(dir.path().join("artifacts/sweep/report.html")).unwrap();
+    assert!(report.contains("<h2>Warnings</h2>") && report.contains(warning));
+}

@@ -354,6 +354,11 @@ fn memo_and_checkpoint_survive_sigkill() {
     let last = log(dir.path());
     assert_eq!(&last[after.len()..][..1], ["resumed 0"]);
     assert!(!last[after.len()..].iter().any(|l| l.starts_with("computed")), "{:?}", &last[after.len()..]);
+    // Memo entries are recomputable: `gc` takes them (and only cache-shaped files).
+    let garbage = pipeline::session::garbage(&Workspace::new(dir.path().join("artifacts"))).unwrap();
+    let store = dir.path().join("artifacts/.cache/store");
+    assert_eq!(garbage.doomed.iter().filter(|p| p.starts_with(&store)).count(), 12);
+    assert_eq!(garbage.foreign, 0);
 }
 
 /// Run by [`a_200_mb_input_runs_in_bounded_memory`] in a fresh process: prints its peak resident memory.

@@ -124,17 +124,18 @@ pub enum Init {
 fn default_components() -> Components {
     Components::One(3)
 }
+// One set of defaults: the algorithm's.
 fn default_reg() -> f64 {
-    1e-6
+    crate::algo::gmm::DEFAULT_REG_COVAR
 }
 fn default_tol() -> f64 {
-    1e-4
+    crate::algo::gmm::DEFAULT_TOL
 }
 fn default_max_iter() -> usize {
-    200
+    crate::algo::gmm::DEFAULT_MAX_ITER
 }
 fn default_restarts() -> usize {
-    3
+    crate::algo::gmm::DEFAULT_RESTARTS
 }
 
 impl TypedStage for Gmm {
