@@ -201,7 +201,7 @@ impl Loader<'_> {
                                 Some(format!("stage `{}` has output `{}`", r.id.name, o.name))
                             })
                             .unwrap_or_else(|| {
-                                format!("a `{}` comes from a stage such as {}", want.ty, self.producers(want.ty.name))
+                                format!("a `{}` comes from {}", want.ty, self.producers(want.ty.name))
                             });
                         self.error(
                             Some(wire.span),
@@ -257,14 +257,16 @@ impl Loader<'_> {
         Some(sorted.into_iter().map(|n| graph[n]).collect())
     }
 
+    /// A kind that produces `ty`, for a hint: the first by name, and a pointer to the full list (so that a new
+    /// kind does not reword every message about an unwired input).
     pub(super) fn producers(&self, ty: &str) -> String {
-        let names: Vec<String> = self
-            .registry
-            .iter()
-            .filter(|s| s.outputs().iter().any(|o| o.ty.name == ty))
-            .map(|s| format!("`{}`", s.kind()))
-            .collect();
-        if names.is_empty() { "no known stage".into() } else { names.join(" or ") }
+        let mut names =
+            self.registry.iter().filter(|s| s.outputs().iter().any(|o| o.ty.name == ty)).map(|s| s.kind());
+        match (names.next(), names.next()) {
+            (None, _) => "no known stage".into(),
+            (Some(one), None) => format!("`{one}`"),
+            (Some(first), Some(_)) => format!("a stage such as `{first}` (`lfd stages` lists every kind)"),
+        }
     }
 }
 
