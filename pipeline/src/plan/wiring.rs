@@ -200,9 +200,7 @@ impl Loader<'_> {
                                 let o = st.outputs().iter().find(|o| o.ty == want.ty)?;
                                 Some(format!("stage `{}` has output `{}`", r.id.name, o.name))
                             })
-                            .unwrap_or_else(|| {
-                                format!("a `{}` comes from {}", want.ty, self.producers(want.ty.name))
-                            });
+                            .unwrap_or_else(|| format!("a `{}` comes from {}", want.ty, self.producers(want.ty.name)));
                         self.error(
                             Some(wire.span),
                             format!(
@@ -260,8 +258,7 @@ impl Loader<'_> {
     /// A kind that produces `ty`, for a hint: the first by name, and a pointer to the full list (so that a new
     /// kind does not reword every message about an unwired input).
     pub(super) fn producers(&self, ty: &str) -> String {
-        let mut names =
-            self.registry.iter().filter(|s| s.outputs().iter().any(|o| o.ty.name == ty)).map(|s| s.kind());
+        let mut names = self.registry.iter().filter(|s| s.outputs().iter().any(|o| o.ty.name == ty)).map(|s| s.kind());
         match (names.next(), names.next()) {
             (None, _) => "no known stage".into(),
             (Some(one), None) => format!("`{one}`"),
