@@ -258,7 +258,8 @@ impl Loader<'_> {
     /// A kind that produces `ty`, for a hint: the first by name, and a pointer to the full list (so that a new
     /// kind does not reword every message about an unwired input).
     pub(super) fn producers(&self, ty: &str) -> String {
-        let mut names = self.registry.iter().filter(|s| s.outputs().iter().any(|o| o.ty.name == ty)).map(|s| s.kind());
+        let mut names =
+            self.registry.iter().filter(|s| s.outputs().iter().any(|o| o.ty.name == ty)).map(crate::stage::Stage::kind);
         match (names.next(), names.next()) {
             (None, _) => "no known stage".into(),
             (Some(one), None) => format!("`{one}`"),
