@@ -37,6 +37,8 @@ stages:
         goal: [1.0, 0.0]
   figures:
     kind: figures
+    # The obstacle is a bar standing at x = 0.5; each object is its top.
+    params: { shapes: { obstacle: { bar_to: [0.5, 0.0] } } }
     inputs:
       constraints: constraints/constraints
       model: gmm/model

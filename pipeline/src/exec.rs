@@ -230,7 +230,7 @@ pub fn execute(plan: &Plan<'_>, ws: &Workspace, options: &RunOptions, observer: 
     let waiting_on: Vec<usize> = plan
         .graph
         .node_indices()
-        .map(|n| plan.graph[n].inputs.iter().map(|i| i.0).collect::<BTreeSet<_>>().len())
+        .map(|n| plan.graph[n].inputs.iter().flatten().map(|i| i.0).collect::<BTreeSet<_>>().len())
         .collect();
     let ready: Vec<usize> = (0..count).filter(|&i| waiting_on[i] == 0).collect();
     let shared =
@@ -313,10 +313,14 @@ fn run_node(shared: &Shared<'_, '_>, i: usize) -> Outcome {
             Ok(g) => g,
             Err(p) => p.into_inner(),
         };
-        for &(up, out) in &n.inputs {
+        for input in &n.inputs {
+            let Some((up, out)) = *input else {
+                inputs.push(None);
+                continue;
+            };
             match &sched.outcomes[up.index()] {
                 Some(Outcome::Done(d) | Outcome::CheckFailed(d, _)) => {
-                    inputs.push(Input { blob: Blob { hash: d.outputs[out].hash, size: d.outputs[out].size } });
+                    inputs.push(Some(Input { blob: Blob { hash: d.outputs[out].hash, size: d.outputs[out].size } }));
                 }
                 _ => upstream_failed = Some(plan.label(up)),
             }
@@ -350,7 +354,7 @@ impl Reporter for Relay<'_> {
     }
 }
 
-fn run_one(shared: &Shared<'_, '_>, node: NodeIndex, inputs: Vec<Input>, label: &str) -> Outcome {
+fn run_one(shared: &Shared<'_, '_>, node: NodeIndex, inputs: Vec<Option<Input>>, label: &str) -> Outcome {
     let (plan, ws, observer) = (shared.plan, shared.ws, shared.observer);
     let started = Instant::now();
     let n = &plan.graph[node];
@@ -359,7 +363,8 @@ fn run_one(shared: &Shared<'_, '_>, node: NodeIndex, inputs: Vec<Input>, label: 
         Err(e) => return Outcome::Failed(e),
     };
     let file_hashes: Vec<(String, ContentHash)> = files.iter().map(|f| (f.path.clone(), f.hash)).collect();
-    let input_hashes: Vec<ContentHash> = inputs.iter().map(|i| i.blob.hash).collect();
+    let input_hashes: Vec<ContentHash> =
+        inputs.iter().map(|i| i.map_or(ContentHash::ABSENT, |i| i.blob.hash)).collect();
     let key = cache_key(plan, node, &input_hashes, &file_hashes);
     let done = |entry: &Entry, hit: bool, trusted: bool, duration: Duration| Done {
         key,

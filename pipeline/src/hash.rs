@@ -9,6 +9,9 @@ use std::str::FromStr;
 pub struct ContentHash(pub [u8; 32]);
 
 impl ContentHash {
+    /// Stands for an optional input left unwired in a cache key (no content hashes to all zeros).
+    pub const ABSENT: Self = Self([0; 32]);
+
     pub fn of(bytes: &[u8]) -> Self {
         Self(*blake3::hash(bytes).as_bytes())
     }

@@ -79,7 +79,15 @@ pub fn from_report(plan: &Plan<'_>, report: &Report, cache: &Cache) -> Lock {
             };
             outputs.insert(port.name.to_owned(), LockOutput { ty: port.ty.name.to_owned(), hash: out.hash, value });
         }
-        let inputs = n.stage.inputs().iter().zip(&d.inputs).map(|(p, h)| (p.name.to_owned(), *h)).collect();
+        // An optional input left unwired is not recorded (its key material is `ContentHash::ABSENT`).
+        let inputs = n
+            .stage
+            .inputs()
+            .iter()
+            .zip(&d.inputs)
+            .filter(|(_, h)| **h != ContentHash::ABSENT)
+            .map(|(p, h)| (p.name.to_owned(), *h))
+            .collect();
         stages.insert(
             plan.label(node),
             LockStage {
@@ -373,11 +381,15 @@ pub fn integrity(lock: &Lock, registry: &Registry, blobs: Blobs<'_>) -> BTreeMap
         let mut problems = Vec::new();
         if let Some(stage) = registry.get(&s.kind) {
             let stage_id = label.split(" [").next().unwrap_or(label);
-            let inputs: Option<Vec<ContentHash>> =
-                stage.inputs().iter().map(|p| s.inputs.get(p.name).copied()).collect();
+            let inputs: Option<Vec<ContentHash>> = stage
+                .inputs()
+                .iter()
+                .map(|p| s.inputs.get(p.name).copied().or(p.optional.then_some(ContentHash::ABSENT)))
+                .collect();
+            let known = s.inputs.keys().all(|k| stage.inputs().iter().any(|p| p.name == k));
             let files: Vec<(String, ContentHash)> = s.files.iter().map(|(k, v)| (k.clone(), *v)).collect();
             match inputs {
-                Some(inputs) if inputs.len() == s.inputs.len() => {
+                Some(inputs) if known => {
                     let randomized = match stage.check(s.params.clone()) {
                         Ok(c) => stage.randomized(&c),
                         Err(errors) => {

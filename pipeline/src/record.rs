@@ -170,13 +170,14 @@ fn input_records(plan: &Plan<'_>, node: NodeIndex, hashes: &[ContentHash]) -> Ve
         .iter()
         .zip(&n.inputs)
         .zip(hashes)
-        .map(|((port, (up, out)), hash)| {
-            let u = &plan.graph[*up];
-            InputRecord {
+        .filter_map(|((port, input), hash)| {
+            let (up, out) = (*input)?;
+            let u = &plan.graph[up];
+            Some(InputRecord {
                 port: port.name.to_owned(),
-                from: format!("{}/{}", u.stage_id, u.stage.outputs()[*out].name),
+                from: format!("{}/{}", u.stage_id, u.stage.outputs()[out].name),
                 hash: *hash,
-            }
+            })
         })
         .collect()
 }
@@ -234,7 +235,11 @@ pub fn status(plan: &Plan<'_>, ws: &Workspace) -> Vec<StageStatus> {
         });
         let mut reasons = Vec::new();
         let mut inputs = Vec::new();
-        for (port, (up, o)) in n.stage.inputs().iter().zip(&n.inputs) {
+        for (port, input) in n.stage.inputs().iter().zip(&n.inputs) {
+            let Some((up, o)) = input else {
+                inputs.push(ContentHash::ABSENT);
+                continue;
+            };
             match outputs.get(&up.index()) {
                 Some(h) => inputs.push(h[*o]),
                 None => {

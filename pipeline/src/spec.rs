@@ -78,7 +78,12 @@ pub fn experiment_schema(registry: &crate::stage::Registry) -> serde_json::Value
                 .map(|p| {
                     (
                         p.name.to_owned(),
-                        serde_json::json!({"type": "string", "description": format!("{} (`{}`), wired as STAGE/OUTPUT", p.doc, p.ty)}),
+                        serde_json::json!({"type": "string", "description": format!(
+                            "{} (`{}`{}), wired as STAGE/OUTPUT",
+                            p.doc,
+                            p.ty,
+                            if p.optional { ", optional" } else { "" }
+                        )}),
                     )
                 })
                 .collect();
@@ -104,6 +109,7 @@ pub fn experiment_schema(registry: &crate::stage::Registry) -> serde_json::Value
                 "properties": {
                     "kind": {"const": stage.kind()},
                     "description": {"type": "string"},
+                    "check": {"enum": ["recompute", "trust"], "description": "how `lfd check` verifies this stage"},
                     "inputs": {"type": "object", "additionalProperties": false, "properties": inputs},
                     "params": params,
                 }
@@ -194,10 +200,13 @@ pub fn stage_table(registry: &crate::stage::Registry) -> String {
             ps.iter()
                 .map(|p| {
                     let needs: Vec<&str> = p.requires.iter().map(|r| r.meaning).collect();
-                    if needs.is_empty() {
+                    let opt = if p.optional { ", optional" } else { "" };
+                    if needs.is_empty() && opt.is_empty() {
                         format!("`{}` {}", p.name, p.ty.name)
+                    } else if needs.is_empty() {
+                        format!("`{}` {} (optional)", p.name, p.ty.name)
                     } else {
-                        format!("`{}` {} ({})", p.name, p.ty.name, needs.join(", "))
+                        format!("`{}` {} ({}{opt})", p.name, p.ty.name, needs.join(", "))
                     }
                 })
                 .collect::<Vec<_>>()

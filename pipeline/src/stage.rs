@@ -16,11 +16,20 @@ pub struct Port {
     pub doc: &'static str,
     /// Facts the wired output must carry (inputs only): checked at load time, with both ends named.
     pub requires: &'static [Requirement],
+    /// An input that may be left unwired (the stage does without it; `ctx.input_opt`).
+    pub optional: bool,
 }
 
 impl Port {
     pub const fn new<T: Artifact>(name: &'static str, doc: &'static str) -> Self {
-        Self { name, ty: ArtifactType::of::<T>(), doc, requires: &[] }
+        Self { name, ty: ArtifactType::of::<T>(), doc, requires: &[], optional: false }
+    }
+
+    /// This input may be left unwired.
+    #[must_use]
+    pub const fn optional(mut self) -> Self {
+        self.optional = true;
+        self
     }
 
     /// This input needs the wired output to carry these facts.
@@ -313,7 +322,7 @@ pub struct StageContext<'a> {
     version: u32,
     params: &'a Checked,
     input_ports: &'static [Port],
-    inputs: Vec<Input>,
+    inputs: Vec<Option<Input>>,
     output_ports: &'static [Port],
     /// Files matched by [`Stage::file_patterns`], sorted by path.
     pub files: &'a [FileInput],
@@ -340,7 +349,8 @@ pub struct ContextParts<'a> {
     pub stage_id: &'a str,
     pub stage: &'a dyn Stage,
     pub params: &'a Checked,
-    pub inputs: Vec<Input>,
+    /// Per input port; `None` for an optional input left unwired.
+    pub inputs: Vec<Option<Input>>,
     pub files: &'a [FileInput],
     pub seed: Option<u64>,
     pub key: ContentHash,
@@ -403,6 +413,15 @@ impl<'a> StageContext<'a> {
         T::decode(&bytes).map_err(|e| StageError::new(format!("input `{name}` ({}) does not decode: {e}", T::TYPE)))
     }
 
+    /// Reads an optional input: `None` when it is not wired.
+    pub fn input_opt<T: Artifact>(&self, name: &str) -> Result<Option<T>, StageError> {
+        let (i, _) = self.input_port(name)?;
+        if self.inputs.get(i).is_some_and(Option::is_none) {
+            return Ok(None);
+        }
+        self.input(name).map(Some)
+    }
+
     /// The stored bytes of input `name`, read now (inputs are loaded only when asked for).
     pub fn input_bytes(&self, name: &str) -> Result<Vec<u8>, StageError> {
         let (i, _) = self.input_port(name)?;
@@ -410,7 +429,12 @@ impl<'a> StageContext<'a> {
     }
 
     fn input_bytes_at(&self, i: usize) -> Result<Vec<u8>, StageError> {
-        let input = self.inputs.get(i).ok_or_else(|| StageError::new(format!("input {i} is missing")))?;
+        let input = self
+            .inputs
+            .get(i)
+            .copied()
+            .flatten()
+            .ok_or_else(|| StageError::new(format!("internal error: input {i} of `{}` is not wired", self.kind)))?;
         self.sink.read(&input.blob.hash).map_err(StageError::io)
     }
 

@@ -37,12 +37,15 @@ fn wires(plan: &pipeline::Plan<'_>) -> Vec<Wire> {
         .into_iter()
         .flat_map(|to| {
             let n = &plan.graph[to];
-            n.stage.inputs().iter().zip(&n.inputs).map(move |(port, (from, o))| Wire {
-                from: *from,
-                output: plan.graph[*from].stage.outputs()[*o].name,
-                to,
-                port: port.name,
-                ty: port.ty.name,
+            n.stage.inputs().iter().zip(&n.inputs).filter_map(move |(port, input)| {
+                let (from, o) = (*input)?;
+                Some(Wire {
+                    from,
+                    output: plan.graph[from].stage.outputs()[o].name,
+                    to,
+                    port: port.name,
+                    ty: port.ty.name,
+                })
             })
         })
         .collect()

@@ -24,7 +24,10 @@ pub fn run(registry: &Registry, only: Option<&str>, markdown: bool) -> anyhow::R
         }
         for p in stage.inputs() {
             let needs: Vec<&str> = p.requires.iter().map(|r| r.meaning).collect();
-            let needs = if needs.is_empty() { String::new() } else { format!(" (must be {})", needs.join(", ")) };
+            let mut needs = if needs.is_empty() { String::new() } else { format!(" (must be {})", needs.join(", ")) };
+            if p.optional {
+                needs.push_str(" (optional)");
+            }
             out!("  input  {:12} {:14} {}{needs}", p.name, p.ty, p.doc);
         }
         for p in stage.outputs() {

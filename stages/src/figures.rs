@@ -27,6 +27,32 @@ pub struct Params {
     /// Height of each panel in pixels (default 260).
     #[serde(default = "default_height")]
     pub panel_height: u32,
+    /// Resolution of the PNGs in dots per inch (default 96: one PNG pixel per SVG pixel; 300 for print). The
+    /// PNG is the SVG rasterized (anti-aliased) at `dpi / 96` times its size, and records the DPI.
+    #[serde(default = "default_dpi")]
+    pub dpi: u32,
+    /// Shapes drawn for objects besides their marker, by object name: `{ obstacle: { bar_to: [0.5, 0.0] } }`
+    /// draws a bar from the object (the obstacle's top) down to a fixed point.
+    #[serde(default)]
+    pub shapes: std::collections::BTreeMap<String, Shape>,
+}
+
+/// How an object is drawn besides its marker.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Shape {
+    /// A bar from the object's origin to this fixed point (world coordinates).
+    pub bar_to: Vec<f64>,
+    /// Width of the bar in data units (default 0.03).
+    #[serde(default = "default_bar_width")]
+    pub width: f64,
+}
+
+fn default_dpi() -> u32 {
+    96
+}
+fn default_bar_width() -> f64 {
+    0.03
 }
 
 fn default_width() -> u32 {
@@ -42,13 +68,16 @@ impl TypedStage for Figures {
     // 2: equal scales on x–y panels, y labels on every panel, tick labels without `-0`.
     // 3: legends for demos and ±2σ, labels beside their markers.
     // 4: 3-D data in two projections (x–y and x–z).
-    const VERSION: u32 = 4;
+    // 5: PNGs rasterized from the SVG (anti-aliased, `dpi`), legends on every figure, turned objects drawn with
+    //    their axis, shapes, the reproduction input optional.
+    const VERSION: u32 = 5;
     const SUMMARY: &'static str = "SVG figures of demos, constraints, GMM, GMR and the reproduction";
     const INPUTS: &'static [Port] = &[
         Port::new::<Constraints>("constraints", "task-space constraints (with the demos)"),
         Port::new::<GmmSet>("model", "the GMMs"),
         Port::new::<GmrSet>("regression", "the GMR output"),
-        Port::new::<Reproduction>("trajectory", "the reproduction"),
+        Port::new::<Reproduction>("trajectory", "the reproduction (without it, the last figure shows the demos only)")
+            .optional(),
     ];
     const OUTPUTS: &'static [Port] = &[
         Port::new::<FigureSvg>("demos", "demonstrations and objects"),
@@ -77,6 +106,23 @@ impl TypedStage for Figures {
                 format!("`panel_height` must be in 100..=4000, got {}", p.panel_height),
             ));
         }
+        if !(72..=600).contains(&p.dpi) {
+            e.push(pipeline::ParamError::new(&["dpi"], format!("`dpi` must be in 72..=600, got {}", p.dpi)));
+        }
+        for (name, s) in &p.shapes {
+            if !(2..=3).contains(&s.bar_to.len()) || !s.bar_to.iter().all(|v| v.is_finite()) {
+                e.push(pipeline::ParamError::new(
+                    &["shapes", name, "bar_to"],
+                    format!("`shapes.{name}.bar_to` must be 2 or 3 finite numbers"),
+                ));
+            }
+            if !(s.width.is_finite() && s.width > 0.0) {
+                e.push(pipeline::ParamError::new(
+                    &["shapes", name, "width"],
+                    format!("`shapes.{name}.width` must be > 0, got {}", s.width),
+                ));
+            }
+        }
         e
     }
 
@@ -84,7 +130,7 @@ impl TypedStage for Figures {
         let c: Constraints = ctx.input("constraints")?;
         let m: GmmSet = ctx.input("model")?;
         let g: GmrSet = ctx.input("regression")?;
-        let r: Reproduction = ctx.input("trajectory")?;
+        let r: Option<Reproduction> = ctx.input_opt("trajectory")?;
         for f in &m.frames {
             if f.model.means.first().map_or(0, Vec::len) != c.dims + 1 {
                 return Err(StageError::new(format!(
@@ -94,7 +140,7 @@ impl TypedStage for Figures {
             }
         }
         if g.frames.iter().any(|f| f.means.first().is_some_and(|x| x.len() != c.dims))
-            || r.mean.first().is_some_and(|x| x.len() != c.dims)
+            || r.as_ref().and_then(|r| r.mean.first()).is_some_and(|x| x.len() != c.dims)
         {
             return Err(StageError::new(format!(
                 "the regression or the trajectory is not {}-D like the constraints",
@@ -105,17 +151,19 @@ impl TypedStage for Figures {
             return Err(StageError::new("figures need at least 2-D positions"));
         }
         let size = (p.panel_width, p.panel_height);
+        let shapes = &p.shapes;
         let figures: [(&str, &dyn Figure); 5] = [
-            ("demos", &DemosFigure { c: &c, size }),
+            ("demos", &DemosFigure { c: &c, size, shapes }),
             ("constraints", &GridFigure { c: &c, model: None, gmr: None, size, what: "constraint" }),
             ("gmm", &GridFigure { c: &c, model: Some(&m), gmr: None, size, what: "GMM" }),
             ("gmr", &GridFigure { c: &c, model: None, gmr: Some(&g), size, what: "GMR" }),
-            ("reproduction", &ReproductionFigure { c: &c, r: &r, size }),
+            ("reproduction", &ReproductionFigure { c: &c, r: r.as_ref(), size, shapes }),
         ];
         for (name, f) in figures {
             ctx.check_cancel()?;
-            ctx.output(name, &FigureSvg(f.svg()?.into_bytes()))?;
-            ctx.output(&format!("{name}_png"), &FigurePng(f.png()?))?;
+            let svg = f.svg()?;
+            ctx.output(&format!("{name}_png"), &FigurePng(rasterize(&svg, p.dpi)?))?;
+            ctx.output(name, &FigureSvg(svg.into_bytes()))?;
         }
         Ok(())
     }
@@ -232,10 +280,9 @@ trait Figure {
     where
         Self: Sized;
     fn svg(&self) -> Result<String, StageError>;
-    fn png(&self) -> Result<Vec<u8>, StageError>;
 }
 
-/// Implements the two renderings of a figure type by drawing it on an SVG and a bitmap backend.
+/// Implements the SVG rendering of a figure type; the PNG is that SVG rasterized ([`rasterize`]).
 macro_rules! renderings {
     () => {
         fn svg(&self) -> Result<String, StageError> {
@@ -249,37 +296,47 @@ macro_rules! renderings {
             }
             Ok(svg)
         }
-        fn png(&self) -> Result<Vec<u8>, StageError> {
-            register_font();
-            let (w, h) = self.pixels();
-            let mut rgb = vec![0u8; (w * h * 3) as usize];
-            {
-                let area = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
-                area.fill(&WHITE).map_err(draw_error)?;
-                self.draw(&area)?;
-                area.present().map_err(draw_error)?;
-            }
-            encode_png(&rgb, w, h)
-        }
     };
 }
 
-/// The bundled DejaVu Sans (Bitstream Vera license, see `assets/`), so PNG text needs no system font.
+/// The bundled DejaVu Sans (Bitstream Vera license, see `assets/`), so text needs no system font: plotters measures
+/// with it, and the rasterizer draws with it.
+const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
 fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
-        let _ =
-            plotters::style::register_font("sans-serif", FontStyle::Normal, include_bytes!("../assets/DejaVuSans.ttf"));
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
     });
 }
 
-fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>, StageError> {
+/// Rasterizes an SVG (resvg, anti-aliased) at `dpi / 96` times its size onto white, as a PNG that records its DPI.
+fn rasterize(svg: &str, dpi: u32) -> Result<Vec<u8>, StageError> {
+    static FONTS: std::sync::OnceLock<std::sync::Arc<resvg::usvg::fontdb::Database>> = std::sync::OnceLock::new();
+    let fonts = FONTS.get_or_init(|| {
+        let mut db = resvg::usvg::fontdb::Database::new();
+        db.load_font_data(FONT.to_vec());
+        db.set_sans_serif_family("DejaVu Sans");
+        std::sync::Arc::new(db)
+    });
+    let options = resvg::usvg::Options { fontdb: std::sync::Arc::clone(fonts), ..resvg::usvg::Options::default() };
+    let tree = resvg::usvg::Tree::from_str(svg, &options).map_err(draw_error)?;
+    let scale = dpi as f32 / 96.0;
+    let size = tree.size().to_int_size().scale_by(scale).ok_or_else(|| StageError::new("figure too large"))?;
+    let mut pixmap = resvg::tiny_skia::Pixmap::new(size.width(), size.height())
+        .ok_or_else(|| StageError::new("figure too large to rasterize"))?;
+    pixmap.fill(resvg::tiny_skia::Color::WHITE);
+    resvg::render(&tree, resvg::tiny_skia::Transform::from_scale(scale, scale), &mut pixmap.as_mut());
+    // Opaque on white, so the premultiplied RGBA is plain RGB.
+    let rgb: Vec<u8> = pixmap.data().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
     let mut out = Vec::new();
-    let mut encoder = png::Encoder::new(&mut out, w, h);
+    let mut encoder = png::Encoder::new(&mut out, size.width(), size.height());
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
+    let per_metre = (f64::from(dpi) / 0.0254).round() as u32;
+    encoder.set_pixel_dims(Some(png::PixelDimensions { xppu: per_metre, yppu: per_metre, unit: png::Unit::Meter }));
     let mut writer = encoder.write_header().map_err(draw_error)?;
-    writer.write_image_data(rgb).map_err(draw_error)?;
+    writer.write_image_data(&rgb).map_err(draw_error)?;
     writer.finish().map_err(draw_error)?;
     Ok(out)
 }
@@ -287,6 +344,7 @@ fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>, StageError> {
 struct DemosFigure<'a> {
     c: &'a Constraints,
     size: (u32, u32),
+    shapes: &'a std::collections::BTreeMap<String, Shape>,
 }
 
 impl Figure for DemosFigure<'_> {
@@ -300,6 +358,12 @@ impl Figure for DemosFigure<'_> {
 }
 
 impl DemosFigure<'_> {
+    /// An object's axis arrow: a tenth of the larger extent of the demos.
+    fn arrow_length(&self, a: usize, b: usize) -> f64 {
+        let ((x0, x1), (y0, y1)) = bounds(self.c.demos_ee.iter().flatten().map(|p| (p[a], p[b])));
+        0.1 * (x1 - x0).max(y1 - y0)
+    }
+
     fn projection<DB: DrawingBackend>(
         &self,
         area: &DrawingArea<DB, Shift>,
@@ -323,10 +387,15 @@ impl DemosFigure<'_> {
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
             for f in &c.frames {
                 let o = &f.origins[i];
+                if let Some(shape) = self.shapes.get(&f.name) {
+                    draw_bar(&mut chart, o, shape, (a, b), color)?;
+                }
                 chart.draw_series([Circle::new((o[a], o[b]), 5, color.filled())]).map_err(draw_error)?;
-                chart
-                    .draw_series([Text::new(f.name.clone(), (o[a], o[b]), ("sans-serif", 12).into_font())])
-                    .map_err(draw_error)?;
+                if let Some(axis) = f.axes.get(i) {
+                    draw_axis(&mut chart, o, axis, (a, b), self.arrow_length(a, b), color)?;
+                }
+                let text = EmptyElement::at((o[a], o[b])) + Text::new(f.name.clone(), (7, -14), ("sans-serif", 12).into_font());
+                chart.draw_series([text]).map_err(draw_error)?;
             }
         }
         chart
@@ -393,15 +462,23 @@ impl Figure for GridFigure<'_> {
                     .y_label_formatter(&|v| tick(*v))
                     .draw()
                     .map_err(draw_error)?;
+                // The first panel carries the legend (the others share it).
+                let first = fi == 0 && d == 0;
                 let faded = model.is_some() || gmr.is_some();
                 for (i, demo) in frame.demos.iter().enumerate() {
                     let color = if faded { RGBColor(170, 170, 170) } else { PALETTE[i % PALETTE.len()] };
-                    chart
+                    let series = chart
                         .draw_series(LineSeries::new(
                             c.time_secs.iter().zip(demo).map(|(t, y)| (*t, y[d])),
                             color.stroke_width(1),
                         ))
                         .map_err(draw_error)?;
+                    if first && (!faded || i == 0) {
+                        let label = if faded { "demonstrations".to_owned() } else { format!("demo {}", i + 1) };
+                        series
+                            .label(label)
+                            .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
+                    }
                 }
                 if let Some(fm) = model.and_then(|m| m.frames.iter().find(|f| f.name == frame.name)) {
                     for k in 0..fm.model.priors.len() {
@@ -410,7 +487,12 @@ impl Figure for GridFigure<'_> {
                         let e = ellipse(mu, [[cov[0][0], cov[0][d + 1]], [cov[d + 1][0], cov[d + 1][d + 1]]], 2.0);
                         let color = PALETTE[k % PALETTE.len()];
                         chart.draw_series([Polygon::new(e.clone(), color.mix(0.25).filled())]).map_err(draw_error)?;
-                        chart.draw_series([PathElement::new(e, color.stroke_width(2))]).map_err(draw_error)?;
+                        let series = chart.draw_series([PathElement::new(e, color.stroke_width(2))]).map_err(draw_error)?;
+                        if first {
+                            series.label(format!("component {} (2σ)", k + 1)).legend(move |(x, y)| {
+                                Rectangle::new([(x, y - 5), (x + 16, y + 5)], color.mix(0.4).filled())
+                            });
+                        }
                     }
                 }
                 if let Some(g) = gmr.and_then(|g| g.frames.iter().find(|f| f.name == frame.name)) {
@@ -427,13 +509,27 @@ impl Figure for GridFigure<'_> {
                         .map(|(i, t)| (*t, g.means[i][d] - 2.0 * g.covariances[i][d][d].max(0.0).sqrt()))
                         .collect();
                     let band: Vec<(f64, f64)> = upper.into_iter().chain(lower).collect();
-                    chart.draw_series([Polygon::new(band, PALETTE[0].mix(0.25).filled())]).map_err(draw_error)?;
-                    chart
+                    let series =
+                        chart.draw_series([Polygon::new(band, PALETTE[0].mix(0.25).filled())]).map_err(draw_error)?;
+                    if first {
+                        series
+                            .label("±2σ")
+                            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 16, y + 5)], PALETTE[0].mix(0.3).filled()));
+                    }
+                    let series = chart
                         .draw_series(LineSeries::new(
                             gt.iter().enumerate().map(|(i, t)| (*t, g.means[i][d])),
                             PALETTE[0].stroke_width(2),
                         ))
                         .map_err(draw_error)?;
+                    if first {
+                        series
+                            .label("GMR mean")
+                            .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], PALETTE[0].stroke_width(2)));
+                    }
+                }
+                if first {
+                    legend(&mut chart)?;
                 }
             }
         }
@@ -443,7 +539,8 @@ impl Figure for GridFigure<'_> {
 
 struct ReproductionFigure<'a> {
     c: &'a Constraints,
-    r: &'a Reproduction,
+    shapes: &'a std::collections::BTreeMap<String, Shape>,
+    r: Option<&'a Reproduction>,
     size: (u32, u32),
 }
 
@@ -464,26 +561,19 @@ impl ReproductionFigure<'_> {
         a: usize,
         b: usize,
     ) -> Result<(), StageError> {
-        let (c, r) = (self.c, self.r);
-        let pts = c
-            .demos_ee
-            .iter()
-            .flatten()
-            .map(|p| (p[a], p[b]))
+        let c = self.c;
+        let demo_pts = c.demos_ee.iter().flatten().map(|p| (p[a], p[b]));
+        let Some(r) = self.r else {
+            // No reproduction wired: the demos alone, said in the title.
+            let mut chart = world_panel(area, "no reproduction wired: the demonstrations", (a, b), demo_pts)?;
+            self.demos(&mut chart, a, b)?;
+            return legend(&mut chart);
+        };
+        let pts = demo_pts
             .chain(r.mean.iter().map(|p| (p[a], p[b])))
             .chain(r.frames.iter().flat_map(|f| f.origin.iter().map(|o| (o[a], o[b]))));
         let mut chart = world_panel(area, "reproduction for the new object positions", (a, b), pts)?;
-        let grey = RGBColor(200, 200, 200);
-        for (i, d) in c.demos_ee.iter().enumerate() {
-            let series = chart
-                .draw_series(LineSeries::new(d.iter().map(|p| (p[a], p[b])), grey.stroke_width(1)))
-                .map_err(draw_error)?;
-            if i == 0 {
-                series
-                    .label("demonstrations")
-                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], grey.stroke_width(2)));
-            }
-        }
+        self.demos(&mut chart, a, b)?;
         let step = (r.mean.len() / 12).max(1);
         for (j, i) in (0..r.mean.len()).step_by(step).enumerate() {
             let cov = &r.covariance[i];
@@ -500,36 +590,96 @@ impl ReproductionFigure<'_> {
             .map_err(draw_error)?
             .label("reproduction")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], PALETTE[0].stroke_width(3)));
+        let ((x0, x1), (y0, y1)) = bounds(c.demos_ee.iter().flatten().map(|p| (p[a], p[b])));
+        let arrow = 0.1 * (x1 - x0).max(y1 - y0);
         for (h, f) in r.frames.iter().enumerate() {
             let color = PALETTE[(h + 1) % PALETTE.len()];
-            let mut seen: Vec<&Vec<f64>> = Vec::new();
-            for o in &f.origin {
-                if !seen.contains(&o) {
-                    seen.push(o);
+            // Distinct poses in time order (an object that moves is drawn where it was and where it went).
+            let mut seen: Vec<usize> = Vec::new();
+            for i in 0..f.origin.len() {
+                let same = |k: &usize| f.origin[*k] == f.origin[i] && f.axis.get(*k) == f.axis.get(i);
+                if !seen.iter().any(same) {
+                    seen.push(i);
                 }
             }
             if seen.len() > 1 {
                 chart
-                    .draw_series(LineSeries::new(seen.iter().map(|o| (o[a], o[b])), color.stroke_width(1)))
+                    .draw_series(LineSeries::new(seen.iter().map(|&i| (f.origin[i][a], f.origin[i][b])), color.stroke_width(1)))
                     .map_err(draw_error)?;
             }
-            for (k, o) in seen.iter().enumerate() {
+            for (k, &i) in seen.iter().enumerate() {
+                let o = &f.origin[i];
+                if let Some(shape) = self.shapes.get(&f.name) {
+                    draw_bar(&mut chart, o, shape, (a, b), color)?;
+                }
                 let label = if k == 0 { f.name.clone() } else { format!("{} (moved)", f.name) };
                 let style = if k + 1 == seen.len() { color.filled() } else { color.stroke_width(2) };
                 chart.draw_series([Circle::new((o[a], o[b]), 6, style)]).map_err(draw_error)?;
+                if let Some(axis) = f.axis.get(i) {
+                    draw_axis(&mut chart, o, axis, (a, b), arrow, color)?;
+                }
                 // The label sits beside its marker, not on it.
                 let text = EmptyElement::at((o[a], o[b])) + Text::new(label, (9, -16), ("sans-serif", 12).into_font());
                 chart.draw_series([text]).map_err(draw_error)?;
             }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(draw_error)?;
+        legend(&mut chart)
+    }
+
+    fn demos<DB: DrawingBackend>(&self, chart: &mut ChartContext<'_, DB, World>, a: usize, b: usize) -> Result<(), StageError> {
+        let grey = RGBColor(200, 200, 200);
+        for (i, d) in self.c.demos_ee.iter().enumerate() {
+            let series = chart
+                .draw_series(LineSeries::new(d.iter().map(|p| (p[a], p[b])), grey.stroke_width(1)))
+                .map_err(draw_error)?;
+            if i == 0 {
+                series
+                    .label("demonstrations")
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], grey.stroke_width(2)));
+            }
+        }
         Ok(())
     }
+}
+
+/// The series' legend in the panel's corner.
+fn legend<'a, DB: DrawingBackend + 'a>(chart: &mut ChartContext<'a, DB, World>) -> Result<(), StageError> {
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(draw_error)
+}
+
+/// An object's x axis: a line of `length` from its origin along the axis, with a dot at the tip.
+fn draw_axis<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, World>,
+    o: &[f64],
+    axis: &[f64],
+    (a, b): (usize, usize),
+    length: f64,
+    color: RGBColor,
+) -> Result<(), StageError> {
+    let tip = (o[a] + length * axis[a], o[b] + length * axis[b]);
+    chart.draw_series([PathElement::new([(o[a], o[b]), tip], color.stroke_width(2))]).map_err(draw_error)?;
+    chart.draw_series([Circle::new(tip, 3, color.filled())]).map_err(draw_error)?;
+    Ok(())
+}
+
+/// A bar from an object's origin to the shape's fixed point, `width` wide in data units.
+fn draw_bar<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, World>,
+    o: &[f64],
+    shape: &Shape,
+    (a, b): (usize, usize),
+    color: RGBColor,
+) -> Result<(), StageError> {
+    let (Some(&ta), Some(&tb)) = (shape.bar_to.get(a), shape.bar_to.get(b)) else { return Ok(()) };
+    let (dx, dy) = (ta - o[a], tb - o[b]);
+    let len = dx.hypot(dy);
+    if len == 0.0 {
+        return Ok(());
+    }
+    let (nx, ny) = (-dy / len * shape.width / 2.0, dx / len * shape.width / 2.0);
+    let corners = vec![(o[a] + nx, o[b] + ny), (ta + nx, tb + ny), (ta - nx, tb - ny), (o[a] - nx, o[b] - ny)];
+    chart.draw_series([Polygon::new(corners, color.mix(0.35).filled())]).map_err(draw_error)?;
+    Ok(())
 }
 
 /// Points of the `scale`-σ ellipse of a 2×2 covariance around `mu`.
@@ -562,12 +712,17 @@ mod tests {
 
     #[test]
     fn rejected_params() {
-        let v = |w, h| Figures::validate(&Params { panel_width: w, panel_height: h });
+        let p = |w, h| Params { panel_width: w, panel_height: h, dpi: 96, shapes: std::collections::BTreeMap::default() };
+        let v = |w, h| Figures::validate(&p(w, h));
         assert_eq!(v(99, 260)[0].path, ["panel_width"]);
         assert_eq!(v(4001, 260)[0].path, ["panel_width"]);
         assert_eq!(v(420, 99)[0].path, ["panel_height"]);
         assert_eq!(v(420, 4001)[0].path, ["panel_height"]);
         assert!(v(420, 260).is_empty());
+        assert_eq!(Figures::validate(&Params { dpi: 1200, ..p(420, 260) })[0].path, ["dpi"]);
+        let bad = Shape { bar_to: vec![0.0], width: 0.0 };
+        let e = Figures::validate(&Params { shapes: [("obstacle".to_owned(), bad)].into(), ..p(420, 260) });
+        assert_eq!(e.iter().map(|e| e.path.join(".")).collect::<Vec<_>>(), ["shapes.obstacle.bar_to", "shapes.obstacle.width"]);
     }
 
     #[test]
@@ -576,6 +731,7 @@ mod tests {
             name: "cup".into(),
             demos: vec![vec![vec![0.0, 0.0, 0.0], vec![1.0, 1.0, 2.0]]],
             origins: vec![vec![1.0, 1.0, 2.0]],
+            axes: Vec::new(),
         };
         let c = Constraints {
             dims: 3,
@@ -583,12 +739,66 @@ mod tests {
             frames: vec![frame],
             demos_ee: vec![vec![vec![0.0, 0.0, 0.0], vec![1.0, 1.0, 2.0]]],
         };
-        let fig = DemosFigure { c: &c, size: (300, 200) };
+        let shapes = std::collections::BTreeMap::new();
+        let fig = DemosFigure { c: &c, size: (300, 200), shapes: &shapes };
         assert_eq!(fig.pixels().0, 1200, "two panels side by side");
         let svg = fig.svg().unwrap();
         assert_eq!(svg.matches("demonstrations and objects").count(), 2, "one panel per projection");
         assert!(svg.contains(">\nz\n</text>"), "the x–z panel is labelled");
         assert_eq!(projections(2), &[(0, 1)]);
+    }
+
+    fn turned_object() -> Constraints {
+        let frame = crate::types::FrameConstraint {
+            name: "sheet".into(),
+            demos: vec![vec![vec![0.0, 0.0], vec![1.0, 1.0]]],
+            origins: vec![vec![0.5, 0.5]],
+            axes: vec![vec![0.0, 1.0]],
+        };
+        Constraints {
+            dims: 2,
+            time_secs: vec![0.0, 1.0],
+            frames: vec![frame],
+            demos_ee: vec![vec![vec![0.0, 0.0], vec![1.0, 1.0]]],
+        }
+    }
+
+    #[test]
+    fn png_resolution_follows_dpi_and_is_recorded() {
+        let c = turned_object();
+        let shapes = std::collections::BTreeMap::new();
+        let svg = DemosFigure { c: &c, size: (200, 150), shapes: &shapes }.svg().unwrap();
+        for (dpi, width) in [(96, 400), (192, 800)] {
+            let png = rasterize(&svg, dpi).unwrap();
+            let decoder = png::Decoder::new(std::io::Cursor::new(png));
+            let reader = decoder.read_info().unwrap();
+            let info = reader.info();
+            assert_eq!(info.width, width, "dpi {dpi}");
+            let dims = info.pixel_dims.unwrap();
+            assert_eq!(dims.xppu, (f64::from(dpi) / 0.0254).round() as u32);
+        }
+    }
+
+    #[test]
+    fn turned_objects_show_their_axis_and_shapes_are_drawn() {
+        let c = turned_object();
+        let plain = std::collections::BTreeMap::new();
+        let bar = [("sheet".to_owned(), Shape { bar_to: vec![0.5, 0.0], width: 0.05 })].into();
+        let without = DemosFigure { c: &c, size: (200, 150), shapes: &plain }.svg().unwrap();
+        let with = DemosFigure { c: &c, size: (200, 150), shapes: &bar }.svg().unwrap();
+        assert!(with.matches("<polygon").count() > without.matches("<polygon").count(), "the bar is a polygon");
+        let mut unturned = turned_object();
+        unturned.frames[0].axes.clear();
+        let no_axis = DemosFigure { c: &unturned, size: (200, 150), shapes: &plain }.svg().unwrap();
+        assert!(without.matches("<circle").count() > no_axis.matches("<circle").count(), "the axis tip is drawn");
+    }
+
+    #[test]
+    fn without_a_reproduction_the_last_figure_says_so() {
+        let c = turned_object();
+        let shapes = std::collections::BTreeMap::new();
+        let svg = ReproductionFigure { c: &c, shapes: &shapes, r: None, size: (200, 150) }.svg().unwrap();
+        assert!(svg.contains("no reproduction wired"));
     }
 
     #[test]

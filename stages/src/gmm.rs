@@ -327,6 +327,7 @@ mod tests {
                 .map(|d| time.iter().map(|t| vec![t * (1.0 + 0.05 * d as f64), (3.0 * t).sin() * 0.1]).collect())
                 .collect(),
             origins: vec![vec![0.0, 0.0]; demos],
+            axes: Vec::new(),
         };
         Constraints { dims: 2, time_secs: time, frames: vec![frame], demos_ee: vec![] }
     }

@@ -149,7 +149,7 @@ mod round_trip {
         let c = Constraints {
             dims: 2,
             time_secs: time,
-            frames: vec![FrameConstraint { name: "goal".into(), demos, origins: vec![vec![0.0, 0.0]; 2] }],
+            frames: vec![FrameConstraint { name: "goal".into(), demos, origins: vec![vec![0.0, 0.0]; 2], axes: Vec::new() }],
             demos_ee: vec![],
         };
         let p: crate::gmm::Params = serde_json::from_value(serde_json::json!({"components": 2})).unwrap();

@@ -341,8 +341,14 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
         frames: set
             .frames
             .iter()
-            .zip(combined.origins)
-            .map(|(f, origin)| FramePath { name: f.name.clone(), origin })
+            .zip(combined.origins.into_iter().zip(combined.axes))
+            .map(|(f, (origin, axes))| {
+                // Axes are kept only for a frame that is turned at some step (unturned steps get e₁).
+                let turned = axes.iter().any(Option::is_some);
+                let e1 = |d: usize| (0..d).map(|i| if i == 0 { 1.0 } else { 0.0 }).collect::<Vec<f64>>();
+                let axis = if turned { axes.into_iter().map(|a| a.unwrap_or_else(|| e1(dims))).collect() } else { Vec::new() };
+                FramePath { name: f.name.clone(), origin, axis }
+            })
             .collect(),
     };
     let metrics = measure(set, &traj, &combined.targets);

@@ -105,6 +105,7 @@ mod tests {
                 name: "a".into(),
                 demos: vec![vec![vec![0.0], vec![2.0]]],
                 origins: vec![vec![0.0]],
+                axes: Vec::new(),
             }],
             demos_ee: vec![],
         };

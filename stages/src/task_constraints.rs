@@ -157,7 +157,7 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
     if p.include_world {
         let demos_y = demos.demos.iter().map(|d| d.ee.to_vecs()).collect();
         let origins = demos.demos.iter().map(|_| vec![0.0; demos.dims]).collect();
-        frames.push(FrameConstraint { name: "world".into(), demos: demos_y, origins });
+        frames.push(FrameConstraint { name: "world".into(), demos: demos_y, origins, axes: Vec::new() });
     }
     if p.include_start {
         let demos_y = demos
@@ -166,12 +166,13 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
             .map(|d| d.ee.iter().map(|x| x.iter().zip(&d.ee[0]).map(|(a, b)| a - b).collect()).collect())
             .collect();
         let origins = demos.demos.iter().map(|d| d.ee[0].to_vec()).collect();
-        frames.push(FrameConstraint { name: "start".into(), demos: demos_y, origins });
+        frames.push(FrameConstraint { name: "start".into(), demos: demos_y, origins, axes: Vec::new() });
     }
     for name in names {
         let h = demos.object_names.iter().position(|n| *n == name).unwrap_or(0);
         let mut per_demo = Vec::new();
         let mut origins = Vec::new();
+        let mut axes = Vec::new();
         for d in &demos.demos {
             let mut ys = Vec::with_capacity(d.len());
             for t in 0..d.len() {
@@ -180,8 +181,16 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
             }
             per_demo.push(ys);
             origins.push(d.objects[h][0].to_vec());
+            axes.push(world_from_object(demos, d, h, 0).x_axis());
         }
-        frames.push(FrameConstraint { name, demos: per_demo, origins });
+        // Axes only where some demo's object is turned (unturned demos get e₁).
+        let axes = if axes.iter().any(Option::is_some) {
+            let e1: Vec<f64> = (0..demos.dims).map(|i| if i == 0 { 1.0 } else { 0.0 }).collect();
+            axes.into_iter().map(|a| a.unwrap_or_else(|| e1.clone())).collect()
+        } else {
+            Vec::new()
+        };
+        frames.push(FrameConstraint { name, demos: per_demo, origins, axes });
     }
     Ok(Constraints {
         dims: demos.dims,

@@ -303,6 +303,9 @@ pub struct FrameConstraint {
     pub demos: Vec<Vec<Vec<f64>>>,
     /// Per demo: the frame's origin (world) used for the constraint.
     pub origins: Vec<Vec<f64>>,
+    /// Per demo: the frame's x axis in the world (a unit vector), when some demo's frame is turned; empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub axes: Vec<Vec<f64>>,
 }
 
 /// One GMM per frame, over (time, constraint).
@@ -380,6 +383,9 @@ pub struct Reproduction {
 pub struct FramePath {
     pub name: String,
     pub origin: Vec<Vec<f64>>,
+    /// Per time step: the frame's x axis in the world, when the object is turned at some step; empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub axis: Vec<Vec<f64>>,
 }
 
 /// Scalar results of a stage, compared by `lfd check` and `lfd diff`.

@@ -215,6 +215,11 @@ impl<'r> Loader<'r> {
                 let mut wires = Vec::new();
                 for port in stage.inputs() {
                     let Some((_, wire)) = rs.inputs.iter().find(|(k, _)| k.name == port.name) else {
+                        if port.optional {
+                            inputs.push(None);
+                            wires.push(rs.params.span);
+                            continue;
+                        }
                         break;
                     };
                     let Some(r) = wire.as_str().and_then(|w| w.parse::<InputRef>().ok()) else {
@@ -227,7 +232,7 @@ impl<'r> Loader<'r> {
                     let Some(out) = up_stage.outputs().iter().position(|o| o.name == r.output) else {
                         break;
                     };
-                    inputs.push((up, out));
+                    inputs.push(Some((up, out)));
                     wires.push(wire.span);
                 }
                 if inputs.len() != stage.inputs().len() {
@@ -237,7 +242,9 @@ impl<'r> Loader<'r> {
                     continue;
                 }
                 let facts = {
-                    let up: Vec<&Facts> = inputs.iter().map(|&(u, o)| &plan.graph[u].facts[o]).collect();
+                    let none = Facts::new();
+                    let up: Vec<&Facts> =
+                        inputs.iter().map(|i| i.map_or(&none, |(u, o)| &plan.graph[u].facts[o])).collect();
                     stage.output_facts(&checked, &up)
                 };
                 // Randomized instances with different seeds are different instances; deterministic ones are shared.
@@ -260,7 +267,7 @@ impl<'r> Loader<'r> {
                             seed: vseed,
                             variants: Vec::new(),
                         });
-                        for &(up, _) in &inputs {
+                        for &(up, _) in inputs.iter().flatten() {
                             plan.graph.update_edge(up, i, ());
                         }
                         interned.insert(ident, i);
@@ -284,13 +291,15 @@ impl<'r> Loader<'r> {
         rs: &RawStage,
         stage: &dyn Stage,
         checked: &Checked,
-        inputs: &[(NodeIndex, usize)],
+        inputs: &[Option<(NodeIndex, usize)>],
         wires: &[Span],
         pnode: &Node,
     ) -> bool {
         let before = self.diags.len();
-        let up: Vec<&Facts> = inputs.iter().map(|&(u, o)| &plan.graph[u].facts[o]).collect();
-        for ((port, facts), (&(u, o), span)) in stage.inputs().iter().zip(&up).zip(inputs.iter().zip(wires)) {
+        let none = Facts::new();
+        let up: Vec<&Facts> = inputs.iter().map(|i| i.map_or(&none, |(u, o)| &plan.graph[u].facts[o])).collect();
+        for ((port, facts), (input, span)) in stage.inputs().iter().zip(&up).zip(inputs.iter().zip(wires)) {
+            let Some((u, o)) = *input else { continue };
             for r in port.requires.iter().filter(|r| !facts.has(r.fact)) {
                 let from = &plan.graph[u];
                 self.error(

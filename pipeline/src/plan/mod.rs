@@ -57,8 +57,9 @@ pub struct PlanNode<'r> {
     pub description: Option<String>,
     /// What is known of each output at load time.
     pub facts: Vec<Facts>,
-    /// Per input port, in the order of the kind's inputs: the upstream instance and its output index.
-    pub inputs: Vec<(NodeIndex, usize)>,
+    /// Per input port, in the order of the kind's inputs: the upstream instance and its output index (`None` for
+    /// an optional input left unwired).
+    pub inputs: Vec<Option<(NodeIndex, usize)>>,
     pub rng_seed: u64,
     /// The experiment seed `rng_seed` derives from (the file's, or a `seed` override or matrix value).
     pub seed: u64,
@@ -189,7 +190,7 @@ pub fn load_with<'r>(
 }
 
 /// What makes two stage instances the same: stage id, checked params, and upstream instances.
-type Identity = (String, String, Vec<(NodeIndex, usize)>, Option<u64>);
+type Identity = (String, String, Vec<Option<(NodeIndex, usize)>>, Option<u64>);
 
 struct Loader<'r> {
     registry: &'r Registry,

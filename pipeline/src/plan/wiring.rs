@@ -214,7 +214,7 @@ impl Loader<'_> {
                     Some(_) => {}
                 }
             }
-            for want in stage.inputs() {
+            for want in stage.inputs().iter().filter(|p| !p.optional) {
                 if !s.inputs.iter().any(|(k, _)| k.name == want.name) {
                     self.error(
                         Some(kind_span),

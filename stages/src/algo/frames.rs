@@ -51,6 +51,21 @@ impl WorldFromObject {
         &r * s * r.transpose()
     }
 
+    /// The frame's x axis in the world (R e₁), or `None` when the frame is not turned.
+    pub fn x_axis(&self) -> Option<Vec<f64>> {
+        let turned = match self.rotation {
+            Rotation::Identity => false,
+            Rotation::Planar(angle) => angle != 0.0,
+            Rotation::Spatial(q) => q != [1.0, 0.0, 0.0, 0.0],
+        };
+        if !turned {
+            return None;
+        }
+        let dims = self.origin.len();
+        let r = self.rotation_matrix(dims);
+        Some((0..dims).map(|i| r[(i, 0)]).collect())
+    }
+
     /// A world point in the object's frame: Rᵀ(x − o).
     pub fn point_to_object(&self, x: &[f64]) -> Vec<f64> {
         let diff: Vec<f64> = x.iter().zip(&self.origin).map(|(a, b)| a - b).collect();

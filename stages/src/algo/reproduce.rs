@@ -23,6 +23,8 @@ pub struct Combined {
     pub targets: Vec<Vec<Vec<f64>>>,
     /// Per frame, per step: the frame's origin in the world.
     pub origins: Vec<Vec<Vec<f64>>>,
+    /// Per frame, per step: the frame's x axis in the world (`None` where it is not turned).
+    pub axes: Vec<Vec<Option<Vec<f64>>>>,
 }
 
 /// Combines `frames` over `steps` steps; `pose(h, i)` is frame h's pose at step i. Fails at the first step where
@@ -38,6 +40,7 @@ pub fn combine(
         covariance: Vec::with_capacity(steps),
         targets: vec![Vec::with_capacity(steps); frames.len()],
         origins: vec![Vec::with_capacity(steps); frames.len()],
+        axes: vec![Vec::with_capacity(steps); frames.len()],
     };
     for i in 0..steps {
         let mut factors = Vec::with_capacity(frames.len());
@@ -48,6 +51,7 @@ pub fn combine(
             let target = world_from_object.point_to_world(&y);
             out.targets[h].push(target.as_slice().to_vec());
             factors.push((target, world_from_object.covariance_to_world(&s)));
+            out.axes[h].push(world_from_object.x_axis());
             out.origins[h].push(world_from_object.origin);
         }
         let (mu, sigma) = product_of_gaussians(&factors).map_err(|e| (i, e))?;
