@@ -16,7 +16,7 @@ stages:
   aligned:
     kind: align
     inputs: { demos: demos/demos }
-    params: { samples: \"${params.samples}\", band: 20 }
+    params: { samples: \"${params.samples}\", method: dtw, band: 20 }
   resampled:
     kind: align
     inputs: { demos: demos/demos }

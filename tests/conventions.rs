@@ -303,3 +303,18 @@ fn warnings_of_a_fit_reach_the_terminal_the_run_record_and_the_report_also_from_
     let report = std::fs::read_to_string(dir.path().join("artifacts/sweep/report.html")).unwrap();
     assert!(report.contains("<h2>Warnings</h2>") && report.contains(warning));
 }
+
+#[test]
+fn a_second_file_with_the_same_name_is_warned_about() {
+    let dir = project(SEEDED);
+    std::fs::write(dir.path().join("copy.yaml"), SEEDED).unwrap();
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let again = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert!(!stderr(&again).contains("another experiment file"), "{}", stderr(&again));
+    let other = lfd(dir.path(), &["run", "copy.yaml"]);
+    assert!(
+        stderr(&other).contains("holds the results of `exp.yaml`, another experiment file with the same `name:`"),
+        "{}",
+        stderr(&other)
+    );
+}

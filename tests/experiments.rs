@@ -86,3 +86,35 @@ fn obstacle_reproduction_reaches_the_goal_and_clears_the_new_obstacle() {
         mean.windows(2).find(|w| w[0][0] <= 0.4305 && w[1][0] > 0.4305).expect("the path passes the obstacle");
     assert!(crossing[0][1] > 0.3430, "passes at height {} under the top 0.343", crossing[0][1]);
 }
+
+/// The README's table of reach over demo seeds is what `mouse-seeds`'s lock file holds (CI recomputes the lock).
+#[test]
+fn the_seed_table_in_the_readme_is_the_locked_result() {
+    let lock = pipeline::lock::read(Path::new("experiments/mouse-seeds.lock")).unwrap();
+    let mut worst: BTreeMap<(u32, u32), Vec<(f64, u32)>> = BTreeMap::new();
+    for (label, s) in lock.stages.iter().filter(|(l, _)| l.starts_with("reproduction [")) {
+        let vars: BTreeMap<&str, u32> = label
+            .trim_start_matches("reproduction [")
+            .trim_end_matches(']')
+            .split(',')
+            .map(|kv| kv.split_once('=').map(|(k, v)| (k, v.parse().unwrap())).unwrap())
+            .collect();
+        let values = &s.outputs["metrics"].value.as_ref().unwrap()["values"];
+        let w = ["start", "file", "bin"]
+            .iter()
+            .map(|o| values[format!("reach.{o}.distance")].as_f64().unwrap())
+            .fold(0.0, f64::max);
+        worst.entry((vars["demos.mouse.demos"], vars["gmm.components"])).or_default().push((w, vars["seed"]));
+    }
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    assert_eq!(worst.len(), 6);
+    for ((demos, k), mut ws) in worst {
+        assert_eq!(ws.len(), 10);
+        ws.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let median = f64::midpoint(ws[4].0, ws[5].0);
+        let (top, seed) = ws[9];
+        let within = ws.iter().filter(|w| w.0 <= 0.02).count();
+        let row = format!("| {demos} | {k} | {median:.3} | {top:.3} ({seed}) | {within} of 10 |");
+        assert!(readme.contains(&row), "README lacks `{row}`");
+    }
+}

@@ -33,6 +33,17 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
     }
     let variants = if plan.variants.len() > 1 { format!(", {} variants", plan.variants.len()) } else { String::new() };
     say!("running `{}` ({} stages{variants}, -j {jobs})", plan.name, plan.graph.node_count());
+    // Outputs live under the experiment's `name:`: say so when another file with the same name wrote them.
+    if let Ok(Some(prev)) = record::latest(ws, &plan.output_name())
+        && let (Ok(a), Ok(b)) = (std::fs::canonicalize(&prev.file), std::fs::canonicalize(&exp.experiment))
+        && a != b
+    {
+        say!(
+            "warning: `{}` holds the results of `{}`, another experiment file with the same `name:`; this run replaces them",
+            ws.outputs_dir(&plan.output_name()).display(),
+            prev.file
+        );
+    }
     let progress = Progress::new();
     let session::Run { report, record: mut rec } =
         session::run(&plan, ws, &RunOptions::new(jobs, Arc::clone(&cancel)), &progress);

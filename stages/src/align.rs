@@ -30,7 +30,7 @@ pub struct Params {
     /// Samples per aligned demo (default 100, at least 2).
     #[serde(default = "default_samples")]
     pub samples: usize,
-    /// `resample` (normalized time only) or `dtw` (default).
+    /// `resample` (normalized time only; default) or `dtw` (warped onto a reference demo by DTW on positions).
     #[serde(default)]
     pub method: Method,
     /// DTW band half-width in samples (default none: unconstrained).
@@ -54,8 +54,9 @@ pub const MAX_SAMPLES: usize = 20_000;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
-    Resample,
+    /// The default: on lfd's tasks DTW on positions aligned worse (`docs/seeds.md`).
     #[default]
+    Resample,
     Dtw,
 }
 

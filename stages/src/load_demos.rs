@@ -203,7 +203,7 @@ const QUAT: [&str; 4] = ["qw", "qx", "qy", "qz"];
 
 fn layout(path: &str, headers: &[String]) -> Result<Layout, StageError> {
     let find = |name: &str| headers.iter().position(|h| h == name);
-    let convention = "columns are `t`, `x`, `y` [, `z`], optional `theta` or `qw qx qy qz`, `j.JOINT`, and `OBJ.x`, `OBJ.y` [, `OBJ.z`]";
+    let convention = "columns are `t`, `x`, `y` [, `z`], optional `theta` or `qw qx qy qz`, `j.JOINT`, and `OBJ.x`, `OBJ.y` [, `OBJ.z`] with optional `OBJ.theta` or `OBJ.qw OBJ.qx OBJ.qy OBJ.qz`";
     let missing =
         |name: &str| StageError::new(format!("`{path}` line 1: missing column `{name}`")).with_hint(convention);
     let time = find("t").ok_or_else(|| missing("t"))?;
