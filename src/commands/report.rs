@@ -93,6 +93,66 @@ struct Sweep {
 struct Selection {
     label: String,
     rows: Vec<SelectionRow>,
+    curves: Vec<Curve>,
+}
+
+/// A frame's selection curve: the score of each candidate K, drawn as an inline SVG by the template.
+#[derive(Serialize)]
+struct Curve {
+    frame: String,
+    score: &'static str,
+    /// `x,y x,y …` in the 240 × 120 plot, candidates in K order.
+    points: String,
+    dots: Vec<Dot>,
+    low: String,
+    high: String,
+}
+
+#[derive(Serialize)]
+struct Dot {
+    x: String,
+    y: String,
+    k: usize,
+    chosen: bool,
+}
+
+/// The selection curve of one frame, when there are at least two candidates: held-out log-likelihood per sample
+/// where it was computed, −BIC otherwise (higher is better either way).
+fn curve(f: &stages::types::FrameModel) -> Option<Curve> {
+    let mut c: Vec<&stages::types::Candidate> = f.candidates.iter().collect();
+    if c.len() < 2 {
+        return None;
+    }
+    c.sort_by_key(|x| x.components);
+    let held_out = c.iter().all(|x| x.held_out_ll.is_some());
+    let score = |x: &stages::types::Candidate| if held_out { x.held_out_ll.unwrap_or(f64::NAN) } else { -x.bic };
+    let (k0, k1) = (c[0].components as f64, c[c.len() - 1].components as f64);
+    let (lo, hi) =
+        c.iter().map(|x| score(x)).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| (a.min(s), b.max(s)));
+    if !(lo.is_finite() && hi.is_finite()) {
+        return None;
+    }
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    let place = |x: &stages::types::Candidate| {
+        (20.0 + 200.0 * (x.components as f64 - k0) / (k1 - k0).max(1.0), 100.0 - 80.0 * (score(x) - lo) / span)
+    };
+    let chosen = f.model.priors.len();
+    let dots: Vec<Dot> = c
+        .iter()
+        .map(|x| {
+            let (px, py) = place(x);
+            Dot { x: format!("{px:.1}"), y: format!("{py:.1}"), k: x.components, chosen: x.components == chosen }
+        })
+        .collect();
+    let points = dots.iter().map(|d| format!("{},{}", d.x, d.y)).collect::<Vec<_>>().join(" ");
+    Some(Curve {
+        frame: f.name.clone(),
+        score: if held_out { "held-out log-likelihood per sample" } else { "−BIC" },
+        points,
+        dots,
+        low: significant(lo),
+        high: significant(hi),
+    })
 }
 
 #[derive(Serialize)]
@@ -204,7 +264,8 @@ fn render(ws: &Workspace, plan: &Plan<'_>, rec: &RunRecord) -> String {
                     })
                 })
                 .collect();
-            selections.push(Selection { label: s.label(), rows });
+            let curves = set.frames.iter().filter_map(curve).collect();
+            selections.push(Selection { label: s.label(), rows, curves });
         }
     }
     let warnings = rec

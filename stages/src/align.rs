@@ -71,8 +71,9 @@ impl TypedStage for Align {
         Port::new::<AlignReport>("report", "reference and DTW cost per demo"),
     ];
 
-    fn output_facts(_: &Params, _: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
-        vec![pipeline::Facts::new().with(facts::ALIGNED), pipeline::Facts::new()]
+    fn output_facts(_: &Params, inputs: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
+        let demos = inputs.first().map_or_else(pipeline::Facts::new, |d| pipeline::Facts::new().with_from(d, facts::DIMS));
+        vec![demos.with(facts::ALIGNED), pipeline::Facts::new()]
     }
 
     fn validate(p: &Params) -> Vec<ParamError> {

@@ -154,7 +154,9 @@ impl TypedStage for Gmm {
     }
 
     fn output_facts(_: &Params, inputs: &[&Facts]) -> Vec<Facts> {
-        vec![inputs.first().map_or_else(Facts::new, |c| Facts::new().with_from(c, facts::FRAMES))]
+        vec![inputs.first().map_or_else(Facts::new, |c| {
+            Facts::new().with_from(c, facts::FRAMES).with_from(c, facts::DIMS)
+        })]
     }
 
     fn validate(p: &Params) -> Vec<ParamError> {
@@ -201,9 +203,19 @@ impl TypedStage for Gmm {
     fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
         let c: Constraints = ctx.input("constraints")?;
         let set = fit_all(&c, p, &StageEnv { ctx, kmeans: p.init == Init::Kmeans })?;
+        let ks = p.components.list();
+        let (lo, hi) = (ks.iter().min().copied().unwrap_or(0), ks.iter().max().copied().unwrap_or(0));
         for f in &set.frames {
             for w in f.fit.iter().flat_map(|r| &r.warnings) {
                 ctx.warn(format!("frame `{}`: {w}", f.name));
+            }
+            let k = f.model.priors.len();
+            if ks.len() > 1 && (k == lo || k == hi) {
+                ctx.warn(format!(
+                    "frame `{}`: K = {k} is the {} candidate ({lo} to {hi}); the best K may lie outside the candidates",
+                    f.name,
+                    if k == lo { "smallest" } else { "largest" }
+                ));
             }
         }
         ctx.output("model", &set)

@@ -81,7 +81,7 @@ impl TypedStage for Gmr {
     fn output_facts(p: &Params, inputs: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
         let mut out = pipeline::Facts::new();
         if let Some(model) = inputs.first() {
-            out = out.with_from(model, facts::FRAMES);
+            out = out.with_from(model, facts::FRAMES).with_from(model, facts::DIMS);
         }
         if p.inputs == [0] {
             out = out.with(facts::ON_TIME);

@@ -211,8 +211,26 @@ impl TypedStage for Reproduce {
     /// When the regression's frames are known at load time, every object must be one of them and every frame
     /// must have a position: the mismatch is an error before anything runs.
     fn check_inputs(p: &Params, inputs: &[&pipeline::Facts]) -> Vec<ParamError> {
-        let Some(frames) = inputs.first().and_then(|f| f.values(facts::FRAMES)) else { return Vec::new() };
         let mut errors = Vec::new();
+        // Positions must have the model's dimension when it is known (synthetic demos are 2-D).
+        if let Some(dims) = inputs.first().and_then(|f| f.values(facts::DIMS)).and_then(|d| d.first()?.parse::<usize>().ok()) {
+            let mut positions: Vec<(Vec<&str>, String, usize)> = Vec::new();
+            if let Some(s) = &p.start {
+                positions.push((vec!["start"], "`start`".into(), s.len()));
+            }
+            for (name, spec) in &p.objects {
+                for m in spec.moves() {
+                    positions.push((vec!["objects", name.as_str()], format!("object `{name}`"), m.position.len()));
+                }
+            }
+            if let Some((path, what, n)) = positions.iter().find(|(_, _, n)| *n != dims) {
+                errors.push(
+                    ParamError::new(path, format!("{what} has {n} coordinates but the model is {dims}-D"))
+                        .with_hint(format!("give {dims} numbers")),
+                );
+            }
+        }
+        let Some(frames) = inputs.first().and_then(|f| f.values(facts::FRAMES)) else { return errors };
         for name in p.objects.keys() {
             if !frames.contains(name) {
                 errors.push(

@@ -51,6 +51,11 @@ impl TypedStage for SynthDemos {
         true
     }
 
+    /// Both tasks are 2-D.
+    fn output_facts(_: &Params, _: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
+        vec![pipeline::Facts::new().with_values(crate::types::facts::DIMS, ["2"])]
+    }
+
     fn validate(p: &Params) -> Vec<ParamError> {
         let result = match p.task {
             Task::Mouse => p.mouse.check().map_err(|e| ("mouse", e)),

@@ -68,8 +68,8 @@ impl TypedStage for TaskConstraints {
     const OUTPUTS: &'static [Port] = &[Port::new::<Constraints>("constraints", "one constraint per frame and demo")];
 
     /// The frames are known at load time when `objects` names them.
-    fn output_facts(p: &Params, _: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
-        let out = pipeline::Facts::new();
+    fn output_facts(p: &Params, inputs: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
+        let out = inputs.first().map_or_else(pipeline::Facts::new, |d| pipeline::Facts::new().with_from(d, facts::DIMS));
         let Some(objects) = &p.objects else { return vec![out] };
         let mut frames: Vec<String> = Vec::new();
         if p.include_world {

@@ -421,6 +421,8 @@ pub mod facts {
     pub const FRAMES: &str = "frames";
     /// A regression conditioned on time (dimension 0 of the model).
     pub const ON_TIME: &str = "conditioned_on_time";
+    /// The number of workspace dimensions (2 or 3), when known before the data are read.
+    pub const DIMS: &str = "dims";
 
     pub const NEEDS_ALIGNED: Requirement = Requirement {
         fact: ALIGNED,
