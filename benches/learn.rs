@@ -60,5 +60,41 @@ fn benches(c: &mut Criterion) {
     });
 }
 
-criterion_group!(learn, benches);
+/// The smoothing QP at the size of the Nao reach: 200 steps in 3-D (600 variables), speed bounds on every axis.
+fn smoothing(c: &mut Criterion) {
+    use stages::algo::smooth::{Control, Problem, smooth};
+    let target: Vec<Vec<f64>> = (0..200)
+        .map(|i| {
+            let t = f64::from(i) / 199.0;
+            vec![t, (3.0 * t).sin() * 0.2 + if i % 4 == 0 { 0.01 } else { 0.0 }, 0.1 * t * t]
+        })
+        .collect();
+    let cov: Vec<Vec<Vec<f64>>> = (0..200)
+        .map(|i| {
+            (0..3)
+                .map(|a| (0..3).map(|b| if a == b { 1e-4 * (1.0 + f64::from(i % 7)) } else { 0.0 }).collect())
+                .collect()
+        })
+        .collect();
+    let start = [0.0, 0.0, 0.0];
+    let problem = |max_speed| Problem {
+        dt: 0.01,
+        target: &target,
+        covariance: &cov,
+        control_weight: 1e-4,
+        control: Control::Acceleration,
+        start: Some(&start),
+        goal: None,
+        rest: true,
+        max_speed,
+        max_acceleration: None,
+        workspace: None,
+    };
+    c.bench_function("smooth 200x3 (start, rest)", |b| b.iter(|| smooth(black_box(&problem(None))).expect("solve")));
+    c.bench_function("smooth 200x3 (start, rest, speed bounds)", |b| {
+        b.iter(|| smooth(black_box(&problem(Some(0.6)))).expect("solve"));
+    });
+}
+
+criterion_group!(learn, benches, smoothing);
 criterion_main!(learn);

@@ -35,6 +35,9 @@ stages:
         # The top of a bar of height 0.35 at x = 0.5, tilted by 0.2 rad: (0.5 - 0.35 sin 0.2, 0.35 cos 0.2).
         obstacle: [0.4305, 0.3430]
         goal: [1.0, 0.0]
+  smoothed:
+    kind: smooth
+    inputs: { trajectory: reproduction/trajectory }
   figures:
     kind: figures
     # The obstacle is a bar standing at x = 0.5; each object is its top.
@@ -44,3 +47,11 @@ stages:
       model: gmm/model
       regression: gmr/regression
       trajectory: reproduction/trajectory
+  smoothed_figures:
+    kind: figures
+    params: { shapes: { obstacle: { bar_to: [0.5, 0.0] } } }
+    inputs:
+      constraints: constraints/constraints
+      model: gmm/model
+      regression: gmr/regression
+      trajectory: smoothed/trajectory

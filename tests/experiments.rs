@@ -118,3 +118,38 @@ fn the_seed_table_in_the_readme_is_the_locked_result() {
         assert!(readme.contains(&row), "README lacks `{row}`");
     }
 }
+
+/// The README's smoothing numbers for `obstacle` are the locked metrics (CI recomputes the lock).
+#[test]
+fn smoothing_the_obstacle_reproduction_removes_its_jags_and_keeps_to_it() {
+    let lock = pipeline::lock::read(Path::new("experiments/obstacle.lock")).unwrap();
+    let v = &lock.stages["smoothed"].outputs["metrics"].value.as_ref().unwrap()["values"];
+    let get = |k: &str| v[k].as_f64().unwrap();
+    assert_eq!(get("bounds_hold"), 1.0);
+    assert!(get("before.mean_squared_jerk") > 30.0 * get("after.mean_squared_jerk"));
+    assert!(get("after.max_turn_deg") < 3.5 && get("before.max_turn_deg") > 10.0);
+    assert!(get("tracking.max_distance") < 0.012);
+    assert!(get("start.distance") < 1e-9);
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let claim = format!(
+        "mean squared jerk {} → {}, largest turn {:.1}° → {:.1}°, tracking within {:.3}",
+        thousands(get("before.mean_squared_jerk")),
+        thousands(get("after.mean_squared_jerk")),
+        get("before.max_turn_deg"),
+        get("after.max_turn_deg"),
+        get("tracking.max_distance")
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+}
+
+fn thousands(x: f64) -> String {
+    let s = format!("{}", x.round() as u64);
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}

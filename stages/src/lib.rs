@@ -39,5 +39,6 @@ stage_kinds! {
     gmr::Gmr,
     reproduce::Reproduce,
     score::Score,
+    smooth::Smooth,
     figures::Figures,
 }

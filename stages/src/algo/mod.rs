@@ -8,4 +8,5 @@ pub mod gmr;
 pub mod kmeans;
 pub mod reproduce;
 pub mod select;
+pub mod smooth;
 pub mod synth;

@@ -1,0 +1,365 @@
+//! Smoothing a task-space trajectory as a quadratic program (linear-quadratic tracking with a control cost):
+//! positions x_t (t = 0 … T−1, D dimensions each) minimize
+//!
+//! Σ_t (x_t − μ_t)ᵀ W_t (x_t − μ_t) + r · Δτ · Σ_k ‖u_k‖²,
+//!
+//! where μ_t is the trajectory to follow, W_t = Σ_t⁻¹ / w̄ its precision divided by the mean precision
+//! w̄ = mean_t tr(Σ_t⁻¹) / D (tight parts of a reproduction stay tight; r does not depend on the data's units),
+//! and u_k the control of an integrator chain in normalized time (the motion lasts 1, Δτ = 1 / (T − 1); r does not
+//! depend on the motion's duration either), written as a finite difference of positions: acceleration
+//! u_k = (x_{k+1} − 2x_k + x_{k−1}) / Δt² (a double integrator), or jerk u_k = (x_{k+2} − 3x_{k+1} + 3x_k − x_{k−1})
+//! / Δt³ (a triple one). Hard constraints: a start position, rest at both ends (zero first difference), a goal
+//! position, per-axis speed and acceleration bounds, and a workspace box. Without inequality bounds this is the
+//! closed form x = (W + r Δt DᵀD)⁻¹ W μ (Calinon's LQT with the state expressed by positions); with them it is
+//! solved by clarabel (an interior-point solver; the objective is ½xᵀPx + qᵀx with P's upper triangle).
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use nalgebra::DMatrix;
+use std::collections::BTreeMap;
+
+/// The control whose squared size is penalized.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Control {
+    Acceleration,
+    Jerk,
+}
+
+impl Control {
+    /// Finite-difference coefficients of the control over consecutive positions, and the power of Δt.
+    fn stencil(self) -> (&'static [f64], i32) {
+        match self {
+            Self::Acceleration => (&[1.0, -2.0, 1.0], 2),
+            Self::Jerk => (&[-1.0, 3.0, -3.0, 1.0], 3),
+        }
+    }
+}
+
+/// A smoothing problem. `target[t]` and `covariance[t]` (row-major `D × D`) are the trajectory to follow.
+pub struct Problem<'a> {
+    pub dt: f64,
+    pub target: &'a [Vec<f64>],
+    pub covariance: &'a [Vec<Vec<f64>>],
+    /// r: weight of the control cost against the precision-weighted tracking cost.
+    pub control_weight: f64,
+    pub control: Control,
+    pub start: Option<&'a [f64]>,
+    pub goal: Option<&'a [f64]>,
+    /// Zero velocity at both ends.
+    pub rest: bool,
+    /// Largest speed along each axis (units/s).
+    pub max_speed: Option<f64>,
+    /// Largest acceleration along each axis (units/s²).
+    pub max_acceleration: Option<f64>,
+    /// Per axis: lowest and highest position.
+    pub workspace: Option<(&'a [f64], &'a [f64])>,
+}
+
+/// Why a problem has no solution.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SmoothError {
+    #[error("the trajectory is empty or its steps do not all have {0} dimensions")]
+    Shape(usize),
+    #[error("the covariance at step {0} is not positive definite")]
+    Covariance(usize),
+    #[error("the bounds cannot all hold (start, goal, speed, acceleration and workspace contradict each other)")]
+    Infeasible,
+    #[error("the solver stopped without a solution: {0}")]
+    Solver(String),
+}
+
+/// The smoothed positions, and how the solver did.
+#[derive(Clone, Debug)]
+pub struct Smoothed {
+    pub position: Vec<Vec<f64>>,
+    pub iterations: u32,
+}
+
+/// The QP data: ½xᵀPx + qᵀx subject to equality rows `eq` (A x = b) and inequality rows `ineq` (A x ≤ b).
+pub struct Qp {
+    /// Upper triangle of P, by (row, column).
+    pub p: BTreeMap<(usize, usize), f64>,
+    pub q: Vec<f64>,
+    pub eq: Vec<(Vec<(usize, f64)>, f64)>,
+    pub ineq: Vec<(Vec<(usize, f64)>, f64)>,
+}
+
+/// Builds the QP of a problem (public for tests that check the solution against the KKT conditions).
+pub fn build(p: &Problem<'_>) -> Result<Qp, SmoothError> {
+    let t_len = p.target.len();
+    let d = p.target.first().map_or(0, Vec::len);
+    if t_len < 2 || d == 0 || p.target.iter().any(|x| x.len() != d) || p.covariance.len() != t_len {
+        return Err(SmoothError::Shape(d));
+    }
+    let at = |t: usize, k: usize| t * d + k;
+    let mut pm: BTreeMap<(usize, usize), f64> = BTreeMap::new();
+    let mut add = |i: usize, j: usize, v: f64| {
+        let key = if i <= j { (i, j) } else { (j, i) };
+        // Off-diagonal entries of the symmetric P appear twice in xᵀPx; the upper triangle holds each once.
+        *pm.entry(key).or_insert(0.0) += v;
+    };
+    let mut q = vec![0.0; t_len * d];
+    let mut precisions = Vec::with_capacity(t_len);
+    for t in 0..t_len {
+        let s = &p.covariance[t];
+        if s.len() != d || s.iter().any(|r| r.len() != d) {
+            return Err(SmoothError::Shape(d));
+        }
+        let w = DMatrix::from_fn(d, d, |a, b| s[a][b]).try_inverse().ok_or(SmoothError::Covariance(t))?;
+        let w = (&w + w.transpose()) * 0.5;
+        if w.clone().cholesky().is_none() || !w.iter().all(|v| v.is_finite()) {
+            return Err(SmoothError::Covariance(t));
+        }
+        precisions.push(w);
+    }
+    let mean_precision = precisions.iter().map(DMatrix::trace).sum::<f64>() / (t_len * d) as f64;
+    for (t, w) in precisions.iter().enumerate() {
+        let w = w / mean_precision;
+        for a in 0..d {
+            for b in a..d {
+                // f = (x − μ)ᵀW(x − μ): P gets 2W (upper triangle), q gets −2Wμ.
+                add(at(t, a), at(t, b), 2.0 * w[(a, b)]);
+            }
+            q[at(t, a)] -= 2.0 * (0..d).map(|b| w[(a, b)] * p.target[t][b]).sum::<f64>();
+        }
+    }
+    let (stencil, power) = p.control.stencil();
+    let dtau = 1.0 / (t_len - 1) as f64;
+    let scale = 2.0 * p.control_weight * dtau / dtau.powi(2 * power);
+    if t_len >= stencil.len() {
+        for k in 0..=(t_len - stencil.len()) {
+            for axis in 0..d {
+                for (i, ci) in stencil.iter().enumerate() {
+                    for (j, cj) in stencil.iter().enumerate().skip(i) {
+                        add(at(k + i, axis), at(k + j, axis), scale * ci * cj);
+                    }
+                }
+            }
+        }
+    }
+    let mut eq = Vec::new();
+    let mut ineq = Vec::new();
+    let last = t_len - 1;
+    for axis in 0..d {
+        if let Some(s) = p.start {
+            eq.push((vec![(at(0, axis), 1.0)], s[axis]));
+        }
+        if let Some(g) = p.goal {
+            eq.push((vec![(at(last, axis), 1.0)], g[axis]));
+        }
+        if p.rest {
+            eq.push((vec![(at(1, axis), 1.0), (at(0, axis), -1.0)], 0.0));
+            eq.push((vec![(at(last, axis), 1.0), (at(last - 1, axis), -1.0)], 0.0));
+        }
+        if let Some(v) = p.max_speed {
+            for t in 0..last {
+                let row = vec![(at(t + 1, axis), 1.0), (at(t, axis), -1.0)];
+                ineq.push((row.clone(), v * p.dt));
+                ineq.push((row.into_iter().map(|(i, c)| (i, -c)).collect(), v * p.dt));
+            }
+        }
+        if let Some(a) = p.max_acceleration {
+            for t in 1..last {
+                let row = vec![(at(t + 1, axis), 1.0), (at(t, axis), -2.0), (at(t - 1, axis), 1.0)];
+                ineq.push((row.clone(), a * p.dt * p.dt));
+                ineq.push((row.into_iter().map(|(i, c)| (i, -c)).collect(), a * p.dt * p.dt));
+            }
+        }
+        if let Some((lo, hi)) = p.workspace {
+            for t in 0..t_len {
+                ineq.push((vec![(at(t, axis), 1.0)], hi[axis]));
+                ineq.push((vec![(at(t, axis), -1.0)], -lo[axis]));
+            }
+        }
+    }
+    Ok(Qp { p: pm, q, eq, ineq })
+}
+
+/// The solution of a QP and its dual (per constraint row, equalities first).
+pub struct Solution {
+    pub x: Vec<f64>,
+    pub z: Vec<f64>,
+    pub iterations: u32,
+}
+
+/// Solves a QP with clarabel.
+pub fn solve_qp(qp: &Qp, n: usize) -> Result<Solution, SmoothError> {
+    let (rows, cols, vals): (Vec<usize>, Vec<usize>, Vec<f64>) =
+        qp.p.iter().map(|(&(i, j), &v)| (i, j, v)).fold((Vec::new(), Vec::new(), Vec::new()), |mut acc, (i, j, v)| {
+            acc.0.push(i);
+            acc.1.push(j);
+            acc.2.push(v);
+            acc
+        });
+    let p = CscMatrix::new_from_triplets(n, n, rows, cols, vals);
+    let m = qp.eq.len() + qp.ineq.len();
+    let (mut ai, mut aj, mut av) = (Vec::new(), Vec::new(), Vec::new());
+    let mut b = Vec::with_capacity(m);
+    for (r, (row, rhs)) in qp.eq.iter().chain(&qp.ineq).enumerate() {
+        for &(j, v) in row {
+            ai.push(r);
+            aj.push(j);
+            av.push(v);
+        }
+        b.push(*rhs);
+    }
+    let a = CscMatrix::new_from_triplets(m, n, ai, aj, av);
+    let mut cones = Vec::new();
+    if !qp.eq.is_empty() {
+        cones.push(SupportedConeT::ZeroConeT(qp.eq.len()));
+    }
+    if !qp.ineq.is_empty() {
+        cones.push(SupportedConeT::NonnegativeConeT(qp.ineq.len()));
+    }
+    let settings =
+        DefaultSettingsBuilder::default().verbose(false).build().map_err(|e| SmoothError::Solver(e.to_string()))?;
+    let mut solver =
+        DefaultSolver::new(&p, &qp.q, &a, &b, &cones, settings).map_err(|e| SmoothError::Solver(e.to_string()))?;
+    solver.solve();
+    match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Solution {
+            x: solver.solution.x.clone(),
+            z: solver.solution.z.clone(),
+            iterations: solver.solution.iterations,
+        }),
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Err(SmoothError::Infeasible),
+        other => Err(SmoothError::Solver(format!("{other:?}"))),
+    }
+}
+
+/// Smooths a trajectory.
+pub fn smooth(p: &Problem<'_>) -> Result<Smoothed, SmoothError> {
+    let qp = build(p)?;
+    let d = p.target[0].len();
+    let sol = solve_qp(&qp, p.target.len() * d)?;
+    Ok(Smoothed { position: sol.x.chunks(d).map(<[f64]>::to_vec).collect(), iterations: sol.iterations })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DVector;
+
+    fn zigzag(t: usize) -> (Vec<Vec<f64>>, Vec<Vec<Vec<f64>>>) {
+        let target: Vec<Vec<f64>> =
+            (0..t).map(|i| vec![i as f64 / t as f64, if i % 2 == 0 { 0.0 } else { 0.05 }]).collect();
+        let cov = (0..t)
+            .map(|i| {
+                let s = if i < t / 2 { 1e-3 } else { 4e-3 };
+                vec![vec![s, 0.2 * s], vec![0.2 * s, s]]
+            })
+            .collect();
+        (target, cov)
+    }
+
+    fn problem<'a>(target: &'a [Vec<f64>], cov: &'a [Vec<Vec<f64>>]) -> Problem<'a> {
+        Problem {
+            dt: 0.01,
+            target,
+            covariance: cov,
+            control_weight: 1e-6,
+            control: Control::Acceleration,
+            start: None,
+            goal: None,
+            rest: false,
+            max_speed: None,
+            max_acceleration: None,
+            workspace: None,
+        }
+    }
+
+    fn dense(qp: &Qp, n: usize) -> DMatrix<f64> {
+        let mut p = DMatrix::zeros(n, n);
+        for (&(i, j), &v) in &qp.p {
+            p[(i, j)] = v;
+            p[(j, i)] = v;
+        }
+        p
+    }
+
+    #[test]
+    fn unconstrained_equals_the_closed_form() {
+        for control in [Control::Acceleration, Control::Jerk] {
+            let (target, cov) = zigzag(40);
+            let p = Problem { control, ..problem(&target, &cov) };
+            let qp = build(&p).unwrap();
+            let n = 80;
+            let x = DVector::from_vec(smooth(&p).unwrap().position.concat());
+            let want = dense(&qp, n).lu().solve(&(-DVector::from_vec(qp.q.clone()))).unwrap();
+            assert!((&x - &want).amax() < 1e-6, "{control:?}: {}", (&x - &want).amax());
+        }
+    }
+
+    #[test]
+    fn a_pinned_start_and_rest_solve_the_equality_kkt_system() {
+        let (target, cov) = zigzag(30);
+        let start = [0.1, 0.2];
+        let p = Problem { start: Some(&start), rest: true, ..problem(&target, &cov) };
+        let qp = build(&p).unwrap();
+        let n = 60;
+        let m = qp.eq.len();
+        let mut k = DMatrix::zeros(n + m, n + m);
+        k.view_mut((0, 0), (n, n)).copy_from(&dense(&qp, n));
+        let mut rhs = DVector::zeros(n + m);
+        rhs.rows_mut(0, n).copy_from(&(-DVector::from_vec(qp.q.clone())));
+        for (r, (row, b)) in qp.eq.iter().enumerate() {
+            for &(j, v) in row {
+                k[(n + r, j)] = v;
+                k[(j, n + r)] = v;
+            }
+            rhs[n + r] = *b;
+        }
+        let want = k.lu().solve(&rhs).unwrap();
+        let got = smooth(&p).unwrap().position;
+        assert_eq!(got[0].len(), 2);
+        for (i, v) in got.concat().iter().enumerate() {
+            assert!((v - want[i]).abs() < 1e-6, "x[{i}] {v} vs {}", want[i]);
+        }
+        assert!((got[0][0] - 0.1).abs() < 1e-8 && (got[1][1] - got[0][1]).abs() < 1e-8);
+    }
+
+    #[test]
+    fn active_bounds_meet_the_kkt_conditions() {
+        let (target, cov) = zigzag(40);
+        let p =
+            Problem { max_speed: Some(0.5), workspace: Some((&[0.0, 0.0], &[1.0, 0.02])), ..problem(&target, &cov) };
+        let qp = build(&p).unwrap();
+        let n = 80;
+        let sol = solve_qp(&qp, n).unwrap();
+        let x = DVector::from_vec(sol.x.clone());
+        // Stationarity: P x + q + Aᵀ z = 0.
+        let mut grad = dense(&qp, n) * &x + DVector::from_vec(qp.q.clone());
+        let mut active = 0;
+        for (r, (row, b)) in qp.eq.iter().chain(&qp.ineq).enumerate() {
+            for &(j, v) in row {
+                grad[j] += v * sol.z[r];
+            }
+            if r >= qp.eq.len() {
+                let ax: f64 = row.iter().map(|&(j, v)| v * x[j]).sum();
+                assert!(ax <= b + 1e-7, "row {r} violated: {ax} > {b}");
+                assert!(sol.z[r] >= -1e-9, "dual {r} negative");
+                // Complementary slackness.
+                assert!((sol.z[r] * (b - ax)).abs() < 1e-5, "row {r}: z {} slack {}", sol.z[r], b - ax);
+                if sol.z[r] > 1e-6 {
+                    active += 1;
+                }
+            }
+        }
+        let scale = qp.q.iter().map(|v| v.abs()).fold(1.0, f64::max);
+        assert!(grad.amax() / scale < 1e-6, "stationarity residual {}", grad.amax());
+        assert!(active > 0, "the workspace bound is active on the zigzag's peaks");
+        let y_max = sol.x.chunks(2).map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max);
+        assert!(y_max <= 0.02 + 1e-7);
+    }
+
+    #[test]
+    fn contradictory_bounds_are_infeasible_and_bad_covariances_named() {
+        let (target, cov) = zigzag(20);
+        let (s, g) = ([0.0, 0.0], [5.0, 0.0]);
+        let p = Problem { start: Some(&s), goal: Some(&g), max_speed: Some(0.1), ..problem(&target, &cov) };
+        assert_eq!(smooth(&p).unwrap_err(), SmoothError::Infeasible);
+        let mut bad = cov.clone();
+        bad[3] = vec![vec![1.0, 2.0], vec![2.0, 1.0]];
+        assert_eq!(smooth(&problem(&target, &bad)).unwrap_err(), SmoothError::Covariance(3));
+    }
+}

@@ -1,0 +1,343 @@
+//! `smooth`: turns a reproduction's jagged product of Gaussians into a trajectory a robot can follow, by
+//! precision-weighted tracking with a control cost as a QP (`algo::smooth`, solved by clarabel): tight parts of the
+//! reproduction stay tight, loose parts give way to smoothness. Hard constraints: the start (the given one, or the
+//! reproduction's first point), rest at both ends, an optional goal, per-axis speed and acceleration bounds, and an
+//! optional workspace box. Works for 2-D and 3-D. Pure.
+//!
+//! Metrics: tracking error (largest distance, and the precision-weighted RMS), mean squared jerk and the largest
+//! turn between consecutive steps before and after, the largest speed and acceleration, and whether every bound
+//! holds (a bound that does not hold to 1e-6 fails the stage, keeping the outputs for the figures).
+//!
+//! ```yaml
+//! smoothed:
+//!   kind: smooth
+//!   inputs: { trajectory: reproduction/trajectory }
+//!   params: { control_weight: 1.0e-4, max_speed: 2.0, start: [0.0, 0.0] }
+//! ```
+
+use crate::algo::smooth::{Control, Problem, smooth};
+use crate::typed::TypedStage;
+use crate::types::{Metrics, Reproduction};
+use pipeline::{ParamError, Port, StageContext, StageError};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+pub struct Smooth;
+
+/// Params of `smooth`.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// The penalized control: `acceleration` (default, a double integrator) or `jerk` (a triple one).
+    #[serde(default)]
+    pub control: ControlParam,
+    /// Weight r of the control cost r·Δτ·Σ‖u‖² (normalized time) against the tracking cost weighted by the
+    /// reproduction's precisions divided by their mean (default 1e-4; larger is smoother).
+    #[serde(default = "default_weight")]
+    pub control_weight: f64,
+    /// Where the motion starts (a hard constraint; default: the reproduction's first point).
+    #[serde(default)]
+    pub start: Option<Vec<f64>>,
+    /// Where the motion must end (a hard constraint; default none).
+    #[serde(default)]
+    pub goal: Option<Vec<f64>>,
+    /// Zero velocity at both ends (default true).
+    #[serde(default = "yes")]
+    pub rest: bool,
+    /// Largest speed along each axis, units/s (default none).
+    #[serde(default)]
+    pub max_speed: Option<f64>,
+    /// Largest acceleration along each axis, units/s² (default none).
+    #[serde(default)]
+    pub max_acceleration: Option<f64>,
+    /// A box the whole motion stays in (default none).
+    #[serde(default)]
+    pub workspace: Option<Workspace>,
+}
+
+/// An axis-aligned box.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Workspace {
+    pub min: Vec<f64>,
+    pub max: Vec<f64>,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ControlParam {
+    #[default]
+    Acceleration,
+    Jerk,
+}
+
+fn default_weight() -> f64 {
+    1e-4
+}
+fn yes() -> bool {
+    true
+}
+
+/// Most steps a smoothed trajectory may have (the QP has steps × dimensions variables).
+const MAX_STEPS: usize = 20_000;
+/// Slack allowed when checking that the solution meets its bounds.
+const BOUND_TOLERANCE: f64 = 1e-6;
+
+impl TypedStage for Smooth {
+    type Params = Params;
+    const KIND: &'static str = "smooth";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str =
+        "Smooths a reproduction by precision-weighted tracking with a control cost, as a QP with hard bounds";
+    const INPUTS: &'static [Port] = &[Port::new::<Reproduction>("trajectory", "the reproduction to follow")];
+    const OUTPUTS: &'static [Port] = &[
+        Port::new::<Reproduction>("trajectory", "the smoothed trajectory (covariances are the followed ones)"),
+        Port::new::<Metrics>("metrics", "tracking error, jerk and turns before and after, bounds"),
+    ];
+
+    fn validate(p: &Params) -> Vec<ParamError> {
+        let mut e = Vec::new();
+        if !(p.control_weight.is_finite() && p.control_weight > 0.0) {
+            e.push(ParamError::new(
+                &["control_weight"],
+                format!("`control_weight` must be > 0, got {}", p.control_weight),
+            ));
+        }
+        for (name, v) in [("max_speed", p.max_speed), ("max_acceleration", p.max_acceleration)] {
+            if let Some(v) = v
+                && !(v.is_finite() && v > 0.0)
+            {
+                e.push(ParamError::new(&[name], format!("`{name}` must be > 0, got {v}")));
+            }
+        }
+        for (name, v) in [("start", &p.start), ("goal", &p.goal)] {
+            if let Some(v) = v
+                && (!(2..=3).contains(&v.len()) || !v.iter().all(|x| x.is_finite()))
+            {
+                e.push(ParamError::new(&[name], format!("`{name}` must be 2 or 3 finite numbers")));
+            }
+        }
+        if let Some(w) = &p.workspace
+            && (w.min.len() != w.max.len()
+                || !(2..=3).contains(&w.min.len())
+                || w.min.iter().zip(&w.max).any(|(a, b)| !(a.is_finite() && b.is_finite() && a < b)))
+        {
+            e.push(
+                ParamError::new(&["workspace"], "`workspace` needs `min` below `max` on 2 or 3 axes")
+                    .with_hint("e.g. `{ min: [0, 0], max: [1, 1] }`"),
+            );
+        }
+        e
+    }
+
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let r: Reproduction = ctx.input("trajectory")?;
+        let (smoothed, metrics, bounds_hold) = run(&r, p)?;
+        ctx.output("trajectory", &smoothed)?;
+        ctx.output("metrics", &metrics)?;
+        if bounds_hold {
+            Ok(())
+        } else {
+            Err(StageError::new("the smoothed trajectory does not meet its bounds to 1e-6")
+                .with_hint("the solver stopped early; loosen the bounds or raise `control_weight`")
+                .with_outputs())
+        }
+    }
+}
+
+/// Smooths a reproduction and measures before and after; the flag says whether every bound holds.
+pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool), StageError> {
+    let n = r.time_secs.len();
+    let dims = r.mean.first().map_or(0, Vec::len);
+    if n < 4 {
+        return Err(StageError::new(format!("the trajectory has {n} steps; smoothing needs at least 4")));
+    }
+    if n > MAX_STEPS {
+        return Err(StageError::new(format!("the trajectory has {n} steps; at most {MAX_STEPS} are smoothed"))
+            .with_hint("reproduce at fewer `gmr` samples"));
+    }
+    let dt = (r.time_secs[n - 1] - r.time_secs[0]) / (n - 1) as f64;
+    if !(dt > 0.0) || r.time_secs.windows(2).any(|w| ((w[1] - w[0]) - dt).abs() > 1e-9 * dt.max(1.0)) {
+        return Err(StageError::new("the trajectory's time steps are not evenly spaced"));
+    }
+    for (name, v) in [("start", &p.start), ("goal", &p.goal)] {
+        if let Some(v) = v
+            && v.len() != dims
+        {
+            return Err(StageError::new(format!("`{name}` has {} numbers, the trajectory is {dims}-D", v.len())));
+        }
+    }
+    if let Some(w) = &p.workspace
+        && w.min.len() != dims
+    {
+        return Err(StageError::new(format!("`workspace` has {} axes, the trajectory is {dims}-D", w.min.len())));
+    }
+    let start = p.start.clone().unwrap_or_else(|| r.mean[0].clone());
+    let problem = Problem {
+        dt,
+        target: &r.mean,
+        covariance: &r.covariance,
+        control_weight: p.control_weight,
+        control: match p.control {
+            ControlParam::Acceleration => Control::Acceleration,
+            ControlParam::Jerk => Control::Jerk,
+        },
+        start: Some(&start),
+        goal: p.goal.as_deref(),
+        rest: p.rest,
+        max_speed: p.max_speed,
+        max_acceleration: p.max_acceleration,
+        workspace: p.workspace.as_ref().map(|w| (w.min.as_slice(), w.max.as_slice())),
+    };
+    let s = smooth(&problem).map_err(|e| {
+        StageError::new(format!("smoothing failed: {e}"))
+            .with_hint("check that the start and goal can be joined within the speed and acceleration bounds")
+    })?;
+    let x = &s.position;
+    let dist = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(u, v)| (u - v) * (u - v)).sum::<f64>().sqrt();
+    let mut values = BTreeMap::new();
+    let tracking = (0..n).map(|t| dist(&x[t], &r.mean[t])).fold(0.0, f64::max);
+    values.insert("tracking.max_distance".to_owned(), tracking);
+    let weighted: f64 = (0..n)
+        .map(|t| {
+            let s = nalgebra::DMatrix::from_fn(dims, dims, |a, b| r.covariance[t][a][b]);
+            let e = nalgebra::DVector::from_iterator(dims, x[t].iter().zip(&r.mean[t]).map(|(u, v)| u - v));
+            s.cholesky().map_or(f64::NAN, |c| e.dot(&c.solve(&e)))
+        })
+        .sum::<f64>()
+        / n as f64;
+    values.insert("tracking.weighted_rms".to_owned(), weighted.sqrt());
+    values.insert("before.mean_squared_jerk".to_owned(), mean_squared_jerk(&r.mean, dt));
+    values.insert("after.mean_squared_jerk".to_owned(), mean_squared_jerk(x, dt));
+    values.insert("before.max_turn_deg".to_owned(), max_turn_deg(&r.mean));
+    values.insert("after.max_turn_deg".to_owned(), max_turn_deg(x));
+    let speed = (0..n - 1).flat_map(|t| (0..dims).map(move |d| (t, d))).map(|(t, d)| ((x[t + 1][d] - x[t][d]) / dt).abs());
+    let max_speed = speed.fold(0.0, f64::max);
+    let accel = (1..n - 1)
+        .flat_map(|t| (0..dims).map(move |d| (t, d)))
+        .map(|(t, d)| ((x[t + 1][d] - 2.0 * x[t][d] + x[t - 1][d]) / (dt * dt)).abs());
+    let max_accel = accel.fold(0.0, f64::max);
+    values.insert("max_speed".to_owned(), max_speed);
+    values.insert("max_acceleration".to_owned(), max_accel);
+    values.insert("start.distance".to_owned(), dist(&x[0], &start));
+    values.insert("solver_iterations".to_owned(), f64::from(s.iterations));
+    let within = |v: f64, bound: Option<f64>| bound.is_none_or(|b| v <= b * (1.0 + BOUND_TOLERANCE) + BOUND_TOLERANCE);
+    let in_box = p.workspace.as_ref().is_none_or(|w| {
+        x.iter().all(|q| {
+            q.iter().zip(w.min.iter().zip(&w.max)).all(|(v, (lo, hi))| *v >= lo - BOUND_TOLERANCE && *v <= hi + BOUND_TOLERANCE)
+        })
+    });
+    let goal_ok = p.goal.as_ref().is_none_or(|g| dist(&x[n - 1], g) <= BOUND_TOLERANCE);
+    let hold = within(max_speed, p.max_speed)
+        && within(max_accel, p.max_acceleration)
+        && in_box
+        && goal_ok
+        && dist(&x[0], &start) <= BOUND_TOLERANCE;
+    values.insert("bounds_hold".to_owned(), if hold { 1.0 } else { 0.0 });
+    let smoothed = Reproduction { mean: s.position, ..r.clone() };
+    Ok((smoothed, Metrics { values }, hold))
+}
+
+/// Mean squared third difference per unit time³ (the same measure `reproduce` reports).
+fn mean_squared_jerk(x: &[Vec<f64>], dt: f64) -> f64 {
+    let n = x.len();
+    if n < 4 {
+        return 0.0;
+    }
+    (0..n - 3)
+        .map(|i| {
+            (0..x[i].len())
+                .map(|d| {
+                    let j = (x[i + 3][d] - 3.0 * x[i + 2][d] + 3.0 * x[i + 1][d] - x[i][d]) / dt.powi(3);
+                    j * j
+                })
+                .sum::<f64>()
+        })
+        .sum::<f64>()
+        / (n - 3) as f64
+}
+
+/// The largest angle, in degrees, between consecutive steps of the path (steps shorter than 1e-9 are skipped).
+fn max_turn_deg(x: &[Vec<f64>]) -> f64 {
+    let steps: Vec<Vec<f64>> = x
+        .windows(2)
+        .map(|w| w[1].iter().zip(&w[0]).map(|(a, b)| a - b).collect::<Vec<f64>>())
+        .filter(|s| s.iter().map(|v| v * v).sum::<f64>().sqrt() > 1e-9)
+        .collect();
+    steps
+        .windows(2)
+        .map(|w| {
+            let dot: f64 = w[0].iter().zip(&w[1]).map(|(a, b)| a * b).sum();
+            let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+            (dot / (norm(&w[0]) * norm(&w[1]))).clamp(-1.0, 1.0).acos().to_degrees()
+        })
+        .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::FramePath;
+
+    fn jagged() -> Reproduction {
+        let n = 60;
+        let time_secs: Vec<f64> = (0..n).map(|i| f64::from(i) * 0.02).collect();
+        let mean: Vec<Vec<f64>> =
+            (0..n).map(|i| vec![f64::from(i) / f64::from(n), if i % 3 == 0 { 0.03 } else { 0.0 }]).collect();
+        let covariance = (0..n).map(|_| vec![vec![1e-3, 0.0], vec![0.0, 1e-3]]).collect();
+        Reproduction { time_secs, mean, covariance, frames: vec![FramePath { name: "a".into(), origin: vec![], axis: vec![] }] }
+    }
+
+    fn params() -> Params {
+        serde_json::from_value(serde_json::json!({})).unwrap()
+    }
+
+    #[test]
+    fn smoothing_removes_the_jags_and_keeps_the_start() {
+        let r = jagged();
+        let (s, m, hold) = run(&r, &params()).unwrap();
+        assert!(hold);
+        let v = &m.values;
+        assert!(v["after.mean_squared_jerk"] < 1e-3 * v["before.mean_squared_jerk"], "{v:?}");
+        assert!(v["after.max_turn_deg"] < v["before.max_turn_deg"] / 3.0, "{v:?}");
+        assert!(v["start.distance"] < 1e-8 && v["tracking.max_distance"] < 0.05);
+        assert_eq!(s.time_secs, r.time_secs);
+    }
+
+    #[test]
+    fn bounds_hold_on_the_result() {
+        let r = jagged();
+        let p = Params { max_speed: Some(1.5), goal: Some(vec![0.95, 0.0]), ..params() };
+        let (s, m, hold) = run(&r, &p).unwrap();
+        assert!(hold, "{:?}", m.values);
+        assert!(m.values["max_speed"] <= 1.5 * (1.0 + 1e-6));
+        let last = s.mean.last().unwrap();
+        assert!((last[0] - 0.95).abs() < 1e-7 && last[1].abs() < 1e-7);
+    }
+
+    #[test]
+    fn impossible_bounds_and_wrong_dimensions_are_errors() {
+        let r = jagged();
+        let e = run(&r, &Params { max_speed: Some(0.01), goal: Some(vec![5.0, 0.0]), ..params() }).unwrap_err();
+        assert!(e.message.contains("the bounds cannot all hold"), "{}", e.message);
+        let e = run(&r, &Params { start: Some(vec![0.0, 0.0, 0.0]), ..params() }).unwrap_err();
+        assert!(e.message.contains("`start` has 3 numbers, the trajectory is 2-D"));
+        let paths = |p: Params| Smooth::validate(&p).into_iter().map(|e| e.path.join(".")).collect::<Vec<_>>();
+        assert_eq!(paths(Params { control_weight: 0.0, ..params() }), ["control_weight"]);
+        assert_eq!(paths(Params { max_speed: Some(-1.0), ..params() }), ["max_speed"]);
+        let bad = Workspace { min: vec![0.0, 1.0], max: vec![1.0, 0.5] };
+        assert_eq!(paths(Params { workspace: Some(bad), ..params() }), ["workspace"]);
+    }
+
+    #[test]
+    fn turn_and_jerk_measures_by_hand() {
+        let square = vec![vec![0.0, 0.0], vec![1.0, 0.0], vec![1.0, 1.0]];
+        assert!((max_turn_deg(&square) - 90.0).abs() < 1e-9);
+        let line: Vec<Vec<f64>> = (0..6).map(|i| vec![f64::from(i), 0.0]).collect();
+        assert_eq!(mean_squared_jerk(&line, 0.1), 0.0);
+        // x = t³ with t = i·dt: the third difference is 6·dt³, so the jerk is 6.
+        let cubic: Vec<Vec<f64>> = (0..6).map(|i| vec![(f64::from(i) * 0.1).powi(3)]).collect();
+        assert!((mean_squared_jerk(&cubic, 0.1) - 36.0).abs() < 1e-6);
+    }
+}
