@@ -1,7 +1,7 @@
 //! `smooth`: turns a reproduction's jagged product of Gaussians into a trajectory a robot can follow, by
 //! precision-weighted tracking with a control cost as a QP (`algo::smooth`, solved by clarabel): tight parts of the
-//! reproduction stay tight, loose parts give way to smoothness. Hard constraints: the start (the given one, or the
-//! reproduction's first point), rest at both ends, an optional goal, per-axis speed and acceleration bounds, and an
+//! reproduction stay tight, loose parts give way to smoothness. Hard constraints: the start (the given one, else
+//! the start the reproduction was asked for, which its product of Gaussians may miss), rest at both ends, an optional goal, per-axis speed and acceleration bounds, and an
 //! optional workspace box. Works for 2-D and 3-D. Pure.
 //!
 //! Metrics: tracking error (largest distance, and the precision-weighted RMS), mean squared jerk and the largest
@@ -36,7 +36,7 @@ pub struct Params {
     /// reproduction's precisions divided by their mean (default 1e-4; larger is smoother).
     #[serde(default = "default_weight")]
     pub control_weight: f64,
-    /// Where the motion starts (a hard constraint; default: the reproduction's first point).
+    /// Where the motion starts (a hard constraint; default: the reproduction's `start`, else its first point).
     #[serde(default)]
     pub start: Option<Vec<f64>>,
     /// Where the motion must end (a hard constraint; default none).
@@ -87,7 +87,8 @@ const BOUND_TOLERANCE: f64 = 1e-6;
 impl TypedStage for Smooth {
     type Params = Params;
     const KIND: &'static str = "smooth";
-    const VERSION: u32 = 1;
+    // 2: the start defaults to the reproduction's `start` frame.
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str =
         "Smooths a reproduction by precision-weighted tracking with a control cost, as a QP with hard bounds";
     const INPUTS: &'static [Port] = &[Port::new::<Reproduction>("trajectory", "the reproduction to follow")];
@@ -173,7 +174,15 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
     {
         return Err(StageError::new(format!("`workspace` has {} axes, the trajectory is {dims}-D", w.min.len())));
     }
-    let start = p.start.clone().unwrap_or_else(|| r.mean[0].clone());
+    // The start asked of the reproduction (its `start` frame's origin) unless given here; the reproduction's
+    // first point only when neither is known.
+    let start = p.start.clone().unwrap_or_else(|| {
+        r.frames
+            .iter()
+            .find(|f| f.name == "start")
+            .and_then(|f| f.origin.first().cloned())
+            .unwrap_or_else(|| r.mean[0].clone())
+    });
     let problem = Problem {
         dt,
         target: &r.mean,
@@ -258,13 +267,14 @@ fn mean_squared_jerk(x: &[Vec<f64>], dt: f64) -> f64 {
         / (n - 3) as f64
 }
 
-/// The largest angle, in degrees, between consecutive steps of the path (steps shorter than 1e-9 are skipped).
+/// The largest angle, in degrees, between consecutive steps of the path. Steps shorter than 1 % of the mean step
+/// are skipped: near a standstill (the rest at both ends) their direction is noise.
 fn max_turn_deg(x: &[Vec<f64>]) -> f64 {
-    let steps: Vec<Vec<f64>> = x
-        .windows(2)
-        .map(|w| w[1].iter().zip(&w[0]).map(|(a, b)| a - b).collect::<Vec<f64>>())
-        .filter(|s| s.iter().map(|v| v * v).sum::<f64>().sqrt() > 1e-9)
-        .collect();
+    let len = |s: &[f64]| s.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let all: Vec<Vec<f64>> =
+        x.windows(2).map(|w| w[1].iter().zip(&w[0]).map(|(a, b)| a - b).collect::<Vec<f64>>()).collect();
+    let mean = all.iter().map(|s| len(s)).sum::<f64>() / all.len().max(1) as f64;
+    let steps: Vec<Vec<f64>> = all.into_iter().filter(|s| len(s) > (0.01 * mean).max(1e-12)).collect();
     steps
         .windows(2)
         .map(|w| {
@@ -286,7 +296,7 @@ mod tests {
         let mean: Vec<Vec<f64>> =
             (0..n).map(|i| vec![f64::from(i) / f64::from(n), if i % 3 == 0 { 0.03 } else { 0.0 }]).collect();
         let covariance = (0..n).map(|_| vec![vec![1e-3, 0.0], vec![0.0, 1e-3]]).collect();
-        Reproduction { time_secs, mean, covariance, frames: vec![FramePath { name: "a".into(), origin: vec![], axis: vec![] }] }
+        Reproduction { time_secs, mean, covariance, frames: vec![FramePath { name: "start".into(), origin: vec![vec![0.0, 0.01]; 60], axis: vec![] }] }
     }
 
     fn params() -> Params {
@@ -302,6 +312,8 @@ mod tests {
         assert!(v["after.mean_squared_jerk"] < 1e-3 * v["before.mean_squared_jerk"], "{v:?}");
         assert!(v["after.max_turn_deg"] < v["before.max_turn_deg"] / 3.0, "{v:?}");
         assert!(v["start.distance"] < 1e-8 && v["tracking.max_distance"] < 0.05);
+        // Pinned to the start the reproduction was asked for, not to its first point.
+        assert!((s.mean[0][1] - 0.01).abs() < 1e-9 && (r.mean[0][1] - 0.03).abs() < 1e-12);
         assert_eq!(s.time_secs, r.time_secs);
     }
 
