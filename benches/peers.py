@@ -1,7 +1,7 @@
 """Times the Python peers on the workload of `cargo bench --bench learn` (run that first: it writes the data).
 
     pip install scikit-learn gmr
-    python3 benches/peers.py
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python3 benches/peers.py   # one thread, as lfd's stages run at -j 1
 
 Not used by the tests.
 """
@@ -27,7 +27,11 @@ try:
     from sklearn.mixture import GaussianMixture
 
     fit = lambda: GaussianMixture(n_components=5, covariance_type="full", random_state=7).fit(X)
-    print(f"scikit-learn GaussianMixture.fit 1400x3 K=5: {best_of(fit) * 1e3:.2f} ms (median), {fit().n_iter_} EM iterations")
+    fitted = fit()
+    print(
+        f"scikit-learn GaussianMixture.fit 1400x3 K=5: {best_of(fit) * 1e3:.2f} ms (median), {fitted.n_iter_} EM iterations, "
+        f"log-likelihood per sample {fitted.score(X):.4f}"
+    )
 except ImportError:
     print("scikit-learn not installed")
 
