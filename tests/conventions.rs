@@ -318,3 +318,36 @@ fn a_second_file_with_the_same_name_is_warned_about() {
         stderr(&other)
     );
 }
+
+#[test]
+fn files_take_several_globs_and_exclusions_for_leaving_a_demo_out() {
+    let dir = common::project();
+    let names = |dir: &std::path::Path| {
+        let v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("artifacts/loo/demos/demos.json")).unwrap()).unwrap();
+        v["demos"].as_array().unwrap().iter().map(|d| d["name"].as_str().unwrap().to_owned()).collect::<Vec<_>>()
+    };
+    let exp = |files: &str| format!("name: loo\nstages:\n  demos:\n    kind: load_demos\n    params: {{ {files} }}\n");
+    let files: Vec<String> = {
+        let mut f: Vec<String> = std::fs::read_dir(dir.path().join("data"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        f.sort();
+        f
+    };
+    std::fs::write(dir.path().join("loo.yaml"), exp(&format!("files: data/*.csv, exclude: [data/{}]", files[1])))
+        .unwrap();
+    let out = lfd(dir.path(), &["run", "loo.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert_eq!(names(dir.path()).len(), files.len() - 1, "one demo held out");
+    // Two globs that match the same file read it once.
+    std::fs::write(dir.path().join("loo.yaml"), exp(&format!("files: [data/{}, data/*.csv]", files[0]))).unwrap();
+    assert_eq!(lfd(dir.path(), &["run", "loo.yaml"]).status.code(), Some(0));
+    assert_eq!(names(dir.path()).len(), files.len());
+    // Excluding everything is an error that says so.
+    std::fs::write(dir.path().join("loo.yaml"), exp("files: data/*.csv, exclude: [\"data/*\"]")).unwrap();
+    let out = lfd(dir.path(), &["run", "loo.yaml"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("every file that `data/*.csv` matches is excluded"), "{}", stderr(&out));
+}

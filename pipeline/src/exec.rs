@@ -152,8 +152,16 @@ pub fn key_of(
 /// Expands the instance's file globs against the experiment folder and reads the files, sorted by path.
 pub fn read_files(plan: &Plan<'_>, node: NodeIndex) -> Result<Vec<FileInput>, StageError> {
     let n = &plan.graph[node];
-    let mut files = Vec::new();
-    for pattern in n.stage.file_patterns(&n.params) {
+    let mut files: Vec<FileInput> = Vec::new();
+    // Patterns that start with `!` exclude what the others match (as in `.gitignore`).
+    let (excludes, includes): (Vec<String>, Vec<String>) =
+        n.stage.file_patterns(&n.params).into_iter().partition(|p| p.starts_with('!'));
+    let excludes: Vec<glob::Pattern> = excludes
+        .iter()
+        .map(|p| glob::Pattern::new(&p[1..]).map_err(|e| StageError::new(format!("bad file pattern `{p}`: {e}"))))
+        .collect::<Result<_, _>>()?;
+    let excluded = |rel: &str| excludes.iter().any(|x| x.matches(rel));
+    for pattern in includes {
         // The folder is literal text; only the pattern written in the experiment is a glob.
         let base = glob::Pattern::escape(&plan.base_dir.to_string_lossy());
         let full_text = if base.is_empty() { pattern.clone() } else { format!("{base}/{pattern}") };
@@ -191,13 +199,22 @@ pub fn read_files(plan: &Plan<'_>, node: NodeIndex) -> Result<Vec<FileInput>, St
             ))
             .with_hint("paths are relative to the experiment file's folder"));
         }
+        let before = files.len();
         for path in matched {
+            let rel = path.strip_prefix(&plan.base_dir).unwrap_or(&path).to_string_lossy().replace('\\', "/");
+            // A file two patterns match is read once.
+            if excluded(&rel) || files.iter().any(|f| f.path == rel) {
+                continue;
+            }
             // Hashed in pieces: a file larger than memory is never held whole by the engine.
             let hash = std::fs::File::open(&path)
                 .and_then(ContentHash::of_reader)
                 .map_err(|e| StageError::io(format!("cannot read `{}`: {e}", path.display())))?;
-            let rel = path.strip_prefix(&plan.base_dir).unwrap_or(&path).to_string_lossy().replace('\\', "/");
             files.push(FileInput::on_disk(rel, path, hash));
+        }
+        if files.len() == before && !excludes.is_empty() {
+            return Err(StageError::new(format!("every file that `{pattern}` matches is excluded"))
+                .with_hint("check the exclusions (patterns starting with `!`)"));
         }
     }
     Ok(files)

@@ -619,7 +619,8 @@ pub trait Stage: Send + Sync {
     fn params_schema(&self) -> Schema;
     /// Checks params (defaults filled in): the canonical form and the typed value, or every problem found.
     fn check(&self, params: serde_json::Value) -> Result<Checked, Vec<ParamError>>;
-    /// Globs, relative to the experiment's folder, of files the stage reads (from checked params).
+    /// Globs, relative to the experiment's folder, of files the stage reads (from checked params); a glob that
+    /// starts with `!` excludes files the others match.
     fn file_patterns(&self, _params: &Checked) -> Vec<String> {
         Vec::new()
     }

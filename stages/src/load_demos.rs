@@ -30,8 +30,13 @@ pub struct LoadDemos;
 #[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
-    /// Glob of CSV files relative to the experiment file, e.g. `data/mouse-3/*.csv`; files load in sorted path order.
-    pub files: String,
+    /// Glob of CSV files relative to the experiment file, e.g. `data/mouse-3/*.csv`, or a list of globs; files load
+    /// in sorted path order, glob by glob, each file once.
+    pub files: Globs,
+    /// Globs of files to leave out of those `files` matches, e.g. `[data/demo_3.csv]` to hold one demo out
+    /// (default none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub exclude: Vec<String>,
     /// Fewest samples a demo may have (default 2).
     #[serde(default = "default_min_samples")]
     pub min_samples: usize,
@@ -46,6 +51,37 @@ pub struct Params {
     /// sample, drop this one) or `last` (this one replaces the earlier). A time that goes back is always an error.
     #[serde(default, skip_serializing_if = "RepeatedTimes::is_default")]
     pub repeated_times: RepeatedTimes,
+}
+
+/// One glob or a list of them.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, JsonSchema)]
+#[serde(untagged)]
+pub enum Globs {
+    One(String),
+    Many(Vec<String>),
+}
+
+impl<'de> Deserialize<'de> for Globs {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        const FORMS: &str = "`files` is a glob (`data/*.csv`) or a list of globs (`[data/a/*.csv, data/b.csv]`)";
+        match serde_json::Value::deserialize(d)? {
+            serde_json::Value::String(s) => Ok(Self::One(s)),
+            v @ serde_json::Value::Array(_) => {
+                serde_json::from_value(v).map(Self::Many).map_err(|e| D::Error::custom(format!("{e}; {FORMS}")))
+            }
+            v => Err(D::Error::custom(format!("got {v}; {FORMS}"))),
+        }
+    }
+}
+
+impl Globs {
+    pub fn list(&self) -> Vec<String> {
+        match self {
+            Self::One(s) => vec![s.clone()],
+            Self::Many(v) => v.clone(),
+        }
+    }
 }
 
 /// The rule for samples with a repeated time stamp.
@@ -79,8 +115,18 @@ impl TypedStage for LoadDemos {
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut errors = Vec::new();
-        if p.files.trim().is_empty() {
+        let globs = p.files.list();
+        if globs.is_empty() || globs.iter().any(|g| g.trim().is_empty()) {
             errors.push(ParamError::new(&["files"], "`files` is empty").with_hint("give a glob such as `data/*.csv`"));
+        }
+        if globs.iter().chain(&p.exclude).any(|g| g.starts_with('!')) {
+            errors.push(
+                ParamError::new(&["files"], "globs here do not start with `!`")
+                    .with_hint("list files to leave out under `exclude`"),
+            );
+        }
+        if p.exclude.iter().any(|g| g.trim().is_empty()) {
+            errors.push(ParamError::new(&["exclude"], "`exclude` lists non-empty globs"));
         }
         for (ours, theirs) in &p.columns {
             if ours.trim().is_empty() || theirs.trim().is_empty() {
@@ -106,7 +152,7 @@ impl TypedStage for LoadDemos {
     }
 
     fn files(p: &Params) -> Vec<String> {
-        vec![p.files.clone()]
+        p.files.list().into_iter().chain(p.exclude.iter().map(|g| format!("!{g}"))).collect()
     }
 
     fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
@@ -118,7 +164,8 @@ impl TypedStage for LoadDemos {
 /// Parses every file with the default column convention and checks they share one layout.
 pub fn load(files: &[FileInput], min_samples: usize) -> Result<Demos, StageError> {
     let p = Params {
-        files: String::new(),
+        files: Globs::One(String::new()),
+        exclude: Vec::new(),
         min_samples,
         columns: BTreeMap::new(),
         ignore: Vec::new(),
@@ -641,7 +688,8 @@ mod tests {
     #[test]
     fn rejected_params() {
         let base = |files: &str, min: usize| Params {
-            files: files.into(),
+            files: Globs::One(files.into()),
+            exclude: Vec::new(),
             min_samples: min,
             columns: BTreeMap::new(),
             ignore: vec![],

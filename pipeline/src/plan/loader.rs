@@ -376,6 +376,7 @@ impl<'r> Loader<'r> {
         match stage.check(pnode.to_json()) {
             Ok(v) => {
                 for pattern in stage.file_patterns(&v) {
+                    let pattern = pattern.strip_prefix('!').map_or(pattern.clone(), str::to_owned);
                     if let Err(message) = crate::paths::check_pattern(&pattern, &self.canonical_base, &self.read_roots)
                     {
                         let span = pnode.find_str(&pattern).unwrap_or(rs.params.span);
