@@ -47,6 +47,10 @@ pub struct Params {
     /// File columns to leave out (not even parsed), e.g. `[battery, note]` (default none).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub ignore: Vec<String>,
+    /// Samples per second, for files without a `t` column: sample i is at i / `rate_hz` seconds (default none: the
+    /// files have a `t` column).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
     /// What a sample whose time repeats the previous sample's does: `error` (default), `first` (keep the earlier
     /// sample, drop this one) or `last` (this one replaces the earlier). A time that goes back is always an error.
     #[serde(default, skip_serializing_if = "RepeatedTimes::is_default")]
@@ -142,6 +146,11 @@ impl TypedStage for LoadDemos {
         if p.ignore.iter().any(|c| c.trim().is_empty()) {
             errors.push(ParamError::new(&["ignore"], "`ignore` lists non-empty column names"));
         }
+        if let Some(r) = p.rate_hz
+            && !(r.is_finite() && r > 0.0)
+        {
+            errors.push(ParamError::new(&["rate_hz"], format!("`rate_hz` must be > 0, got {r}")));
+        }
         if p.min_samples < 2 {
             errors.push(ParamError::new(
                 &["min_samples"],
@@ -166,6 +175,7 @@ pub fn load(files: &[FileInput], min_samples: usize) -> Result<Demos, StageError
     let p = Params {
         files: Globs::One(String::new()),
         exclude: Vec::new(),
+        rate_hz: None,
         min_samples,
         columns: BTreeMap::new(),
         ignore: Vec::new(),
@@ -210,7 +220,8 @@ pub fn load_with(files: &[FileInput], p: &Params) -> Result<Demos, StageError> {
 /// Where each quantity sits in a file's columns.
 #[derive(Debug)]
 struct Layout {
-    time: usize,
+    /// The `t` column, or `None` when times come from `rate_hz`.
+    time: Option<usize>,
     dims: usize,
     ee: Vec<usize>,
     orientation: Orientation,
@@ -248,12 +259,24 @@ impl Layout {
 const AXES: [&str; 3] = ["x", "y", "z"];
 const QUAT: [&str; 4] = ["qw", "qx", "qy", "qz"];
 
-fn layout(path: &str, headers: &[String]) -> Result<Layout, StageError> {
+fn layout(path: &str, headers: &[String], rate_hz: Option<f64>) -> Result<Layout, StageError> {
     let find = |name: &str| headers.iter().position(|h| h == name);
     let convention = "columns are `t`, `x`, `y` [, `z`], optional `theta` or `qw qx qy qz`, `j.JOINT`, and `OBJ.x`, `OBJ.y` [, `OBJ.z`] with optional `OBJ.theta` or `OBJ.qw OBJ.qx OBJ.qy OBJ.qz`";
     let missing =
         |name: &str| StageError::new(format!("`{path}` line 1: missing column `{name}`")).with_hint(convention);
-    let time = find("t").ok_or_else(|| missing("t"))?;
+    let time = match (find("t"), rate_hz) {
+        (Some(_), Some(_)) => {
+            return Err(StageError::new(format!("`{path}` line 1: the file has a `t` column and `rate_hz` is set"))
+                .with_hint("drop `rate_hz` to use the file's times, or leave the column out with `ignore: [t]`"));
+        }
+        (Some(t), None) => Some(t),
+        (None, Some(_)) => None,
+        (None, None) => {
+            return Err(missing("t").with_hint(format!(
+                "{convention}; for samples at a fixed rate without a time column set `rate_hz`"
+            )));
+        }
+    };
     let x = find("x").ok_or_else(|| missing("x"))?;
     let y = find("y").ok_or_else(|| missing("y"))?;
     let mut ee = vec![x, y];
@@ -263,7 +286,7 @@ fn layout(path: &str, headers: &[String]) -> Result<Layout, StageError> {
     let dims = ee.len();
     let (orientation, ee_orientation) = orientation_columns(path, headers, "", dims)?;
     let mut used: Vec<usize> =
-        [time].into_iter().chain(ee.iter().copied()).chain(ee_orientation.iter().copied()).collect();
+        time.into_iter().chain(ee.iter().copied()).chain(ee_orientation.iter().copied()).collect();
     let mut joints = Vec::new();
     let mut objects: Vec<ObjectColumns> = Vec::new();
     for (i, h) in headers.iter().enumerate() {
@@ -399,7 +422,7 @@ fn parse_file(file: &FileInput, p: &Params) -> Result<(Layout, Demo), StageError
     if let Some(dup) = headers.iter().enumerate().find(|(i, h)| !h.is_empty() && headers[..*i].contains(h)) {
         return Err(StageError::new(format!("`{path}` line 1: column `{}` appears twice", dup.1)));
     }
-    let layout = layout(path, &headers)?;
+    let layout = layout(path, &headers, p.rate_hz)?;
     let mut demo = Demo {
         name: path.to_owned(),
         time_secs: Vec::new(),
@@ -444,7 +467,10 @@ fn parse_file(file: &FileInput, p: &Params) -> Result<(Layout, Demo), StageError
             }
             row.push(v);
         }
-        let t = row[layout.time];
+        let t = match layout.time {
+            Some(i) => row[i],
+            None => demo.time_secs.len() as f64 / p.rate_hz.unwrap_or(1.0),
+        };
         if let Some(&prev) = demo.time_secs.last()
             && !(t > prev)
         {
@@ -603,6 +629,18 @@ mod tests {
     }
 
     #[test]
+    fn time_may_come_from_a_sample_rate() {
+        let d = with("x,y\n0,0\n1,1\n2,2\n", &serde_json::json!({ "rate_hz": 4.0 })).unwrap();
+        assert_eq!(d.demos[0].time_secs, [0.0, 0.25, 0.5]);
+        let e = with("t,x,y\n0,0,0\n1,1,1\n", &serde_json::json!({ "rate_hz": 4.0 })).unwrap_err();
+        assert!(e.message.contains("has a `t` column and `rate_hz` is set"), "{}", e.message);
+        let e = with("x,y\n0,0\n1,1\n", &serde_json::json!({})).unwrap_err();
+        assert!(e.hint.unwrap().contains("set `rate_hz`"));
+        let bad: Params = serde_json::from_value(serde_json::json!({ "files": "d.csv", "rate_hz": 0.0 })).unwrap();
+        assert_eq!(LoadDemos::validate(&bad)[0].path, ["rate_hz"]);
+    }
+
+    #[test]
     fn columns_are_mapped_and_ignored_by_name() {
         let text = "stamp,pos_x,pos_y,battery,note\n0,1,2,0.9,ok\n0.1,1.5,2.5,0.8,fine\n";
         let d = with(text, &serde_json::json!({ "columns": { "t": "stamp", "x": "pos_x", "y": "pos_y" }, "ignore": ["battery", "note"] }))
@@ -690,6 +728,7 @@ mod tests {
         let base = |files: &str, min: usize| Params {
             files: Globs::One(files.into()),
             exclude: Vec::new(),
+            rate_hz: None,
             min_samples: min,
             columns: BTreeMap::new(),
             ignore: vec![],
