@@ -239,15 +239,41 @@ fn artifacts_dir(cli: &Cli) -> PathBuf {
     root.map_or_else(|| PathBuf::from("artifacts"), |r| pipeline::paths::relative_to_cwd(&r).join("artifacts"))
 }
 
+/// An experiment named without its file: `mouse-3` finds `mouse-3.yaml` or `experiments/mouse-3.yaml` when the
+/// name itself is not a file.
+fn resolve_experiment(p: &mut PathBuf) {
+    if p.exists() || p.extension().is_some() {
+        return;
+    }
+    let file = p.with_extension("yaml");
+    let candidates = [file.clone(), PathBuf::from("experiments").join(&file)];
+    if let Some(found) = candidates.into_iter().find(|c| c.is_file()) {
+        *p = found;
+    }
+}
+
 /// Parses arguments and runs the command.
 pub fn run() -> anyhow::Result<Code> {
-    let cli = match Cli::try_parse() {
+    let mut cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
             let _ = e.print();
             return Ok(if e.use_stderr() { Code::Invalid } else { Code::Ok });
         }
     };
+    match &mut cli.command {
+        Command::Run { exp, .. }
+        | Command::Validate { exp }
+        | Command::Status { exp }
+        | Command::Dag { exp, .. }
+        | Command::Report { exp }
+        | Command::Check { exp, .. }
+        | Command::Table { exp, .. }
+        | Command::Runs { exp } => resolve_experiment(&mut exp.experiment),
+        Command::Show { target, .. } => resolve_experiment(target),
+        Command::Clean { experiment } => resolve_experiment(experiment),
+        _ => {}
+    }
     let registry = stages::registry();
     let ws = pipeline::exec::Workspace::new(artifacts_dir(&cli));
     match cli.command {

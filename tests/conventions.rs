@@ -351,3 +351,16 @@ fn files_take_several_globs_and_exclusions_for_leaving_a_demo_out() {
     assert_eq!(out.status.code(), Some(1));
     assert!(stderr(&out).contains("every file that `data/*.csv` matches is excluded"), "{}", stderr(&out));
 }
+
+#[test]
+fn an_experiment_may_be_named_without_its_path() {
+    let dir = common::project();
+    std::fs::create_dir(dir.path().join("experiments")).unwrap();
+    std::fs::rename(dir.path().join("exp.yaml"), dir.path().join("experiments/exp.yaml")).unwrap();
+    std::fs::rename(dir.path().join("data"), dir.path().join("experiments/data")).unwrap();
+    let out = lfd(dir.path(), &["run", "exp"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let shown = lfd(dir.path(), &["show", "exp"]);
+    assert!(stdout(&shown).contains("aligned/demos"), "{}", stdout(&shown));
+    assert_eq!(lfd(dir.path(), &["show", "nosuch"]).status.code(), Some(3));
+}
