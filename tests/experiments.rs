@@ -91,23 +91,27 @@ fn obstacle_reproduction_reaches_the_goal_and_clears_the_new_obstacle() {
 #[test]
 fn the_seed_table_in_the_readme_is_the_locked_result() {
     let lock = pipeline::lock::read(Path::new("experiments/mouse-seeds.lock")).unwrap();
-    let mut worst: BTreeMap<(u32, u32), Vec<(f64, u32)>> = BTreeMap::new();
+    let mut worst: BTreeMap<(u32, String), Vec<(f64, u32)>> = BTreeMap::new();
     for (label, s) in lock.stages.iter().filter(|(l, _)| l.starts_with("reproduction [")) {
-        let vars: BTreeMap<&str, u32> = label
-            .trim_start_matches("reproduction [")
-            .trim_end_matches(']')
-            .split(',')
-            .map(|kv| kv.split_once('=').map(|(k, v)| (k, v.parse().unwrap())).unwrap())
-            .collect();
+        // `reproduction [seed=S,demos.mouse.demos=N,gmm.components=K]`, K a number or a list.
+        let inner = label.trim_start_matches("reproduction [").strip_suffix(']').unwrap();
+        let (head, k) = inner.split_once(",gmm.components=").unwrap();
+        let vars: BTreeMap<&str, u32> =
+            head.split(',').map(|kv| kv.split_once('=').map(|(k, v)| (k, v.parse().unwrap())).unwrap()).collect();
+        let k = if k.starts_with('[') {
+            "chosen from 4, 8, 12, 16 by held-out reproduction".to_owned()
+        } else {
+            k.to_owned()
+        };
         let values = &s.outputs["metrics"].value.as_ref().unwrap()["values"];
         let w = ["start", "file", "bin"]
             .iter()
             .map(|o| values[format!("reach.{o}.distance")].as_f64().unwrap())
             .fold(0.0, f64::max);
-        worst.entry((vars["demos.mouse.demos"], vars["gmm.components"])).or_default().push((w, vars["seed"]));
+        worst.entry((vars["demos.mouse.demos"], k)).or_default().push((w, vars["seed"]));
     }
     let readme = std::fs::read_to_string("README.md").unwrap();
-    assert_eq!(worst.len(), 6);
+    assert_eq!(worst.len(), 9);
     for ((demos, k), mut ws) in worst {
         assert_eq!(ws.len(), 10);
         ws.sort_by(|a, b| a.0.total_cmp(&b.0));

@@ -21,6 +21,7 @@ use crate::algo::gmm::{GmmFitParams, GmmInit};
 use crate::algo::select::{Criterion, Env, FitJob, FrameData, JobResult, SelectError, Stop, select};
 use crate::typed::TypedStage;
 use crate::types::{Candidate, Constraints, FrameModel, GmmSet, facts};
+use nalgebra::DMatrix;
 use pipeline::{Facts, ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -111,6 +112,8 @@ pub enum Select {
     #[default]
     HeldOut,
     Bic,
+    /// The K (the same for every frame) whose reproductions of left-out demos, for their own objects, come closest.
+    Reproduction,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -252,15 +255,18 @@ impl Env for StageEnv<'_, '_> {
 pub fn fit_all(c: &Constraints, p: &Params, env: &dyn Env) -> Result<GmmSet, StageError> {
     let ks = p.components.list();
     let demos = c.frames.first().map_or(0, |f| f.demos.len());
-    if ks.len() > 1 && p.select == Select::HeldOut && demos < 2 {
+    if ks.len() > 1 && p.select != Select::Bic && demos < 2 {
         return Err(StageError::new(format!("`select: held_out` needs at least 2 demos, got {demos}"))
             .with_hint("add demos, give one `components` value, or use `select: bic`"));
+    }
+    if ks.len() > 1 && p.select == Select::Reproduction {
+        return select_by_reproduction(c, p, &ks, env);
     }
     let data: Vec<FrameData<'_>> =
         c.frames.iter().map(|f| FrameData { time: &c.time_secs, demos: &f.demos }).collect();
     let criterion = match p.select {
         Select::HeldOut => Criterion::HeldOut,
-        Select::Bic => Criterion::Bic,
+        Select::Bic | Select::Reproduction => Criterion::Bic,
     };
     let selected = select(&data, &ks, criterion, &|k| fit_params(p, k), env).map_err(|stop| match stop {
         Stop::Cancelled => StageError::cancelled(),
@@ -283,6 +289,135 @@ pub fn fit_all(c: &Constraints, p: &Params, env: &dyn Env) -> Result<GmmSet, Sta
                     bic: c.report.bic,
                     aic: c.report.aic,
                     held_out_ll: c.held_out_ll,
+                    held_out_error: None,
+                })
+                .collect(),
+        })
+        .collect();
+    let time_range = match (c.time_secs.first(), c.time_secs.last()) {
+        (Some(a), Some(b)) => Some([*a, *b]),
+        _ => None,
+    };
+    Ok(GmmSet { time_range, frames })
+}
+
+/// `select: reproduction`: for every candidate K, each demo in turn is left out, every frame is fit on the others,
+/// and the product of the frames' GMR Gaussians is reproduced for the left-out demo's own objects; the K with the
+/// smallest mean RMS distance to the left-out demos is kept (the first on ties), for every frame.
+fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn Env) -> Result<GmmSet, StageError> {
+    use crate::algo::frames::{Rotation, WorldFromObject};
+    use crate::algo::gmr::{CovarianceConvention, GmrRegressor};
+    use crate::algo::reproduce::{FrameTrack, combine};
+    let stop = |s: Stop| match s {
+        Stop::Cancelled => StageError::cancelled(),
+        Stop::Fit(e) => fit_error(&c.frames[e.frame].name, e.k, &e.error),
+    };
+    let n = c.time_secs.len();
+    let demos = c.frames.first().map_or(0, |f| f.demos.len());
+    if c.demos_ee.len() != demos
+        || c.demos_ee.iter().any(|d| d.len() != n)
+        || c.frames.iter().any(|f| f.origins.len() != demos)
+    {
+        return Err(StageError::new(
+            "`select: reproduction` needs every demo's end-effector path and object positions in the constraints",
+        )
+        .with_hint("use `task_constraints` output, or `select: held_out`"));
+    }
+    let queries = DMatrix::from_column_slice(n, 1, &c.time_secs);
+    let outputs: Vec<usize> = (1..=c.dims).collect();
+    let mut per_k = Vec::with_capacity(ks.len());
+    for &k in ks {
+        let data: Vec<FrameData<'_>> =
+            c.frames.iter().map(|f| FrameData { time: &c.time_secs, demos: &f.demos }).collect();
+        let all = select(&data, &[k], Criterion::Bic, &|k| fit_params(p, k), env).map_err(stop)?;
+        let mut errors = Vec::with_capacity(demos);
+        // A K that cannot be fit on a fold (too many components for the demos left) is out of the running.
+        let mut fits_every_fold = true;
+        for left in 0..demos {
+            let train: Vec<Vec<Vec<Vec<f64>>>> = c
+                .frames
+                .iter()
+                .map(|f| f.demos.iter().enumerate().filter(|(d, _)| *d != left).map(|(_, v)| v.clone()).collect())
+                .collect();
+            let data: Vec<FrameData<'_>> = train.iter().map(|d| FrameData { time: &c.time_secs, demos: d }).collect();
+            let fits = match select(&data, &[k], Criterion::Bic, &|k| fit_params(p, k), env) {
+                Ok(f) => f,
+                Err(Stop::Cancelled) => return Err(StageError::cancelled()),
+                Err(Stop::Fit(_)) => {
+                    fits_every_fold = false;
+                    break;
+                }
+            };
+            let mut tracks = Vec::with_capacity(fits.len());
+            for (f, s) in c.frames.iter().zip(&fits) {
+                let batch = GmrRegressor::new(&s.model, &[0], &outputs)
+                    .and_then(|r| r.predict_batch(&queries, CovarianceConvention::TotalCovariance))
+                    .map_err(|e| StageError::new(format!("frame `{}`, K = {k}: {e}", f.name)))?;
+                let means: Vec<Vec<f64>> = (0..n).map(|i| batch.mean_slice(i).to_vec()).collect();
+                let covs: Vec<Vec<Vec<f64>>> = (0..n)
+                    .map(|i| {
+                        let m = batch.covariance(i);
+                        (0..c.dims).map(|a| (0..c.dims).map(|b| m[(a, b)]).collect()).collect()
+                    })
+                    .collect();
+                tracks.push((means, covs));
+            }
+            let poses: Vec<WorldFromObject> = c
+                .frames
+                .iter()
+                .map(|f| {
+                    // A turned 2-D frame's angle follows from its axis; 3-D frames are taken as placed only.
+                    let rotation = match f.axes.get(left) {
+                        Some(a) if c.dims == 2 => Rotation::Planar(a[1].atan2(a[0])),
+                        _ => Rotation::Identity,
+                    };
+                    WorldFromObject { origin: f.origins[left].clone(), rotation }
+                })
+                .collect();
+            let frames: Vec<FrameTrack<'_>> =
+                tracks.iter().map(|(m, s)| FrameTrack { means: m, covariances: s }).collect();
+            let Ok(combined) = combine(&frames, n, c.dims, &|h, _| poses[h].clone()) else {
+                fits_every_fold = false;
+                break;
+            };
+            let actual = &c.demos_ee[left];
+            let sq: f64 = combined
+                .mean
+                .iter()
+                .zip(actual)
+                .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>())
+                .sum();
+            errors.push((sq / n as f64).sqrt());
+        }
+        let error = if fits_every_fold { Some(errors.iter().sum::<f64>() / demos as f64) } else { None };
+        per_k.push((k, all, error));
+    }
+    let score = |e: Option<f64>| e.unwrap_or(f64::INFINITY);
+    let best = per_k.iter().enumerate().fold(0, |b, (i, x)| if score(x.2) < score(per_k[b].2) { i } else { b });
+    if per_k[best].2.is_none() {
+        return Err(StageError::new("no candidate K could be fit with one demo left out")
+            .with_hint("give fewer components, or more demos"));
+    }
+    let frames = c
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(fi, f)| FrameModel {
+            name: f.name.clone(),
+            model: per_k[best].1[fi].model.clone(),
+            fit: Some(per_k[best].1[fi].fit.clone()),
+            candidates: per_k
+                .iter()
+                .map(|(k, all, err)| {
+                    let r = &all[fi].fit;
+                    Candidate {
+                        components: *k,
+                        log_likelihood: r.log_likelihood,
+                        bic: r.bic,
+                        aic: r.aic,
+                        held_out_ll: None,
+                        held_out_error: *err,
+                    }
                 })
                 .collect(),
         })
@@ -396,6 +531,21 @@ mod tests {
         );
         let p: Params = serde_json::from_value(serde_json::json!({"components": [2, 5]})).unwrap();
         assert_eq!(p.components.list(), vec![2, 5]);
+    }
+
+    #[test]
+    fn reproduction_selection_keeps_the_k_with_the_smallest_held_out_error() {
+        let p = Params { components: Components::Candidates(vec![1, 2, 4]), select: Select::Reproduction, ..base() };
+        let mut c = line_constraints(4);
+        assert!(fit_all(&c, &p, &Serial { seed: 3 }).unwrap_err().message.contains("end-effector path"));
+        c.demos_ee = c.frames[0].demos.clone();
+        let set = fit_all(&c, &p, &Serial { seed: 3 }).unwrap();
+        let f = &set.frames[0];
+        let errors: Vec<f64> = f.candidates.iter().map(|c| c.held_out_error.unwrap()).collect();
+        assert!(errors.iter().all(|e| e.is_finite() && *e >= 0.0), "{errors:?}");
+        let best = f.candidates.iter().min_by(|a, b| a.held_out_error.partial_cmp(&b.held_out_error).unwrap()).unwrap();
+        assert_eq!(f.model.priors.len(), best.components);
+        assert!(f.candidates.iter().all(|c| c.held_out_ll.is_none()));
     }
 
     #[test]

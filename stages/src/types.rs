@@ -340,6 +340,10 @@ pub struct Candidate {
     pub aic: f64,
     /// Mean log-likelihood per sample of each left-out demo under a model fit on the others.
     pub held_out_ll: Option<f64>,
+    /// With `select: reproduction`: the mean over left-out demos of the RMS distance between the demo and the
+    /// reproduction for its own objects by models fit on the others.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out_error: Option<f64>,
 }
 
 /// GMR output per frame at common query times.
