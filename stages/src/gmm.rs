@@ -294,11 +294,7 @@ pub fn fit_all(c: &Constraints, p: &Params, env: &dyn Env) -> Result<GmmSet, Sta
                 .collect(),
         })
         .collect();
-    let time_range = match (c.time_secs.first(), c.time_secs.last()) {
-        (Some(a), Some(b)) => Some([*a, *b]),
-        _ => None,
-    };
-    Ok(GmmSet { time_range, frames })
+    Ok(GmmSet { time_range: time_range(c), frames })
 }
 
 /// `select: reproduction`: for every candidate K, each demo in turn is left out, every frame is fit on the others,
@@ -353,14 +349,7 @@ fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn E
                 let batch = GmrRegressor::new(&s.model, &[0], &outputs)
                     .and_then(|r| r.predict_batch(&queries, CovarianceConvention::TotalCovariance))
                     .map_err(|e| StageError::new(format!("frame `{}`, K = {k}: {e}", f.name)))?;
-                let means: Vec<Vec<f64>> = (0..n).map(|i| batch.mean_slice(i).to_vec()).collect();
-                let covs: Vec<Vec<Vec<f64>>> = (0..n)
-                    .map(|i| {
-                        let m = batch.covariance(i);
-                        (0..c.dims).map(|a| (0..c.dims).map(|b| m[(a, b)]).collect()).collect()
-                    })
-                    .collect();
-                tracks.push((means, covs));
+                tracks.push(batch.to_rows());
             }
             let poses: Vec<WorldFromObject> = c
                 .frames
@@ -422,11 +411,12 @@ fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn E
                 .collect(),
         })
         .collect();
-    let time_range = match (c.time_secs.first(), c.time_secs.last()) {
-        (Some(a), Some(b)) => Some([*a, *b]),
-        _ => None,
-    };
-    Ok(GmmSet { time_range, frames })
+    Ok(GmmSet { time_range: time_range(c), frames })
+}
+
+/// The time range of the training data (the default GMR query range).
+fn time_range(c: &Constraints) -> Option<[f64; 2]> {
+    Some([*c.time_secs.first()?, *c.time_secs.last()?])
 }
 
 fn fit_params(p: &Params, k: usize) -> GmmFitParams {

@@ -190,14 +190,7 @@ pub fn regress(set: &GmmSet, p: &Params) -> Result<GmrSet, StageError> {
         let batch = reg
             .predict_batch(&queries_m, convention)
             .map_err(|e| StageError::new(format!("frame `{}`: {e}", f.name)))?;
-        let m = outputs.len();
-        let means = (0..n).map(|i| batch.mean_slice(i).to_vec()).collect();
-        let covariances = (0..n)
-            .map(|i| {
-                let c = batch.covariance(i);
-                (0..m).map(|r| (0..m).map(|cc| c[(r, cc)]).collect()).collect()
-            })
-            .collect();
+        let (means, covariances) = batch.to_rows();
         frames.push(FrameGmr { name: f.name.clone(), means, covariances });
     }
     let convention = match p.covariance {

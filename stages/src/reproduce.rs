@@ -404,6 +404,25 @@ fn world_from_object(m: &Move) -> WorldFromObject {
     WorldFromObject { origin: m.position.clone(), rotation }
 }
 
+/// Mean squared third difference of a path per unit time³ (0 for fewer than 4 steps); `smooth` reports the same.
+pub fn mean_squared_jerk(x: &[Vec<f64>], dt: f64) -> f64 {
+    let n = x.len();
+    if n < 4 {
+        return 0.0;
+    }
+    (0..n - 3)
+        .map(|i| {
+            (0..x[i].len())
+                .map(|d| {
+                    let j = (x[i + 3][d] - 3.0 * x[i + 2][d] + 3.0 * x[i + 1][d] - x[i][d]) / dt.powi(3);
+                    j * j
+                })
+                .sum::<f64>()
+        })
+        .sum::<f64>()
+        / (n - 3) as f64
+}
+
 /// Reach distances, path length and mean squared jerk of a reproduction.
 /// `targets[h][i]` is frame h's own prediction in the world at step i, o_h + R_h ŷ_h.
 pub fn measure(set: &GmrSet, traj: &Reproduction, targets: &[Vec<Vec<f64>>]) -> Metrics {
@@ -423,20 +442,7 @@ pub fn measure(set: &GmrSet, traj: &Reproduction, targets: &[Vec<Vec<f64>>]) -> 
     let n = traj.mean.len();
     if n >= 4 {
         let dt = (traj.time_secs[n - 1] - traj.time_secs[0]) / (n - 1) as f64;
-        let jerk: f64 = (0..n - 3)
-            .map(|i| {
-                (0..traj.mean[i].len())
-                    .map(|d| {
-                        let j = (traj.mean[i + 3][d] - 3.0 * traj.mean[i + 2][d] + 3.0 * traj.mean[i + 1][d]
-                            - traj.mean[i][d])
-                            / dt.powi(3);
-                        j * j
-                    })
-                    .sum::<f64>()
-            })
-            .sum::<f64>()
-            / (n - 3) as f64;
-        values.insert("mean_squared_jerk".into(), jerk);
+        values.insert("mean_squared_jerk".into(), mean_squared_jerk(&traj.mean, dt));
     }
     Metrics { values }
 }

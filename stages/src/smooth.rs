@@ -16,6 +16,7 @@
 //! ```
 
 use crate::algo::smooth::{Control, Problem, smooth};
+use crate::reproduce::mean_squared_jerk;
 use crate::typed::TypedStage;
 use crate::types::{Metrics, Reproduction};
 use pipeline::{ParamError, Port, StageContext, StageError};
@@ -246,25 +247,6 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
     values.insert("bounds_hold".to_owned(), if hold { 1.0 } else { 0.0 });
     let smoothed = Reproduction { mean: s.position, ..r.clone() };
     Ok((smoothed, Metrics { values }, hold))
-}
-
-/// Mean squared third difference per unit time³ (the same measure `reproduce` reports).
-fn mean_squared_jerk(x: &[Vec<f64>], dt: f64) -> f64 {
-    let n = x.len();
-    if n < 4 {
-        return 0.0;
-    }
-    (0..n - 3)
-        .map(|i| {
-            (0..x[i].len())
-                .map(|d| {
-                    let j = (x[i + 3][d] - 3.0 * x[i + 2][d] + 3.0 * x[i + 1][d] - x[i][d]) / dt.powi(3);
-                    j * j
-                })
-                .sum::<f64>()
-        })
-        .sum::<f64>()
-        / (n - 3) as f64
 }
 
 /// The largest angle, in degrees, between consecutive steps of the path. Steps shorter than 1 % of the mean step

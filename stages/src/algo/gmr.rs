@@ -139,6 +139,20 @@ impl GmrBatch {
         &self.means[i * self.output_dim..(i + 1) * self.output_dim]
     }
 
+    /// Means and covariances as nested rows (`len()` means of `m` numbers, `len()` row-major `m × m` matrices),
+    /// the layout of the `GmrSet` and `Reproduction` artifacts.
+    pub fn to_rows(&self) -> (Vec<Vec<f64>>, Vec<Vec<Vec<f64>>>) {
+        let m = self.output_dim;
+        let means = (0..self.len()).map(|i| self.mean_slice(i).to_vec()).collect();
+        let covs = (0..self.len())
+            .map(|i| {
+                let c = &self.covariances[i * m * m..(i + 1) * m * m];
+                c.chunks(m).map(<[f64]>::to_vec).collect()
+            })
+            .collect();
+        (means, covs)
+    }
+
     /// All means, query-major (`len() × m`).
     pub fn means_flat(&self) -> &[f64] {
         &self.means
