@@ -40,5 +40,7 @@ stage_kinds! {
     reproduce::Reproduce,
     score::Score,
     smooth::Smooth,
+    load_robot::LoadRobot,
+    ik::Ik,
     figures::Figures,
 }

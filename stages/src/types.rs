@@ -399,6 +399,36 @@ pub struct Metrics {
     pub values: std::collections::BTreeMap<String, f64>,
 }
 
+/// A joint trajectory of one kinematic chain (what `ik` computes, and what a robot replays).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointTrajectory {
+    /// Robot and chain it belongs to.
+    pub robot: String,
+    pub base: String,
+    pub tip: String,
+    pub time_secs: Vec<f64>,
+    /// The chain's moving joints, in chain order.
+    pub joint_names: Vec<String>,
+    /// Per time step: one angle (rad) or offset (m) per joint.
+    pub positions: Vec<Vec<f64>>,
+    /// Per joint: the limits the trajectory was held in (the robot's, shrunk by the margin), and the speed limit.
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+    pub max_speed: Vec<f64>,
+    /// Per time step: the target and where forward kinematics puts the tool point (base frame, m).
+    pub targets: Vec<Vec<f64>>,
+    pub reached: Vec<Vec<f64>>,
+}
+
+/// A joint trajectory as CSV for a robot-side player: `t`, one `j.NAME` column per joint (rad), and the tool
+/// point `x y z` (m) from forward kinematics; `load_demos` reads it back as a demo.
+pub struct JointCsv(pub Vec<u8>);
+pipeline::bytes_artifact!(JointCsv, "JointCsv", "csv", Data);
+
+pub use crate::algo::robot::RobotModel;
+pipeline::json_artifact!(RobotModel, "Robot");
+pipeline::json_artifact!(JointTrajectory, "JointTrajectory");
 pipeline::json_artifact!(Demos, "Demos");
 pipeline::json_artifact!(AlignReport, "AlignReport");
 pipeline::json_artifact!(Constraints, "Constraints");
