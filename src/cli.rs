@@ -196,9 +196,12 @@ pub enum Command {
         demos: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Obstacle height (obstacle task).
+        /// Obstacle height (obstacle tasks; metres for `nao-obstacle`).
         #[arg(long)]
         height: Option<f64>,
+        /// Robot description for the Nao tasks.
+        #[arg(long, default_value = "experiments/robots/nao.urdf")]
+        robot: PathBuf,
         /// Obstacle tilt in radians (obstacle task).
         #[arg(long)]
         tilt: Option<f64>,
@@ -307,12 +310,13 @@ pub fn run() -> anyhow::Result<Code> {
         Command::Clean { experiment } => crate::commands::clean::run(&registry, &ws, &experiment),
         Command::Gc { dry_run } => crate::commands::gc::run(&ws, dry_run),
         Command::Stages { kind, markdown } => crate::commands::stages::run(&registry, kind.as_deref(), markdown),
-        Command::Generate { task, demos, seed, height, tilt, out, force } => {
+        Command::Generate { task, demos, seed, height, robot, tilt, out, force } => {
             crate::commands::generate::run(&crate::commands::generate::Options {
                 task,
                 demos,
                 seed,
                 height,
+                robot: &robot,
                 tilt,
                 out: &out,
                 force,

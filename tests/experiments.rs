@@ -157,3 +157,42 @@ fn thousands(x: f64) -> String {
     }
     out
 }
+
+/// Locked metrics of one stage (CI recomputes every lock with `lfd check`).
+fn locked(file: &str, stage: &str) -> BTreeMap<String, f64> {
+    let lock = pipeline::lock::read(Path::new(file)).unwrap();
+    let v = lock.stages[stage].outputs["metrics"].value.as_ref().unwrap()["values"].clone();
+    serde_json::from_value(v).unwrap()
+}
+
+#[test]
+fn the_nao_arm_reaches_the_object_and_goal_within_its_limits() {
+    // K = 3 (reach, hold, carry) reaches both within 1 cm; the executed joint motion never leaves its limits.
+    let ik = locked("experiments/nao-reach.lock", "joints [gmm.components=3]");
+    assert!(ik["closest.object"] < 0.01 && ik["closest.goal"] < 0.01, "{ik:?}");
+    for file in ["experiments/nao-reach.lock", "experiments/nao-reach-moved.lock", "experiments/nao-obstacle.lock"] {
+        let lock = pipeline::lock::read(Path::new(file)).unwrap();
+        for (label, s) in lock.stages.iter().filter(|(l, _)| l.starts_with("joints")) {
+            let m = &s.outputs["metrics"].value.as_ref().unwrap()["values"];
+            assert_eq!(m["violations"].as_f64(), Some(0.0), "{file} {label}");
+            assert!(m["margin.smallest"].as_f64().unwrap() >= 0.0, "{file} {label}");
+            assert!(m["task_error.max"].as_f64().unwrap() < 0.005, "{file} {label}");
+        }
+        for (label, s) in lock.stages.iter().filter(|(l, _)| l.starts_with("smoothed")) {
+            let m = &s.outputs["metrics"].value.as_ref().unwrap()["values"];
+            let jerk = |k: &str| m[k].as_f64().unwrap();
+            assert!(jerk("after.mean_squared_jerk") < jerk("before.mean_squared_jerk"), "{file} {label}");
+            assert_eq!(m["bounds_hold"].as_f64(), Some(1.0), "{file} {label}");
+        }
+    }
+    // The object moved by 2 cm on the way to it: the arm reaches where it went.
+    let moved = locked("experiments/nao-reach-moved.lock", "joints");
+    assert!(moved["closest.object"] < 0.01, "{moved:?}");
+}
+
+#[test]
+fn the_nao_arm_clears_the_new_obstacle_and_reaches_the_goal() {
+    let ik = locked("experiments/nao-obstacle.lock", "joints");
+    assert!(ik["clearance.obstacle"] > 0.0, "{ik:?}");
+    assert!(ik["closest.goal"] < 0.005, "{ik:?}");
+}

@@ -1,7 +1,11 @@
-//! `lfd generate`: writes synthetic demonstration CSVs (mouse task, obstacle task) from a seed, for shipping as data.
+//! `lfd generate`: writes synthetic demonstration CSVs (mouse and obstacle tasks, the Nao's arm) from a seed, for
+//! shipping as data.
 
 use crate::cli::Code;
-use stages::algo::synth::{MouseParams, ObstacleParams, SynthDemo, mouse_demos, obstacle_demos, to_csv};
+use stages::algo::synth::{
+    Arm, MouseParams, NaoObstacleParams, NaoReachParams, ObstacleParams, SynthDemo, mouse_demos, nao_csv,
+    nao_obstacle_demos, nao_reach_demos, obstacle_demos, to_csv,
+};
 use std::path::Path;
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -10,6 +14,10 @@ pub enum Task {
     Mouse,
     /// Passing over an obstacle of a given height and tilt on the way to a goal.
     Obstacle,
+    /// The Nao's right arm: from rest, reach an object from above, hold it, carry it to a goal (joints and hand pose).
+    NaoReach,
+    /// The Nao's right arm over a box-shaped obstacle of a given height (m) from a start to a goal on the table.
+    NaoObstacle,
 }
 
 pub struct Options<'a> {
@@ -17,6 +25,7 @@ pub struct Options<'a> {
     pub demos: usize,
     pub seed: u64,
     pub height: Option<f64>,
+    pub robot: &'a Path,
     pub tilt: Option<f64>,
     pub out: &'a Path,
     /// Replace files that already exist.
@@ -24,12 +33,79 @@ pub struct Options<'a> {
 }
 
 pub fn run(o: &Options<'_>) -> anyhow::Result<Code> {
-    let demos: Vec<SynthDemo> = match o.task {
+    let texts: Vec<String> = match o.task {
+        Task::Mouse | Task::Obstacle => match planar(o) {
+            Ok(demos) => demos.iter().map(to_csv).collect(),
+            Err(code) => return Ok(code),
+        },
+        Task::NaoReach | Task::NaoObstacle => match nao(o) {
+            Ok(texts) => texts,
+            Err(code) => return Ok(code),
+        },
+    };
+    let paths: Vec<_> = (0..texts.len()).map(|i| o.out.join(format!("demo-{:02}.csv", i + 1))).collect();
+    if !o.force
+        && let Some(existing) = paths.iter().find(|p| std::fs::symlink_metadata(p).is_ok())
+    {
+        say!("error: `{}` exists; `generate` does not overwrite files", existing.display());
+        say!("  = hint: pass `--force` to replace them, or choose another `--out`");
+        return Ok(Code::Invalid);
+    }
+    for (text, path) in texts.iter().zip(&paths) {
+        if let Err(e) = pipeline::fsutil::write_atomic(path, text.as_bytes()) {
+            say!("error: cannot write `{}`: {e}", path.display());
+            return Ok(Code::Io);
+        }
+        say!("wrote {}", path.display());
+    }
+    Ok(Code::Ok)
+}
+
+/// The Nao tasks: read the robot, generate, write joints and hand pose.
+fn nao(o: &Options<'_>) -> Result<Vec<String>, Code> {
+    let shown = o.robot.display().to_string();
+    let bytes = std::fs::read(o.robot).map_err(|e| {
+        say!("error: cannot read `{shown}`: {e}");
+        say!("  = hint: run from the project root, or pass `--robot PATH`");
+        Code::Io
+    })?;
+    let robot = stages::parse_robot_file(&shown, &bytes).map_err(|e| {
+        say!("error: {}", e.message);
+        if let Some(h) = &e.hint {
+            say!("  = hint: {h}");
+        }
+        Code::Invalid
+    })?;
+    let fail = |e: stages::algo::synth::SynthError| {
+        say!("error: {e}");
+        Code::Invalid
+    };
+    let arm = Arm::right(&robot).map_err(fail)?;
+    let demos = match o.task {
+        Task::NaoReach => {
+            nao_reach_demos(&NaoReachParams { demos: o.demos, ..NaoReachParams::default() }, &arm, o.seed)
+        }
+        _ => {
+            let d = NaoObstacleParams::default();
+            nao_obstacle_demos(
+                &NaoObstacleParams { demos: o.demos, height: o.height.unwrap_or(d.height), ..d },
+                &arm,
+                o.seed,
+            )
+        }
+    }
+    .map_err(fail)?;
+    Ok(demos.iter().map(|d| nao_csv(d, &arm.chain.joint_names)).collect())
+}
+
+/// The 2-D tasks.
+fn planar(o: &Options<'_>) -> Result<Vec<SynthDemo>, Code> {
+    Ok(match o.task {
         Task::Mouse => {
             let p = MouseParams { demos: o.demos, ..MouseParams::default() };
             if let Err(e) = p.check() {
                 say!("error: {e}");
-                return Ok(Code::Invalid);
+                return Err(Code::Invalid);
             }
             mouse_demos(&p, o.seed)
         }
@@ -43,25 +119,11 @@ pub fn run(o: &Options<'_>) -> anyhow::Result<Code> {
             };
             if let Err(e) = p.check() {
                 say!("error: {e}");
-                return Ok(Code::Invalid);
+                return Err(Code::Invalid);
             }
             obstacle_demos(&p, o.seed)
         }
-    };
-    let paths: Vec<_> = (0..demos.len()).map(|i| o.out.join(format!("demo-{:02}.csv", i + 1))).collect();
-    if !o.force
-        && let Some(existing) = paths.iter().find(|p| std::fs::symlink_metadata(p).is_ok())
-    {
-        say!("error: `{}` exists; `generate` does not overwrite files", existing.display());
-        say!("  = hint: pass `--force` to replace them, or choose another `--out`");
-        return Ok(Code::Invalid);
-    }
-    for (demo, path) in demos.iter().zip(&paths) {
-        if let Err(e) = pipeline::fsutil::write_atomic(path, to_csv(demo).as_bytes()) {
-            say!("error: cannot write `{}`: {e}", path.display());
-            return Ok(Code::Io);
-        }
-        say!("wrote {}", path.display());
-    }
-    Ok(Code::Ok)
+        // Written by `nao`.
+        Task::NaoReach | Task::NaoObstacle => Vec::new(),
+    })
 }

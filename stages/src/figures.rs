@@ -169,7 +169,7 @@ impl TypedStage for Figures {
     }
 }
 
-const PALETTE: [RGBColor; 6] = [
+pub(crate) const PALETTE: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
@@ -178,12 +178,12 @@ const PALETTE: [RGBColor; 6] = [
     RGBColor(23, 190, 207),
 ];
 
-fn draw_error<E: std::fmt::Debug>(e: E) -> StageError {
+pub(crate) fn draw_error<E: std::fmt::Debug>(e: E) -> StageError {
     StageError::new(format!("drawing a figure failed: {e:?}"))
 }
 
 /// Bounds of 2-D points with a 5 % margin.
-fn bounds(points: impl Iterator<Item = (f64, f64)>) -> ((f64, f64), (f64, f64)) {
+pub(crate) fn bounds(points: impl Iterator<Item = (f64, f64)>) -> ((f64, f64), (f64, f64)) {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for (x, y) in points {
         x0 = x0.min(x);
@@ -201,15 +201,15 @@ fn bounds(points: impl Iterator<Item = (f64, f64)>) -> ((f64, f64), (f64, f64)) 
     (pad(x0, x1), pad(y0, y1))
 }
 
-const AXES: [&str; 3] = ["x", "y", "z"];
+pub(crate) const AXES: [&str; 3] = ["x", "y", "z"];
 
 /// The planes a world figure shows: x–y in 2-D; x–y and x–z in 3-D (never 3-D data silently as x–y).
-fn projections(dims: usize) -> &'static [(usize, usize)] {
+pub(crate) fn projections(dims: usize) -> &'static [(usize, usize)] {
     if dims >= 3 { &[(0, 1), (0, 2)] } else { &[(0, 1)] }
 }
 
 /// Draws one panel per projection, side by side, with `draw(panel, a, b)` for the plane of axes a and b.
-fn each_projection<DB: DrawingBackend>(
+pub(crate) fn each_projection<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     dims: usize,
     mut draw: impl FnMut(&DrawingArea<DB, Shift>, usize, usize) -> Result<(), StageError>,
@@ -222,9 +222,9 @@ fn each_projection<DB: DrawingBackend>(
 }
 
 /// The 2-D axis type of the world panels.
-type World = Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>;
+pub(crate) type World = Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>;
 
-fn world_panel<'a, DB: DrawingBackend>(
+pub(crate) fn world_panel<'a, DB: DrawingBackend>(
     area: &'a DrawingArea<DB, Shift>,
     title: &str,
     axes: (usize, usize),
@@ -266,14 +266,14 @@ fn equal_aspect(((x0, x1), (y0, y1)): ((f64, f64), (f64, f64)), plot: (f64, f64)
 }
 
 /// A tick label with no more digits than it needs and never `-0`.
-fn tick(v: f64) -> String {
+pub(crate) fn tick(v: f64) -> String {
     let text = format!("{v:.3}");
     let text = text.trim_end_matches('0').trim_end_matches('.').to_owned();
     if text == "-0" || text.is_empty() { "0".into() } else { text }
 }
 
 /// A figure that can be drawn on any plotters backend.
-trait Figure {
+pub(crate) trait Figure {
     /// Width and height in pixels.
     fn pixels(&self) -> (u32, u32);
     fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<(), StageError>
@@ -281,6 +281,7 @@ trait Figure {
         Self: Sized;
     fn svg(&self) -> Result<String, StageError>;
 }
+
 
 /// Implements the SVG rendering of a figure type; the PNG is that SVG rasterized ([`rasterize`]).
 macro_rules! renderings {
@@ -298,12 +299,13 @@ macro_rules! renderings {
         }
     };
 }
+pub(crate) use renderings;
 
 /// The bundled DejaVu Sans (Bitstream Vera license, see `assets/`), so text needs no system font: plotters measures
 /// with it, and the rasterizer draws with it.
 const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
-fn register_font() {
+pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
@@ -311,7 +313,7 @@ fn register_font() {
 }
 
 /// Rasterizes an SVG (resvg, anti-aliased) at `dpi / 96` times its size onto white, as a PNG that records its DPI.
-fn rasterize(svg: &str, dpi: u32) -> Result<Vec<u8>, StageError> {
+pub(crate) fn rasterize(svg: &str, dpi: u32) -> Result<Vec<u8>, StageError> {
     static FONTS: std::sync::OnceLock<std::sync::Arc<resvg::usvg::fontdb::Database>> = std::sync::OnceLock::new();
     let fonts = FONTS.get_or_init(|| {
         let mut db = resvg::usvg::fontdb::Database::new();
@@ -643,7 +645,7 @@ impl ReproductionFigure<'_> {
 }
 
 /// The series' legend in the panel's corner.
-fn legend<'a, DB: DrawingBackend + 'a>(chart: &mut ChartContext<'a, DB, World>) -> Result<(), StageError> {
+pub(crate) fn legend<'a, DB: DrawingBackend + 'a>(chart: &mut ChartContext<'a, DB, World>) -> Result<(), StageError> {
     chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(draw_error)
 }
 

@@ -7,7 +7,8 @@
 //! Outputs: the joint trajectory with the forward kinematics of the result, the same as CSV for a robot-side player
 //! (`t`, `j.JOINT` per joint, `x y z`; `load_demos` reads it back), and metrics: task error (largest, mean), the
 //! smallest margin to each joint's limits, the largest speed as a fraction of its limit, and the count of limit
-//! violations (0 by construction; checked). A target the arm cannot reach within `tolerance` fails the stage with
+//! violations (0 by construction; checked); the executed path's closest approach to each object of the trajectory
+//! (`closest.NAME`) and its clearance from each box in `obstacles` (`clearance.NAME`). A target the arm cannot reach within `tolerance` fails the stage with
 //! the step, the target and the residual, keeping the outputs for the figures.
 //!
 //! ```yaml
@@ -75,6 +76,29 @@ pub struct Params {
     /// Largest allowed distance between a target and the reached tool point, m (default 0.005).
     #[serde(default = "default_tolerance")]
     pub tolerance: f64,
+    /// Boxes the tool point must stay out of, by name (base frame, m): each gives the metric `clearance.NAME`, the
+    /// smallest distance of the executed path to the box (negative inside). Default none.
+    #[serde(default)]
+    pub obstacles: BTreeMap<String, Aabb>,
+}
+
+/// An axis-aligned box.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Aabb {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+impl Aabb {
+    /// Distance from `p` to the box; inside, minus the distance to the nearest face.
+    pub fn signed_distance(&self, p: &[f64]) -> f64 {
+        let outside: f64 = (0..3).map(|i| (self.min[i] - p[i]).max(p[i] - self.max[i]).max(0.0).powi(2)).sum();
+        if outside > 0.0 {
+            return outside.sqrt();
+        }
+        -(0..3).map(|i| (p[i] - self.min[i]).min(self.max[i] - p[i])).fold(f64::INFINITY, f64::min)
+    }
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -144,6 +168,11 @@ impl TypedStage for Ik {
                 if !v.is_finite() {
                     e.push(ParamError::new(&[field, joint], format!("`{field}.{joint}` must be finite, got {v}")));
                 }
+            }
+        }
+        for (name, b) in &p.obstacles {
+            if !(0..3).all(|i| b.min[i].is_finite() && b.max[i].is_finite() && b.min[i] <= b.max[i]) {
+                e.push(ParamError::new(&["obstacles", name], format!("obstacle `{name}` must have finite `min` ≤ `max`")));
             }
         }
         if let Some(t) = p.tool
@@ -219,7 +248,16 @@ pub fn solve(p: &Params, robot: &RobotModel, trajectory: &Reproduction) -> Resul
         targets: targets.iter().map(|t| t.as_slice().to_vec()).collect(),
         reached: tr.reached.iter().map(|t| t.as_slice().to_vec()).collect(),
     };
-    let metrics = metrics(&joints, &tr.residual, tr.solves);
+    let mut metrics = metrics(&joints, &tr.residual, tr.solves);
+    // The executed path against the objects (closest approach) and the obstacles (clearance).
+    for f in trajectory.frames.iter().filter(|f| f.name != "start" && f.origin.len() == joints.reached.len()) {
+        let closest = joints.reached.iter().zip(&f.origin).map(|(x, o)| dist(x, o)).fold(f64::INFINITY, f64::min);
+        metrics.values.insert(format!("closest.{}", f.name), closest);
+    }
+    for (name, b) in &p.obstacles {
+        let clearance = joints.reached.iter().map(|x| b.signed_distance(x)).fold(f64::INFINITY, f64::min);
+        metrics.values.insert(format!("clearance.{name}"), clearance);
+    }
     if metrics.values["violations"] > 0.0 {
         return Err(StageError::new(format!(
             "the joint trajectory violates its limits at {} places; this is a bug",
@@ -238,6 +276,10 @@ pub fn solve(p: &Params, robot: &RobotModel, trajectory: &Reproduction) -> Resul
     Ok(Solved { joints, metrics, unreachable })
 }
 
+fn dist(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt()
+}
+
 fn some_names<'a>(names: impl Iterator<Item = &'a String>) -> String {
     let all: Vec<String> = names.map(|n| format!("`{n}`")).collect();
     if all.len() > 8 { format!("{}, …", all[..8].join(", ")) } else { all.join(", ") }
@@ -247,17 +289,17 @@ fn limits(p: &Params, robot: &RobotModel, chain: &Chain) -> Result<Limits, Stage
     let mut l = Limits { lower: Vec::new(), upper: Vec::new(), max_speed: Vec::new() };
     for &k in &chain.joints {
         let j = &robot.joints[k];
-        let (lo, hi) = (j.lower + p.margin, j.upper - p.margin);
+        let (lo, hi) = (j.lower() + p.margin, j.upper() - p.margin);
         if lo > hi {
             return Err(StageError::invalid(format!(
                 "joint `{}` has range [{}, {}]: a margin of {} rad leaves nothing",
-                j.name, j.lower, j.upper, p.margin
+                j.name, j.lower(), j.upper(), p.margin
             ))
             .with_hint("lower `margin`"));
         }
         l.lower.push(lo);
         l.upper.push(hi);
-        l.max_speed.push(j.velocity * p.speed_scale);
+        l.max_speed.push(j.max_speed() * p.speed_scale);
     }
     Ok(l)
 }
@@ -426,6 +468,14 @@ mod tests {
         assert!(e.hint.unwrap().starts_with("the chain from `torso` to `r_gripper` moves `RShoulderPitch`"));
         let e = solve(&params(serde_json::json!({ "tip": "r_hand" })), &r, &traj).unwrap_err();
         assert!(e.is_invalid() && e.message.starts_with("tip link `r_hand` is not in robot `nao`"), "{}", e.message);
+    }
+
+    #[test]
+    fn signed_distance_to_a_box() {
+        let b = Aabb { min: [0.0, 0.0, 0.0], max: [1.0, 2.0, 3.0] };
+        assert_eq!(b.signed_distance(&[2.0, 1.0, 1.0]), 1.0);
+        assert_eq!(b.signed_distance(&[4.0, 6.0, 1.0]), 5.0);
+        assert_eq!(b.signed_distance(&[0.5, 1.0, 2.75]), -0.25);
     }
 
     #[test]

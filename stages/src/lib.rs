@@ -6,6 +6,7 @@ mod typed;
 pub mod types;
 
 pub use load_demos::load as load_demo_files;
+pub use load_robot::parse as parse_robot_file;
 pub use typed::{TypedStage, boxed};
 
 use pipeline::Registry;
@@ -42,5 +43,6 @@ stage_kinds! {
     smooth::Smooth,
     load_robot::LoadRobot,
     ik::Ik,
+    arm_figures::ArmFigures,
     figures::Figures,
 }

@@ -1,7 +1,10 @@
-//! `synth_demos`: deterministic human-like demonstrations (mouse task, obstacle task) from the stage's seed. Pure.
+//! `synth_demos`: deterministic human-like demonstrations from the stage's seed: the 2-D mouse and obstacle tasks,
+//! and the Nao's right arm in 3-D (`nao_reach`: reach an object, carry it to a goal; `nao_obstacle`: over an
+//! obstacle), which need the robot (`robot` input, from `load_robot`). Pure.
 //!
-//! The same generator writes the shipped CSVs (`lfd generate`). See `algo/synth.rs` for the motion model
-//! (minimum-jerk segments, Flash & Hogan 1985, with per-demo timing, curvature and smooth noise).
+//! The same generator writes the shipped CSVs (`lfd generate`). See `algo/synth` for the motion models
+//! (minimum-jerk segments, Flash & Hogan 1985, with per-demo timing, curvature and smooth noise; for the Nao,
+//! minimum-jerk in joint space between via points found by inverse kinematics, the hand pose by forward kinematics).
 //!
 //! ```yaml
 //! demos:
@@ -9,9 +12,12 @@
 //!   params: { task: obstacle, obstacle: { demos: 4, height: 0.3, tilt: 0.2 } }
 //! ```
 
-use crate::algo::synth::{MouseParams, ObstacleParams, SynthDemo, mouse_demos, obstacle_demos};
+use crate::algo::synth::{
+    Arm, MouseParams, NaoDemo, NaoObstacleParams, NaoReachParams, ObstacleParams, SynthDemo, mouse_demos,
+    nao_obstacle_demos, nao_reach_demos, obstacle_demos,
+};
 use crate::typed::TypedStage;
-use crate::types::{Demo, Demos, Orientation, Rows};
+use crate::types::{Demo, Demos, Orientation, RobotModel, Rows};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -22,7 +28,7 @@ pub struct SynthDemos;
 #[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
-    /// `mouse` (start → file → bin) or `obstacle` (over an obstacle to a goal).
+    /// `mouse` (start → file → bin), `obstacle` (over an obstacle to a goal), `nao_reach` or `nao_obstacle`.
     pub task: Task,
     /// Mouse-task settings (defaults documented in `lfd stages synth_demos`).
     #[serde(default)]
@@ -30,6 +36,17 @@ pub struct Params {
     /// Obstacle-task settings.
     #[serde(default)]
     pub obstacle: ObstacleParams,
+    /// Nao reach settings (right arm, torso frame).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub nao_reach: NaoReachParams,
+    /// Nao obstacle settings.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub nao_obstacle: NaoObstacleParams,
+}
+
+/// Settings left at their defaults stay out of the canonical params (and so out of older cache keys).
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -37,29 +54,35 @@ pub struct Params {
 pub enum Task {
     Mouse,
     Obstacle,
+    NaoReach,
+    NaoObstacle,
 }
 
 impl TypedStage for SynthDemos {
     type Params = Params;
     const KIND: &'static str = "synth_demos";
     const VERSION: u32 = 1;
-    const SUMMARY: &'static str = "Generates human-like 2-D demonstrations of the mouse or obstacle task";
-    const INPUTS: &'static [Port] = &[];
+    const SUMMARY: &'static str = "Generates human-like demonstrations: 2-D mouse and obstacle tasks, the Nao's arm in 3-D";
+    const INPUTS: &'static [Port] =
+        &[Port::new::<RobotModel>("robot", "the robot, for the Nao tasks (from `load_robot`)").optional()];
     const OUTPUTS: &'static [Port] = &[Port::new::<Demos>("demos", "the generated demos")];
 
     fn randomized(_: &Params) -> bool {
         true
     }
 
-    /// Both tasks are 2-D.
-    fn output_facts(_: &Params, _: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
-        vec![pipeline::Facts::new().with_values(crate::types::facts::DIMS, ["2"])]
+    /// The mouse and obstacle tasks are 2-D, the Nao's 3-D.
+    fn output_facts(p: &Params, _: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
+        let dims = if matches!(p.task, Task::Mouse | Task::Obstacle) { "2" } else { "3" };
+        vec![pipeline::Facts::new().with_values(crate::types::facts::DIMS, [dims])]
     }
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let result = match p.task {
             Task::Mouse => p.mouse.check().map_err(|e| ("mouse", e)),
             Task::Obstacle => p.obstacle.check().map_err(|e| ("obstacle", e)),
+            Task::NaoReach => p.nao_reach.check().map_err(|e| ("nao_reach", e)),
+            Task::NaoObstacle => p.nao_obstacle.check().map_err(|e| ("nao_obstacle", e)),
         };
         match result {
             Ok(()) => Vec::new(),
@@ -71,8 +94,48 @@ impl TypedStage for SynthDemos {
         let raw = match p.task {
             Task::Mouse => mouse_demos(&p.mouse, ctx.seed()?),
             Task::Obstacle => obstacle_demos(&p.obstacle, ctx.seed()?),
+            Task::NaoReach | Task::NaoObstacle => {
+                let robot = ctx.input_opt::<RobotModel>("robot")?.ok_or_else(|| {
+                    StageError::invalid("the Nao tasks need the robot")
+                        .with_hint("wire `inputs: { robot: robot/robot }` from a `load_robot` stage")
+                })?;
+                let arm = Arm::right(&robot).map_err(|e| StageError::invalid(e.to_string()))?;
+                let demos = match p.task {
+                    Task::NaoReach => nao_reach_demos(&p.nao_reach, &arm, ctx.seed()?),
+                    _ => nao_obstacle_demos(&p.nao_obstacle, &arm, ctx.seed()?),
+                };
+                let demos = demos.map_err(|e| StageError::new(e.to_string()))?;
+                return ctx.output("demos", &nao_to_demos(&demos, &arm.chain.joint_names));
+            }
         };
         ctx.output("demos", &to_demos(&raw))
+    }
+}
+
+/// Converts generated Nao demos to the `Demos` artifact (3-D, quaternions, the arm's joints).
+pub fn nao_to_demos(raw: &[NaoDemo], joint_names: &[String]) -> Demos {
+    let object_names = raw.first().map(|d| d.objects.iter().map(|o| o.0.clone()).collect()).unwrap_or_default();
+    Demos {
+        dims: 3,
+        joint_names: joint_names.to_vec(),
+        object_names,
+        orientation: Orientation::Quaternion,
+        demos: raw
+            .iter()
+            .enumerate()
+            .map(|(i, d)| {
+                let n = d.time_secs.len();
+                Demo {
+                    name: format!("demo-{:02}", i + 1),
+                    time_secs: d.time_secs.clone(),
+                    ee: d.ee.iter().map(<[f64; 3]>::as_slice).collect(),
+                    ee_orientation: d.ee_quaternion.iter().map(<[f64; 4]>::as_slice).collect(),
+                    joints: d.joints.iter().map(Vec::as_slice).collect(),
+                    objects: d.objects.iter().map(|o| std::iter::repeat_n(o.1.as_slice(), n).collect()).collect(),
+                    object_orientations: d.objects.iter().map(|o| std::iter::repeat_n(o.2.as_slice(), n).collect()).collect(),
+                }
+            })
+            .collect(),
     }
 }
 

@@ -193,9 +193,9 @@ mod tests {
         let r = parse_urdf(include_str!("../../../experiments/robots/nao.urdf")).unwrap();
         let c = r.chain("torso", "r_gripper", &[("RHand", 0.0)]).unwrap();
         let l = Limits {
-            lower: c.joints.iter().map(|&k| r.joints[k].lower).collect(),
-            upper: c.joints.iter().map(|&k| r.joints[k].upper).collect(),
-            max_speed: c.joints.iter().map(|&k| r.joints[k].velocity).collect(),
+            lower: c.joints.iter().map(|&k| r.joints[k].lower()).collect(),
+            upper: c.joints.iter().map(|&k| r.joints[k].upper()).collect(),
+            max_speed: c.joints.iter().map(|&k| r.joints[k].max_speed()).collect(),
         };
         (r, c, l)
     }

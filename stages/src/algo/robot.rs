@@ -59,11 +59,11 @@ pub struct JointModel {
     pub origin_quaternion: [f64; 4],
     /// Unit axis in the joint frame.
     pub axis: [f64; 3],
-    /// Position limits (rad or m); infinite for continuous and fixed joints.
-    pub lower: f64,
-    pub upper: f64,
-    /// Largest speed, rad/s or m/s (infinite when the URDF gives none on a continuous or fixed joint).
-    pub velocity: f64,
+    /// Position limits (rad or m); none for continuous joints, 0 for fixed ones.
+    pub lower: Option<f64>,
+    pub upper: Option<f64>,
+    /// Largest speed, rad/s or m/s (none when the URDF gives none, and for fixed joints).
+    pub velocity: Option<f64>,
     /// Largest effort, N·m or N.
     pub effort: f64,
     /// `q = multiplier · q_master + offset`, when the joint mimics another.
@@ -99,6 +99,21 @@ impl RobotError {
 impl JointModel {
     pub fn is_moving(&self) -> bool {
         self.kind != JointKind::Fixed
+    }
+
+    /// The lower position limit, −∞ when there is none.
+    pub fn lower(&self) -> f64 {
+        self.lower.unwrap_or(f64::NEG_INFINITY)
+    }
+
+    /// The upper position limit, +∞ when there is none.
+    pub fn upper(&self) -> f64 {
+        self.upper.unwrap_or(f64::INFINITY)
+    }
+
+    /// The speed limit, +∞ when there is none.
+    pub fn max_speed(&self) -> f64 {
+        self.velocity.unwrap_or(f64::INFINITY)
     }
 
     /// The joint origin as an isometry.
@@ -257,7 +272,7 @@ pub fn parse_urdf(text: &str) -> Result<RobotModel, RobotError> {
             JointKind::Continuous => (f64::NEG_INFINITY, f64::INFINITY, j.limit.velocity),
             JointKind::Fixed => (0.0, 0.0, f64::INFINITY),
         };
-        let velocity = if kind != JointKind::Fixed && velocity == 0.0 { f64::INFINITY } else { velocity };
+        let velocity = if velocity == 0.0 { f64::INFINITY } else { velocity };
         if !(velocity > 0.0) || !j.limit.effort.is_finite() {
             return Err(joint_err(
                 &j.name,
@@ -277,9 +292,9 @@ pub fn parse_urdf(text: &str) -> Result<RobotModel, RobotError> {
             origin_xyz: j.origin.xyz.0,
             origin_quaternion: [q.w, q.i, q.j, q.k],
             axis: axis.into(),
-            lower,
-            upper,
-            velocity,
+            lower: lower.is_finite().then_some(lower),
+            upper: upper.is_finite().then_some(upper),
+            velocity: velocity.is_finite().then_some(velocity),
             effort: j.limit.effort,
             mimic: None,
         });

@@ -33,7 +33,7 @@ fn the_shipped_nao_has_every_published_joint_with_limits() {
     assert_eq!(r.name, "nao");
     let moving: Vec<_> = r.joints.iter().filter(|j| j.is_moving()).collect();
     assert_eq!(moving.len(), 26);
-    assert!(moving.iter().all(|j| j.kind == JointKind::Revolute && j.lower < j.upper && j.velocity.is_finite()));
+    assert!(moving.iter().all(|j| j.kind == JointKind::Revolute && j.lower() < j.upper() && j.velocity.is_some()));
     assert_eq!(r.links.len(), 29);
     assert_eq!(r.links[r.root].name, "torso");
     let mimic = r.joints[r.joint("RHipYawPitch").unwrap()].mimic.as_ref().expect("RHipYawPitch mimics");
@@ -42,7 +42,7 @@ fn the_shipped_nao_has_every_published_joint_with_limits() {
     let mass: f64 = r.links.iter().map(|l| l.mass).sum();
     assert!((mass - 5.305 - 0.004).abs() < 5e-4, "{mass}");
     let elbow = &r.joints[r.joint("RElbowRoll").unwrap()];
-    assert_eq!((elbow.lower, elbow.upper, elbow.velocity), (0.034_906_6, 1.544_62, 7.194_07));
+    assert_eq!((elbow.lower, elbow.upper, elbow.velocity), (Some(0.034_906_6), Some(1.544_62), Some(7.194_07)));
 }
 
 #[test]
@@ -87,7 +87,8 @@ fn the_arm_chain_is_the_five_right_arm_joints_and_matches_link_poses() {
     assert_eq!(c.joint_names, ["RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw"]);
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
     for _ in 0..20 {
-        let qc: Vec<f64> = c.joints.iter().map(|&k| rng.random_range(r.joints[k].lower..r.joints[k].upper)).collect();
+        let qc: Vec<f64> =
+            c.joints.iter().map(|&k| rng.random_range(r.joints[k].lower()..r.joints[k].upper())).collect();
         let mut q = vec![0.0; r.joints.len()];
         for (&k, &v) in c.joints.iter().zip(&qc) {
             q[k] = v;
@@ -134,7 +135,7 @@ fn jacobian_matches_central_differences_at_random_configurations() {
         let c = r.chain(base, tip, locked).unwrap();
         for _ in 0..10 {
             let q: Vec<f64> =
-                c.joints.iter().map(|&k| rng.random_range(r.joints[k].lower..r.joints[k].upper)).collect();
+                c.joints.iter().map(|&k| rng.random_range(r.joints[k].lower()..r.joints[k].upper())).collect();
             let tool = Vector3::new(rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05), 0.02);
             check_jacobian(&c, &q, &tool);
         }

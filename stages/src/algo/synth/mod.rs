@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 mod motion;
 mod mouse;
+mod nao;
 mod obstacle;
 
 use motion::{
@@ -31,6 +32,8 @@ use motion::{
 };
 use mouse::{plan_mouse, render_mouse};
 use obstacle::{plan_obstacle, render_obstacle};
+
+pub use nao::{Arm, Box3, NaoDemo, NaoObstacleParams, NaoReachParams, nao_csv, nao_obstacle_demos, nao_reach_demos};
 
 /// One synthetic demonstration, sampled at a constant rate.
 ///
@@ -344,7 +347,7 @@ pub fn to_csv(demo: &SynthDemo) -> String {
     out
 }
 
-fn invalid(field: &str, requirement: impl Into<String>, got: &dyn std::fmt::Display) -> SynthError {
+pub(super) fn invalid(field: &str, requirement: impl Into<String>, got: &dyn std::fmt::Display) -> SynthError {
     SynthError::InvalidParam { field: field.to_string(), requirement: requirement.into(), got: got.to_string() }
 }
 
