@@ -96,5 +96,43 @@ fn smoothing(c: &mut Criterion) {
     });
 }
 
-criterion_group!(learn, benches, smoothing);
+/// Forward kinematics and the Jacobian of the Nao's right arm (5 joints), and the `ik` stage's solve of a
+/// 200-step reach (one QP per Levenberg–Marquardt iteration, limits as hard constraints).
+fn kinematics(c: &mut Criterion) {
+    use nalgebra::Vector3;
+    let text = std::fs::read_to_string("experiments/robots/nao.urdf").expect("run from the project root");
+    let robot = stages::algo::robot::parse_urdf(&text).expect("the Nao parses");
+    let arm = robot.chain("torso", "r_gripper", &[("RHand", 0.0)]).expect("the right arm");
+    let q = [0.9, -0.4, 1.1, 0.8, 0.2];
+    c.bench_function("fk 5-joint arm", |b| b.iter(|| arm.pose(black_box(&q))));
+    c.bench_function("fk + jacobian 5-joint arm", |b| {
+        b.iter(|| arm.pose_and_jacobian(black_box(&q), &Vector3::zeros()));
+    });
+
+    // A reach the arm can follow: the forward kinematics of a smooth joint motion, 200 steps over 4 s.
+    let steps = 200;
+    let times: Vec<f64> = (0..steps).map(|i| f64::from(i) * 0.02).collect();
+    let joints = |t: f64| [1.2 - 0.2 * t, -0.3 - 0.05 * t, 1.0 + 0.1 * t, 0.5 + 0.1 * t, 0.1];
+    let mean: Vec<Vec<f64>> =
+        times.iter().map(|&t| arm.pose(&joints(t)).translation.vector.as_slice().to_vec()).collect();
+    let cov = vec![vec![vec![1e-4, 0.0, 0.0], vec![0.0, 1e-4, 0.0], vec![0.0, 0.0, 1e-4]]; steps as usize];
+    let trajectory = stages::types::Reproduction { time_secs: times, mean, covariance: cov, frames: vec![] };
+    let q0 = joints(0.0);
+    let params: stages::IkParams = serde_json::from_value(serde_json::json!({
+        "base": "torso", "tip": "r_gripper", "locked": { "RHand": 0.0 },
+        "initial": { "RShoulderPitch": q0[0], "RShoulderRoll": q0[1], "RElbowYaw": q0[2], "RElbowRoll": q0[3], "RWristYaw": q0[4] },
+    }))
+    .expect("params");
+    let solved = stages::solve_ik(&params, &robot, &trajectory).expect("solves");
+    let m = &solved.metrics.values;
+    eprintln!(
+        "ik 200 steps: {} QPs ({} with a bound active, by clarabel), largest task error {:.2e} m, {} limit violations",
+        m["qp_solves"], m["qp_solves.bounded"], m["task_error.max"], m["violations"]
+    );
+    c.bench_function("ik 200 steps 5-joint arm", |b| {
+        b.iter(|| stages::solve_ik(&params, &robot, black_box(&trajectory)));
+    });
+}
+
+criterion_group!(learn, benches, smoothing, kinematics);
 criterion_main!(learn);

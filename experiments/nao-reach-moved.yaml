@@ -2,7 +2,7 @@
 # The Nao's right arm, as in nao-reach, but the object is moved while the hand is on its way to it: the
 # reproduction adapts from the step the object moves, and the smoothed, joint-space motion still reaches it.
 name: nao-reach-moved
-description: Nao right arm; the object is moved 4 cm at t = 0.8 s, on the way to it, and the arm still reaches it
+description: Nao right arm; the object is moved 2.9 cm at t = 0.8 s, on the way to it, and the arm still reaches it
 seed: 5
 params:
   samples: 150

@@ -104,6 +104,31 @@ fn gmm(name: &'static str, text: &str, place: &'static str) -> Case {
     }
 }
 
+/// An experiment that loads a robot and maps a line to the arm's joints.
+const ROBOT_EXP: &str = "\
+name: arm
+stages:
+  robot:
+    kind: load_robot
+    params: { file: robots/r.urdf }
+";
+
+/// The shipped Nao with one edit, loaded by `load_robot`.
+fn urdf(name: &'static str, from: &str, to: &str, place: &'static str) -> Case {
+    let nao = std::fs::read_to_string("experiments/robots/nao.urdf").unwrap();
+    let text = nao.replacen(from, to, 1);
+    assert_ne!(text, nao, "{name}: the edit applies");
+    Case {
+        name,
+        files: vec![("exp.yaml", Some(ROBOT_EXP.to_owned())), ("robots/r.urdf", Some(text))],
+        setup: None,
+        lock_edit: None,
+        args: vec!["run", "exp.yaml", "-j", "1"],
+        code: 2,
+        place,
+    }
+}
+
 fn lock(name: &'static str, edit: fn(&str) -> String, place: &'static str) -> Case {
     Case {
         name,
@@ -349,6 +374,27 @@ fn cases() -> Vec<Case> {
             code: 3,
             ..yaml("", BASE, "/proc/x.html")
         },
+        urdf(
+            "urdf unknown parent",
+            r#"<parent link="RBicep"/>"#,
+            r#"<parent link="RBiceps"/>"#,
+            "`robots/r.urdf` line 490",
+        ),
+        urdf(
+            "urdf missing limit",
+            r#"<limit lower="0.0349066" upper="1.54462""#,
+            "<limit",
+            "joint `RElbowRoll` (revolute) has no `lower`/`upper` limit",
+        ),
+        urdf(
+            "urdf non-finite origin",
+            r#"<origin xyz="0.05595 0 0""#,
+            r#"<origin xyz="inf 0 0""#,
+            "joint `LWristYaw` has a non-finite origin",
+        ),
+        urdf("urdf cycle", r#"<child link="RShoulder"/>"#, r#"<child link="torso"/>"#, "`robots/r.urdf` line"),
+        urdf("urdf not xml", "<robot", "robot", "`robots/r.urdf`"),
+        urdf("urdf unknown mimic", r#"<mimic joint="LHipYawPitch""#, r#"<mimic joint="LHipYaw""#, "mimics `LHipYaw`"),
         Case { name: "jobs zero", args: vec!["run", "exp.yaml", "-j", "0"], ..yaml("", BASE, "-j") },
         Case { name: "unknown flag", args: vec!["run", "exp.yaml", "--nosuch"], ..yaml("", BASE, "--nosuch") },
     ]

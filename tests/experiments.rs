@@ -185,7 +185,7 @@ fn the_nao_arm_reaches_the_object_and_goal_within_its_limits() {
             assert_eq!(m["bounds_hold"].as_f64(), Some(1.0), "{file} {label}");
         }
     }
-    // The object moved by 2 cm on the way to it: the arm reaches where it went.
+    // The object moved by 2.9 cm on the way to it: the arm reaches where it went.
     let moved = locked("experiments/nao-reach-moved.lock", "joints");
     assert!(moved["closest.object"] < 0.01, "{moved:?}");
 }
@@ -195,4 +195,32 @@ fn the_nao_arm_clears_the_new_obstacle_and_reaches_the_goal() {
     let ik = locked("experiments/nao-obstacle.lock", "joints");
     assert!(ik["clearance.obstacle"] > 0.0, "{ik:?}");
     assert!(ik["closest.goal"] < 0.005, "{ik:?}");
+}
+
+/// The README's smoothing table for the Nao experiments is the locked metrics.
+#[test]
+fn the_nao_smoothing_table_in_the_readme_is_the_locked_result() {
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let rows = [
+        ("`nao-reach`, K = 2", "experiments/nao-reach.lock", "smoothed [gmm.components=2]"),
+        ("`nao-reach`, K = 3", "experiments/nao-reach.lock", "smoothed [gmm.components=3]"),
+        ("`nao-reach-moved`", "experiments/nao-reach-moved.lock", "smoothed"),
+        ("`nao-obstacle`", "experiments/nao-obstacle.lock", "smoothed"),
+    ];
+    for (label, file, stage) in rows {
+        let m = locked(file, stage);
+        let jerk = |k: &str| {
+            let v = m[k];
+            if v >= 1000.0 { thousands(v) } else { format!("{v:.1}") }
+        };
+        let row = format!(
+            "| {label} | {} → {} | {:.1}° → {:.1}° | {:.3} |",
+            jerk("before.mean_squared_jerk"),
+            jerk("after.mean_squared_jerk"),
+            m["before.max_turn_deg"],
+            m["after.max_turn_deg"],
+            m["tracking.max_distance"]
+        );
+        assert!(readme.contains(&row), "README lacks `{row}`");
+    }
 }

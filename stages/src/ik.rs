@@ -128,7 +128,9 @@ const LIMIT_TOLERANCE: f64 = 1e-9;
 impl TypedStage for Ik {
     type Params = Params;
     const KIND: &'static str = "ik";
-    const VERSION: u32 = 1;
+    // 2: an iteration stops once it lowers the cost by less than a part in a million; the count of QPs with an
+    //    active bound is reported.
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str =
         "Maps a 3-D trajectory to a chain's joint angles by one QP per step, within joint position and speed limits";
     const INPUTS: &'static [Port] = &[
@@ -249,6 +251,7 @@ pub fn solve(p: &Params, robot: &RobotModel, trajectory: &Reproduction) -> Resul
         reached: tr.reached.iter().map(|t| t.as_slice().to_vec()).collect(),
     };
     let mut metrics = metrics(&joints, &tr.residual, tr.solves);
+    metrics.values.insert("qp_solves.bounded".into(), tr.bounded as f64);
     // The executed path against the objects (closest approach) and the obstacles (clearance).
     for f in trajectory.frames.iter().filter(|f| f.name != "start" && f.origin.len() == joints.reached.len()) {
         let closest = joints.reached.iter().zip(&f.origin).map(|(x, o)| dist(x, o)).fold(f64::INFINITY, f64::min);

@@ -5,6 +5,8 @@ pub mod algo;
 mod typed;
 pub mod types;
 
+/// The `ik` stage's solve on in-memory inputs (benchmarks).
+pub use ik::{Params as IkParams, solve as solve_ik};
 pub use load_demos::load as load_demo_files;
 pub use load_robot::parse as parse_robot_file;
 pub use typed::{TypedStage, boxed};

@@ -30,7 +30,7 @@ pub struct Settings {
     /// Gauss–Newton iterations per step (default 4) and for placing the arm at step 0 (default 100).
     pub iterations: usize,
     pub first_iterations: usize,
-    /// Stop iterating when the largest joint change is below this, rad (default 1e-7).
+    /// Stop iterating when the largest joint change is below this, rad (default 1e-5: 2 µm at the 0.2 m arm).
     pub step_tolerance: f64,
     /// Largest change of a joint in one iteration, rad (default 0.2).
     pub trust_region: f64,
@@ -43,7 +43,7 @@ impl Default for Settings {
             posture_weight: 1e-3,
             iterations: 4,
             first_iterations: 100,
-            step_tolerance: 1e-7,
+            step_tolerance: 1e-5,
             trust_region: 0.2,
         }
     }
@@ -65,8 +65,9 @@ pub struct Track {
     pub reached: Vec<Vector3<f64>>,
     /// ‖target − reached‖ per step, m.
     pub residual: Vec<f64>,
-    /// QPs solved in all.
+    /// QPs solved in all, and how many of them had a bound active (solved by clarabel).
     pub solves: usize,
+    pub bounded: usize,
 }
 
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -92,7 +93,7 @@ pub fn track(
     assert!(initial.len() == n && posture.len() == n && limits.lower.len() == n, "one value per chain joint");
     assert!(times.len() == targets.len() && weights.len() == targets.len(), "one weight and time per target");
     let mut q: Vec<f64> = (0..n).map(|i| initial[i].clamp(limits.lower[i], limits.upper[i])).collect();
-    let mut out = Track { positions: Vec::new(), reached: Vec::new(), residual: Vec::new(), solves: 0 };
+    let mut out = Track { positions: Vec::new(), reached: Vec::new(), residual: Vec::new(), solves: 0, bounded: 0 };
     for (t, target) in targets.iter().enumerate() {
         let (lo, hi, iterations): (Vec<f64>, Vec<f64>, usize) = if t == 0 {
             (limits.lower.clone(), limits.upper.clone(), s.first_iterations)
@@ -128,16 +129,23 @@ pub fn track(
             // A trust region keeps each Gauss–Newton step where the linearization holds.
             let lo_d: Vec<f64> = (0..n).map(|i| (lo[i] - q[i]).max(-s.trust_region)).collect();
             let hi_d: Vec<f64> = (0..n).map(|i| (hi[i] - q[i]).min(s.trust_region)).collect();
-            let delta = solve_box_qp(&p, &g, &lo_d, &hi_d).map_err(|status| IkError::Solver { step: t, status })?;
+            let (delta, bounded) =
+                solve_box_qp(&p, &g, &lo_d, &hi_d).map_err(|status| IkError::Solver { step: t, status })?;
             out.solves += 1;
+            out.bounded += usize::from(bounded);
             let trial: Vec<f64> =
                 (0..n).map(|i| (q[i] + delta[i].clamp(lo_d[i], hi_d[i])).clamp(lo[i], hi[i])).collect();
             let largest = (0..n).map(|i| (trial[i] - q[i]).abs()).fold(0.0, f64::max);
             let then = cost(&trial);
             if then <= now {
                 q = trial;
+                let gain = now - then;
                 now = then;
                 extra *= 0.1;
+                // The step no longer lowers the cost by a part in a million: converged.
+                if gain <= 1e-6 * now + 1e-12 {
+                    break;
+                }
             } else {
                 extra = (extra * 10.0).max(1.0);
             }
@@ -153,8 +161,20 @@ pub fn track(
     Ok(out)
 }
 
-/// min ½xᵀPx + gᵀx subject to lo ≤ x ≤ hi, by clarabel.
-fn solve_box_qp(p: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<Vec<f64>, String> {
+/// min ½xᵀPx + gᵀx subject to lo ≤ x ≤ hi (P positive definite). When the unconstrained minimizer −P⁻¹g lies in
+/// the box it is the QP's solution (no bound active; a Cholesky solve); otherwise clarabel solves the QP.
+fn solve_box_qp(p: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<(Vec<f64>, bool), String> {
+    let n = g.len();
+    if let Some(chol) = p.clone().cholesky() {
+        let x = -chol.solve(g);
+        if (0..n).all(|i| x[i] >= lo[i] && x[i] <= hi[i]) {
+            return Ok((x.as_slice().to_vec(), false));
+        }
+    }
+    clarabel_box_qp(p, g, lo, hi).map(|x| (x, true))
+}
+
+fn clarabel_box_qp(p: &DMatrix<f64>, g: &DVector<f64>, lo: &[f64], hi: &[f64]) -> Result<Vec<f64>, String> {
     let n = g.len();
     let (mut rows, mut cols, mut vals) = (Vec::new(), Vec::new(), Vec::new());
     for c in 0..n {
@@ -198,6 +218,33 @@ mod tests {
             max_speed: c.joints.iter().map(|&k| r.joints[k].max_speed()).collect(),
         };
         (r, c, l)
+    }
+
+    #[test]
+    fn the_box_qp_meets_its_optimality_conditions_with_and_without_active_bounds() {
+        let p = DMatrix::from_row_slice(3, 3, &[4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0]);
+        let g = DVector::from_row_slice(&[-1.0, 2.0, -0.5]);
+        // A wide box: the closed form, and clarabel agrees.
+        let wide = [-10.0; 3];
+        let (x, bounded) = solve_box_qp(&p, &g, &wide, &[10.0; 3]).unwrap();
+        assert!(!bounded);
+        let y = clarabel_box_qp(&p, &g, &wide, &[10.0; 3]).unwrap();
+        assert!((0..3).all(|i| (x[i] - y[i]).abs() < 1e-7), "{x:?} {y:?}");
+        assert!((&p * DVector::from_row_slice(&x) + &g).norm() < 1e-12);
+        // A tight box: KKT, the gradient is 0 on free coordinates and points out of the box on active ones.
+        let (lo, hi) = ([-0.05, -0.05, -0.05], [0.05, 0.05, 0.05]);
+        let (x, bounded) = solve_box_qp(&p, &g, &lo, &hi).unwrap();
+        assert!(bounded);
+        let grad = &p * DVector::from_row_slice(&x) + &g;
+        for i in 0..3 {
+            if x[i] - lo[i] < 1e-7 {
+                assert!(grad[i] > -1e-6, "{i}: {grad:?}");
+            } else if hi[i] - x[i] < 1e-7 {
+                assert!(grad[i] < 1e-6, "{i}: {grad:?}");
+            } else {
+                assert!(grad[i].abs() < 1e-6, "{i}: {grad:?}");
+            }
+        }
     }
 
     #[test]
