@@ -224,3 +224,44 @@ fn the_nao_smoothing_table_in_the_readme_is_the_locked_result() {
         assert!(readme.contains(&row), "README lacks `{row}`");
     }
 }
+
+/// The README's Nao seed tables are what `nao-seeds`'s lock holds (CI recomputes the lock).
+#[test]
+fn the_nao_seed_tables_in_the_readme_are_the_locked_result() {
+    let lock = pipeline::lock::read(Path::new("experiments/nao-seeds.lock")).unwrap();
+    let value = |s: &pipeline::lock::LockStage, k: &str| {
+        s.outputs["metrics"].value.as_ref().unwrap()["values"][k].as_f64().unwrap()
+    };
+    let seed_of =
+        |label: &str| -> u32 { label.split("seed=").nth(1).unwrap().split(',').next().unwrap().parse().unwrap() };
+    // (median, worst, seed of the worst) of ten values.
+    let spread = |mut v: Vec<(f64, u32)>| {
+        assert_eq!(v.len(), 10);
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        (f64::midpoint(v[4].0, v[5].0), v[9].0, v[9].1)
+    };
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    for (k, name) in [("3]", "3"), ("[3,4,5,6,8]]", "chosen from 3, 4, 5, 6, 8 by held-out reproduction")] {
+        let runs: Vec<_> =
+            lock.stages.iter().filter(|(l, _)| l.starts_with("reach_joints") && l.ends_with(k)).collect();
+        let object = spread(runs.iter().map(|(l, s)| (value(s, "closest.object"), seed_of(l))).collect());
+        let goal = spread(runs.iter().map(|(l, s)| (value(s, "closest.goal"), seed_of(l))).collect());
+        let both =
+            runs.iter().filter(|(_, s)| value(s, "closest.object") <= 0.01 && value(s, "closest.goal") <= 0.01).count();
+        let violations: f64 = runs.iter().map(|(_, s)| value(s, "violations")).sum();
+        let row = format!(
+            "| {name} | {:.4} | {:.4} ({}) | {:.4} | {:.4} ({}) | {both} of 10 | {violations} |",
+            object.0, object.1, object.2, goal.0, goal.1, goal.2
+        );
+        assert!(readme.contains(&row), "README lacks `{row}`");
+    }
+    let runs: Vec<_> = lock.stages.iter().filter(|(l, _)| l.starts_with("obstacle_joints")).collect();
+    let clearance: Vec<(f64, u32)> = runs.iter().map(|(l, s)| (value(s, "clearance.obstacle"), seed_of(l))).collect();
+    let cleared = clearance.iter().filter(|c| c.0 > 0.0).count();
+    let (median, _, _) = spread(clearance.clone());
+    let (smallest, seed) = clearance.iter().copied().min_by(|a, b| a.0.total_cmp(&b.0)).unwrap();
+    let goal = spread(runs.iter().map(|(l, s)| (value(s, "closest.goal"), seed_of(l))).collect());
+    let violations: f64 = runs.iter().map(|(_, s)| value(s, "violations")).sum();
+    let row = format!("| {median:.4} | {smallest:.4} ({seed}) | {cleared} of 10 | {:.4} | {violations} |", goal.1);
+    assert!(readme.contains(&row), "README lacks `{row}`");
+}

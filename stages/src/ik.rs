@@ -4,6 +4,8 @@
 //! joints' position limits (shrunk by `margin`) and speed limits (scaled by `speed_scale`) as hard constraints, so
 //! the result never violates them. The trajectory is taken in the chain's base frame (the torso for the Nao).
 //!
+//! Optionally the tip keeps a fixed orientation (`orientation`), weighted against the position.
+//!
 //! Outputs: the joint trajectory with the forward kinematics of the result, the same as CSV for a robot-side player
 //! (`t`, `j.JOINT` per joint, `x y z`; `load_demos` reads it back), and metrics: task error (largest, mean), the
 //! smallest margin to each joint's limits, the largest speed as a fraction of its limit, and the count of limit
@@ -76,10 +78,31 @@ pub struct Params {
     /// Largest allowed distance between a target and the reached tool point, m (default 0.005).
     #[serde(default = "default_tolerance")]
     pub tolerance: f64,
+    /// A fixed orientation the tip link should keep (base frame), e.g. the hand level: `{ quaternion: [w, x, y, z],
+    /// weight: 100 }`, the weight per rad² against the task error in mm (100: 0.1 rad costs as much as 1 mm).
+    /// A 5-joint arm cannot meet every position and orientation at once; the orientation gives way where it must.
+    /// Default none (position only); with one, the metrics add `orientation_error.max` and `.mean` (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation: Option<OrientationTarget>,
     /// Boxes the tool point must stay out of, by name (base frame, m): each gives the metric `clearance.NAME`, the
     /// smallest distance of the executed path to the box (negative inside). Default none.
     #[serde(default)]
     pub obstacles: BTreeMap<String, Aabb>,
+}
+
+/// A fixed orientation target for the tip.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct OrientationTarget {
+    /// Unit quaternion `[w, x, y, z]` of the tip link in the base frame (normalized when read).
+    pub quaternion: [f64; 4],
+    /// Weight per rad² (default 100).
+    #[serde(default = "default_orientation_weight")]
+    pub weight: f64,
+}
+
+fn default_orientation_weight() -> f64 {
+    1e2
 }
 
 /// An axis-aligned box.
@@ -177,6 +200,15 @@ impl TypedStage for Ik {
                 e.push(ParamError::new(&["obstacles", name], format!("obstacle `{name}` must have finite `min` ≤ `max`")));
             }
         }
+        if let Some(o) = &p.orientation {
+            let norm = o.quaternion.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if !(norm.is_finite() && norm > 1e-9) {
+                e.push(ParamError::new(&["orientation", "quaternion"], "`orientation.quaternion` must be 4 finite numbers, not all 0"));
+            }
+            if !(o.weight.is_finite() && o.weight > 0.0) {
+                e.push(ParamError::new(&["orientation", "weight"], format!("`orientation.weight` must be > 0, got {}", o.weight)));
+            }
+        }
         if let Some(t) = p.tool
             && !t.iter().all(|x| x.is_finite())
         {
@@ -228,10 +260,15 @@ pub fn solve(p: &Params, robot: &RobotModel, trajectory: &Reproduction) -> Resul
     let targets: Vec<Vector3<f64>> = trajectory.mean.iter().map(|m| Vector3::new(m[0], m[1], m[2])).collect();
     let weights = weights(p.weights, trajectory)?;
     let tool = p.tool.map_or_else(Vector3::zeros, Vector3::from);
+    let orientation = p.orientation.as_ref().map(|o| {
+        let [w, x, y, z] = o.quaternion;
+        (nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)), o.weight)
+    });
     let settings = Settings {
         damping: p.damping,
         posture_weight: p.posture_weight,
         iterations: p.iterations,
+        orientation,
         ..Settings::default()
     };
     let tr = track(&chain, &tool, &limits, &initial, &posture, &trajectory.time_secs, &targets, &weights, &settings)
@@ -252,6 +289,11 @@ pub fn solve(p: &Params, robot: &RobotModel, trajectory: &Reproduction) -> Resul
     };
     let mut metrics = metrics(&joints, &tr.residual, tr.solves);
     metrics.values.insert("qp_solves.bounded".into(), tr.bounded as f64);
+    if !tr.orientation_error.is_empty() {
+        let e = &tr.orientation_error;
+        metrics.values.insert("orientation_error.max".into(), e.iter().copied().fold(0.0, f64::max));
+        metrics.values.insert("orientation_error.mean".into(), e.iter().sum::<f64>() / e.len() as f64);
+    }
     // The executed path against the objects (closest approach) and the obstacles (clearance).
     for f in trajectory.frames.iter().filter(|f| f.name != "start" && f.origin.len() == joints.reached.len()) {
         let closest = joints.reached.iter().zip(&f.origin).map(|(x, o)| dist(x, o)).fold(f64::INFINITY, f64::min);
@@ -451,6 +493,27 @@ mod tests {
     }
 
     #[test]
+    fn an_orientation_target_is_followed_and_reported() {
+        let r = nao();
+        let traj = line([0.17, -0.12, 0.04], [0.15, -0.18, 0.12], 60);
+        let free = solve(&params(serde_json::json!({})), &r, &traj).unwrap();
+        assert!(!free.metrics.values.contains_key("orientation_error.max"));
+        // Keep the orientation the free solution ends with: the error over the path is then small but not 0.
+        let chain = r.chain("torso", "r_gripper", &[("RHand", 0.0)]).unwrap();
+        let end = chain.pose(free.joints.positions.last().unwrap()).rotation;
+        let q = [end.w, end.i, end.j, end.k];
+        let kept = solve(&params(serde_json::json!({ "orientation": { "quaternion": q } })), &r, &traj).unwrap();
+        let m = &kept.metrics.values;
+        assert!(m["orientation_error.max"] < 0.3 && m["task_error.max"] < 0.005, "{m:?}");
+        assert!(m["orientation_error.mean"] < free_angle_mean(&free, &chain, &end), "{m:?}");
+    }
+
+    fn free_angle_mean(s: &Solved, chain: &Chain, r: &nalgebra::UnitQuaternion<f64>) -> f64 {
+        let n = s.joints.positions.len() as f64;
+        s.joints.positions.iter().map(|q| chain.pose(q).rotation.angle_to(r)).sum::<f64>() / n
+    }
+
+    #[test]
     fn an_unreachable_target_names_the_step_target_and_residual() {
         let r = nao();
         let s = solve(&params(serde_json::json!({})), &r, &line([0.15, -0.10, 0.05], [0.6, -0.10, 0.05], 50)).unwrap();
@@ -496,6 +559,8 @@ mod tests {
         bad(serde_json::json!({ "margin": -0.1 }), "margin");
         bad(serde_json::json!({ "speed_scale": 1.5 }), "speed_scale");
         bad(serde_json::json!({ "tolerance": 0.0 }), "tolerance");
+        let e = Ik::validate(&params(serde_json::json!({ "orientation": { "quaternion": [0.0, 0.0, 0.0, 0.0], "weight": -1.0 } })));
+        assert!(e.iter().any(|e| e.path == ["orientation", "quaternion"]) && e.iter().any(|e| e.path == ["orientation", "weight"]));
         assert!(Ik::validate(&params(serde_json::json!({}))).is_empty());
     }
 }

@@ -15,7 +15,7 @@
 use crate::algo::robot::Chain;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
 
 /// The unit task errors are measured in (1 mm): a 1 mm error costs as much as 1 rad² of posture weight 1.
 const ERROR_UNIT_M: f64 = 1e-3;
@@ -34,6 +34,9 @@ pub struct Settings {
     pub step_tolerance: f64,
     /// Largest change of a joint in one iteration, rad (default 0.2).
     pub trust_region: f64,
+    /// A fixed orientation for the tip (base frame) and its weight per rad², against the task error in mm:
+    /// adds ½ w ‖log(R_target R(q)ᵀ)‖² to the cost (default none: position only).
+    pub orientation: Option<(UnitQuaternion<f64>, f64)>,
 }
 
 impl Default for Settings {
@@ -45,6 +48,7 @@ impl Default for Settings {
             first_iterations: 100,
             step_tolerance: 1e-5,
             trust_region: 0.2,
+            orientation: None,
         }
     }
 }
@@ -65,6 +69,8 @@ pub struct Track {
     pub reached: Vec<Vector3<f64>>,
     /// ‖target − reached‖ per step, m.
     pub residual: Vec<f64>,
+    /// The angle between the tip's orientation and the target orientation per step, rad (empty without one).
+    pub orientation_error: Vec<f64>,
     /// QPs solved in all, and how many of them had a bound active (solved by clarabel).
     pub solves: usize,
     pub bounded: usize,
@@ -93,7 +99,14 @@ pub fn track(
     assert!(initial.len() == n && posture.len() == n && limits.lower.len() == n, "one value per chain joint");
     assert!(times.len() == targets.len() && weights.len() == targets.len(), "one weight and time per target");
     let mut q: Vec<f64> = (0..n).map(|i| initial[i].clamp(limits.lower[i], limits.upper[i])).collect();
-    let mut out = Track { positions: Vec::new(), reached: Vec::new(), residual: Vec::new(), solves: 0, bounded: 0 };
+    let mut out = Track {
+        positions: Vec::new(),
+        reached: Vec::new(),
+        residual: Vec::new(),
+        orientation_error: Vec::new(),
+        solves: 0,
+        bounded: 0,
+    };
     for (t, target) in targets.iter().enumerate() {
         let (lo, hi, iterations): (Vec<f64>, Vec<f64>, usize) = if t == 0 {
             (limits.lower.clone(), limits.upper.clone(), s.first_iterations)
@@ -106,10 +119,13 @@ pub fn track(
         // Levenberg–Marquardt: a step that does not lower the cost is refused and the damping raised, so the
         // iterations cannot cycle where the arm is stretched or near a singularity.
         let cost = |q: &[f64]| {
-            let reached = chain.pose(q) * nalgebra::Point3::from(*tool);
+            let pose = chain.pose(q);
+            let reached = pose * nalgebra::Point3::from(*tool);
             let e = (target - reached.coords) / ERROR_UNIT_M;
             let pull: f64 = (0..n).map(|i| (q[i] - posture[i]).powi(2)).sum();
-            0.5 * e.dot(&(weights[t] * e)) + 0.5 * s.posture_weight * pull
+            let turn =
+                s.orientation.map_or(0.0, |(r, w)| w * (r * pose.rotation.inverse()).scaled_axis().norm_squared());
+            0.5 * e.dot(&(weights[t] * e)) + 0.5 * s.posture_weight * pull + 0.5 * turn
         };
         let mut extra = 0.0_f64;
         let mut now = cost(&q);
@@ -124,8 +140,15 @@ pub fn track(
             for i in 0..n {
                 p[(i, i)] += s.damping + s.posture_weight + extra;
             }
-            let g: DVector<f64> = -(jv.transpose() * (w * e))
+            let mut g: DVector<f64> = -(jv.transpose() * (w * e))
                 - DVector::from_iterator(n, (0..n).map(|i| s.posture_weight * (posture[i] - q[i])));
+            if let Some((r, weight)) = s.orientation {
+                // The angular error as a rotation vector, linearized by the angular rows of the Jacobian.
+                let e_o = (r * pose.rotation.inverse()).scaled_axis();
+                let jw = j.fixed_rows::<3>(3);
+                p += jw.transpose() * jw * weight;
+                g -= jw.transpose() * e_o * weight;
+            }
             // A trust region keeps each Gauss–Newton step where the linearization holds.
             let lo_d: Vec<f64> = (0..n).map(|i| (lo[i] - q[i]).max(-s.trust_region)).collect();
             let hi_d: Vec<f64> = (0..n).map(|i| (hi[i] - q[i]).min(s.trust_region)).collect();
@@ -153,8 +176,12 @@ pub fn track(
                 break;
             }
         }
-        let reached = chain.pose(&q) * nalgebra::Point3::from(*tool);
+        let pose = chain.pose(&q);
+        let reached = pose * nalgebra::Point3::from(*tool);
         out.residual.push((target - reached.coords).norm());
+        if let Some((r, _)) = s.orientation {
+            out.orientation_error.push(r.angle_to(&pose.rotation));
+        }
         out.reached.push(reached.coords);
         out.positions.push(q.clone());
     }
@@ -261,6 +288,29 @@ mod tests {
             track(&c, &Vector3::zeros(), &l, &posture, &posture, &times, &targets, &w, &Settings::default()).unwrap();
         let worst = tr.residual.iter().copied().fold(0.0, f64::max);
         assert!(worst < 1e-4, "worst residual {worst}");
+    }
+
+    #[test]
+    fn an_orientation_target_is_met_when_the_arm_can_meet_it_with_the_position() {
+        let (_, c, l) = arm();
+        // Pose and orientation of a known configuration: both are reachable together.
+        let q_goal = [0.6, -0.5, 1.0, 0.9, 0.4];
+        let goal = c.pose(&q_goal);
+        let q0 = [0.9, -0.3, 1.2, 0.6, -0.3];
+        let target = [goal.translation.vector];
+        let w = [Matrix3::identity()];
+        let with = Settings { orientation: Some((goal.rotation, 1e4)), first_iterations: 500, ..Settings::default() };
+        let tr = track(&c, &Vector3::zeros(), &l, &q0, &q0, &[0.0], &target, &w, &with).unwrap();
+        assert!(
+            tr.residual[0] < 1e-4 && tr.orientation_error[0] < 1e-3,
+            "{:?} {:?}",
+            tr.residual,
+            tr.orientation_error
+        );
+        // Without it, the redundancy goes to the posture and the orientation is another.
+        let tr = track(&c, &Vector3::zeros(), &l, &q0, &q0, &[0.0], &target, &w, &Settings::default()).unwrap();
+        let angle = c.pose(&tr.positions[0]).rotation.angle_to(&goal.rotation);
+        assert!(tr.residual[0] < 1e-4 && angle > 0.05, "{angle}");
     }
 
     #[test]

@@ -112,6 +112,9 @@ pub struct NaoObstacleParams {
     pub demos: usize,
     /// Height of the obstacle above the table, m, in (0, 0.2]. Default 0.08.
     pub height: f64,
+    /// Several heights instead: `demos` demonstrations over each, in this order (default none: `height` only).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub heights: Vec<f64>,
     /// Centre of the obstacle's footprint (x, y, torso frame, m). Default [0.17, −0.10].
     pub obstacle_xy: [f64; 2],
     /// Footprint size (x, y), m, each in (0, 0.2]. Default [0.04, 0.03].
@@ -139,6 +142,7 @@ impl Default for NaoObstacleParams {
         Self {
             demos: 2,
             height: 0.08,
+            heights: Vec::new(),
             obstacle_xy: [0.17, -0.10],
             footprint: [0.04, 0.03],
             table_z: 0.0,
@@ -193,6 +197,12 @@ impl NaoObstacleParams {
     pub fn check(&self) -> Result<(), SynthError> {
         check_demos(self.demos, self.sample_rate_hz, self.noise, self.noise_smoothing_secs, self.duration_jitter)?;
         range("height", self.height, "in (0, 0.2]", |v| v > 0.0 && v <= 0.2)?;
+        for (i, h) in self.heights.iter().enumerate() {
+            range(&format!("heights[{i}]"), *h, "in (0, 0.2]", |v| v > 0.0 && v <= 0.2)?;
+        }
+        if self.heights.len() > 20 {
+            return Err(invalid("heights", "at most 20 heights", &self.heights.len()));
+        }
         for (i, v) in self.footprint.iter().enumerate() {
             range(&format!("footprint[{i}]"), *v, "in (0, 0.2]", |v| v > 0.0 && v <= 0.2)?;
         }
@@ -326,10 +336,19 @@ pub fn nao_reach_demos(p: &NaoReachParams, arm: &Arm, seed: u64) -> Result<Vec<N
     Ok(out)
 }
 
-/// Generates `nao_obstacle` demonstrations over an obstacle of `p.height`; objects `goal` and `obstacle` (the
-/// centre of the obstacle's top face).
+/// Generates `nao_obstacle` demonstrations over an obstacle of `p.height` (or `p.demos` over each of `p.heights`,
+/// each height from its own seed); objects `goal` and `obstacle` (the centre of the obstacle's top face).
 pub fn nao_obstacle_demos(p: &NaoObstacleParams, arm: &Arm, seed: u64) -> Result<Vec<NaoDemo>, SynthError> {
     p.check()?;
+    if !p.heights.is_empty() {
+        let mut all = Vec::new();
+        let mut master = Xoshiro256PlusPlus::seed_from_u64(seed);
+        for &height in &p.heights {
+            let one = NaoObstacleParams { height, heights: Vec::new(), ..p.clone() };
+            all.extend(nao_obstacle_demos(&one, arm, master.random::<u64>())?);
+        }
+        return Ok(all);
+    }
     let mut master = Xoshiro256PlusPlus::seed_from_u64(seed);
     let obstacle = p.obstacle();
     let top = Vector3::new(p.obstacle_xy[0], p.obstacle_xy[1], p.table_z + p.height);
@@ -511,6 +530,15 @@ mod tests {
                 assert!(top > h + p.clearance - 0.002, "height {h}: apex {top}");
             }
         }
+    }
+
+    #[test]
+    fn several_heights_give_demos_over_each() {
+        let (_, arm) = arm();
+        let p = NaoObstacleParams { heights: vec![0.05, 0.15], demos: 2, ..NaoObstacleParams::default() };
+        let demos = nao_obstacle_demos(&p, &arm, 3).unwrap();
+        let tops: Vec<f64> = demos.iter().map(|d| d.objects[1].1[2]).collect();
+        assert_eq!(tops, [0.05, 0.05, 0.15, 0.15]);
     }
 
     #[test]
