@@ -2,6 +2,7 @@
 
 use pipeline::exec::{Outcome, RunOptions, Workspace, execute};
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -264,4 +265,43 @@ fn the_nao_seed_tables_in_the_readme_are_the_locked_result() {
     let violations: f64 = runs.iter().map(|(_, s)| value(s, "violations")).sum();
     let row = format!("| {median:.4} | {smallest:.4} ({seed}) | {cleared} of 10 | {:.4} | {violations} |", goal.1);
     assert!(readme.contains(&row), "README lacks `{row}`");
+}
+
+/// The README's table of the other 2-D experiments over demo seeds is what `task-seeds`'s lock holds.
+#[test]
+fn the_task_seed_table_in_the_readme_is_the_locked_result() {
+    let lock = pipeline::lock::read(Path::new("experiments/task-seeds.lock")).unwrap();
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let rows = [
+        ("mouse_4", "`mouse-4`", &["start", "file", "bin"][..]),
+        ("file_moved", "`mouse-file-moved`", &["start", "file", "bin"][..]),
+        ("bin_moved", "`mouse-bin-moved`", &["start", "file", "bin"][..]),
+        ("obstacle", "`obstacle`", &["start", "goal"][..]),
+    ];
+    for (stage, name, objects) in rows {
+        let prefix = format!("{stage} [");
+        let mut worst: Vec<(f64, u32, Option<f64>)> = lock
+            .stages
+            .iter()
+            .filter(|(l, _)| l.starts_with(&prefix))
+            .map(|(l, s)| {
+                let v = &s.outputs["metrics"].value.as_ref().unwrap()["values"];
+                let w = objects.iter().map(|o| v[format!("reach.{o}.distance")].as_f64().unwrap()).fold(0.0, f64::max);
+                let seed = l.split("seed=").nth(1).unwrap().trim_end_matches(']').parse().unwrap();
+                (w, seed, v.get("clearance.obstacle").and_then(serde_json::Value::as_f64))
+            })
+            .collect();
+        assert_eq!(worst.len(), 10, "{stage}");
+        worst.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let median = f64::midpoint(worst[4].0, worst[5].0);
+        let within = worst.iter().filter(|w| w.0 <= 0.02).count();
+        let mut row = format!("| {name} | {median:.3} | {:.3} ({}) | {within} of 10 |", worst[9].0, worst[9].1);
+        if let Some(smallest) = worst.iter().filter_map(|w| w.2.map(|c| (c, w.1))).min_by(|a, b| a.0.total_cmp(&b.0)) {
+            let cleared = worst.iter().filter(|w| w.2.is_some_and(|c| c > 0.0)).count();
+            let _ = write!(row, " {cleared} of 10; smallest {:.3} ({}) |", smallest.0, smallest.1);
+        } else {
+            row.push_str(" |");
+        }
+        assert!(readme.contains(&row), "README lacks `{row}`");
+    }
 }

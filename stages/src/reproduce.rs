@@ -47,6 +47,11 @@ pub struct Params {
     /// Largest allowed distance to an object at its reach time (default: no check).
     #[serde(default)]
     pub reach_tolerance: Option<f64>,
+    /// Obstacles the trajectory must pass, by object name: a bar from the object's origin (its top) to a fixed
+    /// point, `{ obstacle: { bar_to: [0.5, 0.0], width: 0.03 } }`. Each gives the metric `clearance.NAME`, the
+    /// smallest distance from the trajectory to the bar's edge (negative when it crosses the bar). Default none.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub obstacles: BTreeMap<String, Bar>,
 }
 
 /// Where an object is during reproduction: `[x, y]`, `{ position: [x, y], angle: 0.3 }`, or a list of moves.
@@ -100,6 +105,16 @@ impl<'de> Deserialize<'de> for ObjectSpec {
             _ => Err(fail("not an object position", None)),
         }
     }
+}
+
+/// A bar from an object's origin to a fixed point, `width` wide.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Bar {
+    pub bar_to: Vec<f64>,
+    /// Width of the bar (default 0: a segment).
+    #[serde(default)]
+    pub width: f64,
 }
 
 /// An object pose from `at_secs` on.
@@ -199,6 +214,14 @@ impl TypedStage for Reproduce {
                 ParamError::new(&path, format!("{what} has {n} coordinates but {} has {}", dims[0].0, dims[0].2))
                     .with_hint("all positions of one reproduction live in the same 2-D or 3-D workspace"),
             );
+        }
+        for (name, b) in &p.obstacles {
+            if !(2..=3).contains(&b.bar_to.len()) || !b.bar_to.iter().all(|v| v.is_finite()) {
+                errors.push(ParamError::new(&["obstacles", name, "bar_to"], format!("`obstacles.{name}.bar_to` must be 2 or 3 finite numbers")));
+            }
+            if !(b.width.is_finite() && b.width >= 0.0) {
+                errors.push(ParamError::new(&["obstacles", name, "width"], format!("`obstacles.{name}.width` must be ≥ 0, got {}", b.width)));
+            }
         }
         if let Some(t) = p.reach_tolerance
             && !(t.is_finite() && t > 0.0)
@@ -369,8 +392,31 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
             })
             .collect(),
     };
-    let metrics = measure(set, &traj, &combined.targets);
+    let mut metrics = measure(set, &traj, &combined.targets);
+    for (name, bar) in &p.obstacles {
+        let Some(frame) = traj.frames.iter().find(|f| &f.name == name) else {
+            return Err(StageError::new(format!("`obstacles.{name}`: the model has no frame `{name}`")));
+        };
+        if bar.bar_to.len() != dims {
+            return Err(StageError::new(format!("`obstacles.{name}.bar_to` has {} numbers, the model is {dims}-D", bar.bar_to.len())));
+        }
+        let clearance = traj
+            .mean
+            .iter()
+            .zip(&frame.origin)
+            .map(|(x, top)| segment_distance(x, top, &bar.bar_to) - bar.width / 2.0)
+            .fold(f64::INFINITY, f64::min);
+        metrics.values.insert(format!("clearance.{name}"), clearance);
+    }
     Ok((traj, metrics))
+}
+
+/// Distance from point `x` to the segment from `a` to `b`.
+fn segment_distance(x: &[f64], a: &[f64], b: &[f64]) -> f64 {
+    let ab: Vec<f64> = a.iter().zip(b).map(|(a, b)| b - a).collect();
+    let len2: f64 = ab.iter().map(|v| v * v).sum();
+    let s = if len2 > 0.0 { (x.iter().zip(a).zip(&ab).map(|((x, a), d)| (x - a) * d).sum::<f64>() / len2).clamp(0.0, 1.0) } else { 0.0 };
+    x.iter().zip(a).zip(&ab).map(|((x, a), d)| (x - a - s * d).powi(2)).sum::<f64>().sqrt()
 }
 
 /// With `reach_tolerance`: fails naming the first frame the reproduction misses by more.
@@ -450,6 +496,13 @@ pub fn measure(set: &GmrSet, traj: &Reproduction, targets: &[Vec<Vec<f64>>]) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn distance_to_a_segment() {
+        assert_eq!(segment_distance(&[0.0, 1.0], &[-1.0, 0.0], &[1.0, 0.0]), 1.0);
+        assert_eq!(segment_distance(&[4.0, 4.0], &[-1.0, 0.0], &[1.0, 0.0]), 5.0);
+        assert_eq!(segment_distance(&[3.0, 0.0], &[1.0, 0.0], &[1.0, 0.0]), 2.0);
+    }
     use crate::types::FrameGmr;
 
     fn set() -> GmrSet {
@@ -475,6 +528,7 @@ mod tests {
             start: None,
             objects: BTreeMap::from([("a".into(), ObjectSpec::Position(vec![0.0, 0.0])), ("b".into(), b)]),
             reach_tolerance: None,
+            obstacles: BTreeMap::new(),
         }
     }
 
@@ -534,7 +588,12 @@ mod tests {
             angle: 0.0,
             quaternion: Some([h, 0.0, 0.0, h]),
         }]);
-        let p = Params { start: None, objects: BTreeMap::from([("cup".into(), spec)]), reach_tolerance: None };
+        let p = Params {
+            start: None,
+            objects: BTreeMap::from([("cup".into(), spec)]),
+            reach_tolerance: None,
+            obstacles: BTreeMap::new(),
+        };
         let (traj, _) = reproduce(&set, &p).unwrap();
         let expect = [1.0, 2.0, 1.0];
         assert!(traj.mean[0].iter().zip(expect).all(|(a, b)| (a - b).abs() < 1e-12), "{:?}", traj.mean[0]);
@@ -581,6 +640,7 @@ mod tests {
             start: None,
             objects: BTreeMap::from([("sheet".into(), ObjectSpec::Position(vec![1.0, 1.0]))]),
             reach_tolerance: Some(0.01),
+            obstacles: BTreeMap::new(),
         };
         let (_, m) = reproduce(&set, &p).unwrap();
         assert_eq!(m.values["reach.sheet.at_secs"], 1.0);

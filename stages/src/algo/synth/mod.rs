@@ -149,6 +149,10 @@ pub struct ObstacleParams {
     /// Length of the bar from base to top, workspace units, in (0, 2].
     /// Default 0.3.
     pub height: f64,
+    /// Several bar lengths instead: `demos` demonstrations over each, in this
+    /// order, each length from its own seed (default none: `height` only).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub heights: Vec<f64>,
     /// Rotation of the bar around its base, radians, `|tilt| < π/3`;
     /// positive leans the top towards the start (−x). Default 0.
     pub tilt: f64,
@@ -187,6 +191,7 @@ impl Default for ObstacleParams {
         Self {
             demos: 10,
             height: 0.3,
+            heights: Vec::new(),
             tilt: 0.0,
             obstacle_x: 0.5,
             sample_rate_hz: 100.0,
@@ -253,6 +258,13 @@ impl ObstacleParams {
     pub fn check(&self) -> Result<(), SynthError> {
         check_common(self.demos, self.sample_rate_hz, self.noise, f64::INFINITY, self.noise_smoothing_secs)?;
         check_range("height", self.height, "in (0, 2]", |v| v > 0.0 && v <= 2.0)?;
+        if self.heights.len() > 20 {
+            return Err(invalid("heights", "at most 20 lengths", &self.heights.len()));
+        }
+        for (i, &h) in self.heights.iter().enumerate() {
+            check_range(&format!("heights[{i}]"), h, "in (0, 2]", |v| v > 0.0 && v <= 2.0)?;
+            Self { height: h, heights: Vec::new(), ..self.clone() }.check()?;
+        }
         check_range("tilt", self.tilt, "in (-pi/3, pi/3) radians", |v| v.abs() < PI / 3.0)?;
         check_range("obstacle_x", self.obstacle_x, "finite", |_| true)?;
         check_range("start_jitter", self.start_jitter, "in [0, 0.1]", |v| (0.0..=0.1).contains(&v))?;
@@ -305,6 +317,17 @@ pub fn mouse_demos(params: &MouseParams, seed: u64) -> Vec<SynthDemo> {
 pub fn obstacle_demos(params: &ObstacleParams, seed: u64) -> Vec<SynthDemo> {
     if params.check().is_err() {
         return Vec::new();
+    }
+    if !params.heights.is_empty() {
+        let mut master = Xoshiro256PlusPlus::seed_from_u64(seed);
+        return params
+            .heights
+            .iter()
+            .flat_map(|&height| {
+                let one = ObstacleParams { height, heights: Vec::new(), ..params.clone() };
+                obstacle_demos(&one, master.random::<u64>())
+            })
+            .collect();
     }
     let mut master = Xoshiro256PlusPlus::seed_from_u64(seed);
     (0..params.demos)
