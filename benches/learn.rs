@@ -90,6 +90,8 @@ fn smoothing(c: &mut Criterion) {
         max_acceleration: None,
         workspace: None,
     };
+    let solved = smooth(&problem(Some(0.6))).expect("solve");
+    eprintln!("smooth with speed bounds: {} interior-point iterations", solved.iterations);
     c.bench_function("smooth 200x3 (start, rest)", |b| b.iter(|| smooth(black_box(&problem(None))).expect("solve")));
     c.bench_function("smooth 200x3 (start, rest, speed bounds)", |b| {
         b.iter(|| smooth(black_box(&problem(Some(0.6)))).expect("solve"));
