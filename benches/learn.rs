@@ -92,6 +92,9 @@ fn smoothing(c: &mut Criterion) {
     };
     let solved = smooth(&problem(Some(0.6))).expect("solve");
     eprintln!("smooth with speed bounds: {} interior-point iterations", solved.iterations);
+    c.bench_function("smooth 200x3 build only (speed bounds)", |b| {
+        b.iter(|| stages::algo::smooth::build(black_box(&problem(Some(0.6)))).expect("build"));
+    });
     c.bench_function("smooth 200x3 (start, rest)", |b| b.iter(|| smooth(black_box(&problem(None))).expect("solve")));
     c.bench_function("smooth 200x3 (start, rest, speed bounds)", |b| {
         b.iter(|| smooth(black_box(&problem(Some(0.6)))).expect("solve"));
