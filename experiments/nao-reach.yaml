@@ -55,6 +55,28 @@ stages:
       locked: { RHand: 0.0 }
       initial: { RShoulderPitch: 1.4, RShoulderRoll: -0.2, RElbowYaw: 1.2, RElbowRoll: 0.5, RWristYaw: 0.0 }
       posture: { RShoulderPitch: 1.0, RShoulderRoll: -0.3, RElbowYaw: 1.2, RElbowRoll: 0.8, RWristYaw: 0.0 }
+  # The 2007 method's joint-space half: the demos' joint angles learned over time, combined with the task-space
+  # trajectory in `ik` (each weighted by its inverse covariance), so the arm uses its redundancy as demonstrated.
+  joint_constraints:
+    kind: joint_constraints
+    inputs: { demos: aligned/demos }
+  joint_gmm:
+    kind: gmm
+    inputs: { constraints: joint_constraints/constraints }
+    params: { components: 3 }
+  joint_gmr:
+    kind: gmr
+    inputs: { model: joint_gmm/model }
+    params: { samples: "${params.samples}" }
+  joints_2007:
+    kind: ik
+    inputs: { robot: robot/robot, trajectory: smoothed/trajectory, joint_regression: joint_gmr/regression }
+    params:
+      base: torso
+      tip: r_gripper
+      locked: { RHand: 0.0 }
+      initial: { RShoulderPitch: 1.4, RShoulderRoll: -0.2, RElbowYaw: 1.2, RElbowRoll: 0.5, RWristYaw: 0.0 }
+      posture: { RShoulderPitch: 1.0, RShoulderRoll: -0.3, RElbowYaw: 1.2, RElbowRoll: 0.8, RWristYaw: 0.0 }
   figures:
     kind: figures
     inputs:

@@ -192,6 +192,15 @@ fn the_nao_arm_reaches_the_object_and_goal_within_its_limits() {
 }
 
 #[test]
+fn the_joint_space_regression_keeps_the_task_and_follows_the_demonstrated_joints() {
+    for k in [2, 3] {
+        let m = locked("experiments/nao-reach.lock", &format!("joints_2007 [gmm.components={k}]"));
+        assert!(m["task_error.max"] < 2e-5 && m["violations"] == 0.0, "{m:?}");
+        assert!(m["joint_error.mean"] < 0.06, "{m:?}");
+    }
+}
+
+#[test]
 fn the_nao_arm_clears_the_new_obstacle_and_reaches_the_goal() {
     let ik = locked("experiments/nao-obstacle.lock", "joints");
     assert!(ik["clearance.obstacle"] > 0.0, "{ik:?}");

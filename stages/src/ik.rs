@@ -4,7 +4,11 @@
 //! joints' position limits (shrunk by `margin`) and speed limits (scaled by `speed_scale`) as hard constraints, so
 //! the result never violates them. The trajectory is taken in the chain's base frame (the torso for the Nao).
 //!
-//! Optionally the tip keeps a fixed orientation (`orientation`), weighted against the position.
+//! Optionally the tip keeps a fixed orientation (`orientation`), weighted against the position; and optionally the
+//! joints follow a joint-space regression learned from the demos' joint angles (`joint_regression`, from
+//! `joint_constraints` → `gmm` → `gmr`): the 2007 method's combination of joint-space and task-space constraints,
+//! each weighted by its inverse covariance (here at the position level, with a diagonal joint covariance), which
+//! decides how the arm uses its redundancy the way the demonstrator did.
 //!
 //! Outputs: the joint trajectory with the forward kinematics of the result, the same as CSV for a robot-side player
 //! (`t`, `j.JOINT` per joint, `x y z`; `load_demos` reads it back), and metrics: task error (largest, mean), the
@@ -27,7 +31,7 @@
 use crate::algo::ik::{Limits, Settings, track};
 use crate::algo::robot::Chain;
 use crate::typed::TypedStage;
-use crate::types::{JointCsv, JointTrajectory, Metrics, Reproduction, RobotModel};
+use crate::types::{GmrSet, JointCsv, JointTrajectory, Metrics, Reproduction, RobotModel, facts};
 use nalgebra::{Matrix3, Vector3};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
@@ -84,6 +88,10 @@ pub struct Params {
     /// Default none (position only); with one, the metrics add `orientation_error.max` and `.mean` (rad).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub orientation: Option<OrientationTarget>,
+    /// Weight of the joint-space regression (`joint_regression` input) per rad², against the task error in mm: the
+    /// joints are pulled to the learned angles θ̂_t with W_t = Σ̂_t⁻¹ divided by its mean, times this (default 1).
+    #[serde(default = "one")]
+    pub joint_weight: f64,
     /// Boxes the tool point must stay out of, by name (base frame, m): each gives the metric `clearance.NAME`, the
     /// smallest distance of the executed path to the box (negative inside). Default none.
     #[serde(default)]
@@ -159,6 +167,9 @@ impl TypedStage for Ik {
     const INPUTS: &'static [Port] = &[
         Port::new::<RobotModel>("robot", "the robot (from `load_robot`)"),
         Port::new::<Reproduction>("trajectory", "the 3-D trajectory to follow, in the base link's frame"),
+        Port::new::<GmrSet>("joint_regression", "learned joint angles over time, one frame per chain joint (`joint_constraints` → `gmm` → `gmr`)")
+            .requiring(&[facts::NEEDS_ON_TIME])
+            .optional(),
     ];
     const OUTPUTS: &'static [Port] = &[
         Port::new::<JointTrajectory>("joints", "joint positions per step, with their limits and the reached points"),
@@ -184,6 +195,9 @@ impl TypedStage for Ik {
         }
         if !(p.speed_scale > 0.0 && p.speed_scale <= 1.0) {
             e.push(ParamError::new(&["speed_scale"], format!("`speed_scale` must be in (0, 1], got {}", p.speed_scale)));
+        }
+        if !(p.joint_weight.is_finite() && p.joint_weight > 0.0) {
+            e.push(ParamError::new(&["joint_weight"], format!("`joint_weight` must be > 0, got {}", p.joint_weight)));
         }
         if !(p.tolerance.is_finite() && p.tolerance > 0.0) {
             e.push(ParamError::new(&["tolerance"], format!("`tolerance` must be > 0, got {}", p.tolerance)));
@@ -220,7 +234,8 @@ impl TypedStage for Ik {
     fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
         let robot = ctx.input::<RobotModel>("robot")?;
         let trajectory = ctx.input::<Reproduction>("trajectory")?;
-        let solved = solve(p, &robot, &trajectory)?;
+        let joint_regression = ctx.input_opt::<GmrSet>("joint_regression")?;
+        let solved = solve_with(p, &robot, &trajectory, joint_regression.as_ref())?;
         ctx.output("joints", &solved.joints)?;
         ctx.output("csv", &JointCsv(to_csv(&solved.joints).into_bytes()))?;
         ctx.output("metrics", &solved.metrics)?;
@@ -242,6 +257,66 @@ pub struct Solved {
 
 /// Runs the IK of the stage on in-memory inputs (also for benchmarks).
 pub fn solve(p: &Params, robot: &RobotModel, trajectory: &Reproduction) -> Result<Solved, StageError> {
+    solve_with(p, robot, trajectory, None)
+}
+
+/// The joint-space targets from a regression with one 1-D frame per chain joint, at the trajectory's steps.
+fn joint_targets(
+    p: &Params,
+    chain: &Chain,
+    trajectory: &Reproduction,
+    g: &GmrSet,
+) -> Result<crate::algo::ik::JointTargets, StageError> {
+    let steps = trajectory.mean.len();
+    if g.time_secs.len() != steps
+        || g.time_secs.iter().zip(&trajectory.time_secs).any(|(a, b)| (a - b).abs() > 1e-9 * (1.0 + b.abs()))
+    {
+        return Err(StageError::invalid(format!(
+            "`joint_regression` has {} query times, the trajectory {steps}; they must be the same times",
+            g.time_secs.len()
+        ))
+        .with_hint("give the joint `gmr` the same `samples` as the task-space one, from demos aligned alike"));
+    }
+    let mut columns = Vec::with_capacity(chain.len());
+    for name in &chain.joint_names {
+        let Some(f) = g.frames.iter().find(|f| &f.name == name) else {
+            let have: Vec<&str> = g.frames.iter().map(|f| f.name.as_str()).collect();
+            return Err(StageError::invalid(format!("`joint_regression` has no frame for joint `{name}` (frames: {})", have.join(", ")))
+                .with_hint("make it with `joint_constraints` on demos that have every joint of the chain"));
+        };
+        if f.means.first().map_or(0, Vec::len) != 1 {
+            return Err(StageError::invalid(format!("`joint_regression` frame `{name}` is not 1-D")));
+        }
+        columns.push(f);
+    }
+    let mut means = vec![vec![0.0; chain.len()]; steps];
+    let mut weights = vec![vec![0.0; chain.len()]; steps];
+    let mut total = 0.0;
+    for (i, f) in columns.iter().enumerate() {
+        for t in 0..steps {
+            let var = f.covariances[t][0][0];
+            if !(var.is_finite() && var > 0.0) {
+                return Err(StageError::new(format!("joint `{}`: the learned variance at step {t} is {var}", f.name)));
+            }
+            means[t][i] = f.means[t][0];
+            weights[t][i] = 1.0 / var;
+            total += 1.0 / var;
+        }
+    }
+    let mean = total / (steps * chain.len()) as f64;
+    for w in weights.iter_mut().flatten() {
+        *w *= p.joint_weight / mean;
+    }
+    Ok(crate::algo::ik::JointTargets { means, weights })
+}
+
+/// [`solve`] with the joint-space regression of the 2007 method.
+pub fn solve_with(
+    p: &Params,
+    robot: &RobotModel,
+    trajectory: &Reproduction,
+    joint_regression: Option<&GmrSet>,
+) -> Result<Solved, StageError> {
     let dims = trajectory.mean.first().map_or(0, Vec::len);
     if dims != 3 {
         return Err(StageError::invalid(format!("`ik` follows 3-D trajectories; this one has {dims} dimensions"))
@@ -264,11 +339,13 @@ pub fn solve(p: &Params, robot: &RobotModel, trajectory: &Reproduction) -> Resul
         let [w, x, y, z] = o.quaternion;
         (nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)), o.weight)
     });
+    let learned = joint_regression.map(|g| joint_targets(p, &chain, trajectory, g)).transpose()?.map(std::sync::Arc::new);
     let settings = Settings {
         damping: p.damping,
         posture_weight: p.posture_weight,
         iterations: p.iterations,
         orientation,
+        joint_targets: learned.clone(),
         ..Settings::default()
     };
     let tr = track(&chain, &tool, &limits, &initial, &posture, &trajectory.time_secs, &targets, &weights, &settings)
@@ -289,6 +366,12 @@ pub fn solve(p: &Params, robot: &RobotModel, trajectory: &Reproduction) -> Resul
     };
     let mut metrics = metrics(&joints, &tr.residual, tr.solves);
     metrics.values.insert("qp_solves.bounded".into(), tr.bounded as f64);
+    if let Some(j) = &learned {
+        let errors: Vec<f64> =
+            tr.positions.iter().zip(&j.means).flat_map(|(q, m)| q.iter().zip(m).map(|(a, b)| (a - b).abs())).collect();
+        metrics.values.insert("joint_error.max".into(), errors.iter().copied().fold(0.0, f64::max));
+        metrics.values.insert("joint_error.mean".into(), errors.iter().sum::<f64>() / errors.len().max(1) as f64);
+    }
     if !tr.orientation_error.is_empty() {
         let e = &tr.orientation_error;
         metrics.values.insert("orientation_error.max".into(), e.iter().copied().fold(0.0, f64::max));
@@ -492,6 +575,58 @@ mod tests {
         assert_eq!(&demos.demos[0].joints[37], s.joints.positions[37].as_slice());
     }
 
+    /// A task path from the FK of a known joint motion, and a joint regression of that motion.
+    fn demonstrated(r: &RobotModel, steps: usize) -> (Reproduction, GmrSet) {
+        let chain = r.chain("torso", "r_gripper", &[("RHand", 0.0)]).unwrap();
+        let time_secs: Vec<f64> = (0..steps).map(|i| i as f64 * 0.02).collect();
+        let joints = |t: f64| [1.0 - 0.3 * t, -0.4 + 0.1 * t, 0.6 + 0.5 * t, 0.9 - 0.2 * t, 0.3];
+        let mean = time_secs.iter().map(|&t| chain.pose(&joints(t)).translation.vector.as_slice().to_vec()).collect();
+        let cov = vec![vec![vec![1e-4, 0.0, 0.0], vec![0.0, 1e-4, 0.0], vec![0.0, 0.0, 1e-4]]; steps];
+        let traj = Reproduction { time_secs: time_secs.clone(), mean, covariance: cov, frames: vec![] };
+        let frames = chain
+            .joint_names
+            .iter()
+            .enumerate()
+            .map(|(i, name)| crate::types::FrameGmr {
+                name: name.clone(),
+                means: time_secs.iter().map(|&t| vec![joints(t)[i]]).collect(),
+                covariances: vec![vec![vec![1e-3]]; steps],
+            })
+            .collect();
+        let g = GmrSet {
+            time_secs: time_secs.clone(),
+            inputs: vec![0],
+            queries: time_secs.iter().map(|&t| vec![t]).collect(),
+            convention: "total".into(),
+            frames,
+        };
+        (traj, g)
+    }
+
+    #[test]
+    fn a_joint_regression_decides_the_redundancy_as_demonstrated() {
+        let r = nao();
+        let (traj, g) = demonstrated(&r, 80);
+        // Start from the demonstrated posture; the default posture (mid-range) pulls the redundancy elsewhere.
+        let p = params(serde_json::json!({ "initial": { "RShoulderPitch": 1.0, "RShoulderRoll": -0.4, "RElbowYaw": 0.6, "RElbowRoll": 0.9, "RWristYaw": 0.3 } }));
+        let with = solve_with(&p, &r, &traj, Some(&g)).unwrap();
+        let without = solve(&p, &r, &traj).unwrap();
+        let m = &with.metrics.values;
+        assert!(m["task_error.max"] < 1e-4 && m["joint_error.max"] < 0.01, "{m:?}");
+        let drift = |s: &Solved| {
+            s.joints.positions.iter().zip(&g.frames[2].means).map(|(q, m)| (q[2] - m[0]).abs()).fold(0.0, f64::max)
+        };
+        assert!(drift(&without) > 10.0 * drift(&with), "{} vs {}", drift(&without), drift(&with));
+        // Wrong times and missing joints are refused.
+        let mut short = g.clone();
+        short.time_secs.pop();
+        assert!(solve_with(&p, &r, &traj, Some(&short)).unwrap_err().message.contains("query times"));
+        let mut missing = g.clone();
+        missing.frames.remove(1);
+        let e = solve_with(&p, &r, &traj, Some(&missing)).unwrap_err();
+        assert!(e.is_invalid() && e.message.contains("no frame for joint `RShoulderRoll`"), "{}", e.message);
+    }
+
     #[test]
     fn an_orientation_target_is_followed_and_reported() {
         let r = nao();
@@ -559,6 +694,7 @@ mod tests {
         bad(serde_json::json!({ "margin": -0.1 }), "margin");
         bad(serde_json::json!({ "speed_scale": 1.5 }), "speed_scale");
         bad(serde_json::json!({ "tolerance": 0.0 }), "tolerance");
+        bad(serde_json::json!({ "joint_weight": 0.0 }), "joint_weight");
         let e = Ik::validate(&params(serde_json::json!({ "orientation": { "quaternion": [0.0, 0.0, 0.0, 0.0], "weight": -1.0 } })));
         assert!(e.iter().any(|e| e.path == ["orientation", "quaternion"]) && e.iter().any(|e| e.path == ["orientation", "weight"]));
         assert!(Ik::validate(&params(serde_json::json!({}))).is_empty());

@@ -37,6 +37,7 @@ stage_kinds! {
     synth_demos::SynthDemos,
     align::Align,
     task_constraints::TaskConstraints,
+    joint_constraints::JointConstraints,
     gmm::Gmm,
     load_gmm::LoadGmm,
     gmr::Gmr,

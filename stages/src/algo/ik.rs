@@ -37,6 +37,16 @@ pub struct Settings {
     /// A fixed orientation for the tip (base frame) and its weight per rad², against the task error in mm:
     /// adds ½ w ‖log(R_target R(q)ᵀ)‖² to the cost (default none: position only).
     pub orientation: Option<(UnitQuaternion<f64>, f64)>,
+    /// Joint-space targets per step, with a weight per joint (per rad²): adds ½ Σ_i w_ti (q_i − θ̂_ti)² to the cost,
+    /// the joint-space constraint of Calinon, Guenter & Billard (2007) (default none).
+    pub joint_targets: Option<std::sync::Arc<JointTargets>>,
+}
+
+/// Per step: a target angle and a weight for every chain joint.
+#[derive(Clone, Debug)]
+pub struct JointTargets {
+    pub means: Vec<Vec<f64>>,
+    pub weights: Vec<Vec<f64>>,
 }
 
 impl Default for Settings {
@@ -49,6 +59,7 @@ impl Default for Settings {
             step_tolerance: 1e-5,
             trust_region: 0.2,
             orientation: None,
+            joint_targets: None,
         }
     }
 }
@@ -98,6 +109,9 @@ pub fn track(
     let n = chain.len();
     assert!(initial.len() == n && posture.len() == n && limits.lower.len() == n, "one value per chain joint");
     assert!(times.len() == targets.len() && weights.len() == targets.len(), "one weight and time per target");
+    if let Some(j) = &s.joint_targets {
+        assert!(j.means.len() == targets.len() && j.weights.len() == targets.len(), "one joint target per step");
+    }
     let mut q: Vec<f64> = (0..n).map(|i| initial[i].clamp(limits.lower[i], limits.upper[i])).collect();
     let mut out = Track {
         positions: Vec::new(),
@@ -142,6 +156,12 @@ pub fn track(
             }
             let mut g: DVector<f64> = -(jv.transpose() * (w * e))
                 - DVector::from_iterator(n, (0..n).map(|i| s.posture_weight * (posture[i] - q[i])));
+            if let Some(j) = &s.joint_targets {
+                for i in 0..n {
+                    p[(i, i)] += j.weights[t][i];
+                    g[i] += j.weights[t][i] * (q[i] - j.means[t][i]);
+                }
+            }
             if let Some((r, weight)) = s.orientation {
                 // The angular error as a rotation vector, linearized by the angular rows of the Jacobian.
                 let e_o = (r * pose.rotation.inverse()).scaled_axis();
