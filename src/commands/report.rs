@@ -94,6 +94,22 @@ struct Selection {
     label: String,
     rows: Vec<SelectionRow>,
     curves: Vec<Curve>,
+    /// The leave-one-demo-out table (`select: reproduction`): one row per K, one column per left-out demo.
+    loo: Option<LooTable>,
+}
+
+#[derive(Serialize)]
+struct LooTable {
+    demos: Vec<usize>,
+    rows: Vec<LooRow>,
+}
+
+#[derive(Serialize)]
+struct LooRow {
+    k: usize,
+    chosen: bool,
+    mean: String,
+    errors: Vec<String>,
 }
 
 /// A frame's selection curve: the score of each candidate K, drawn as an inline SVG by the template.
@@ -265,7 +281,25 @@ fn render(ws: &Workspace, plan: &Plan<'_>, rec: &RunRecord) -> String {
                 })
                 .collect();
             let curves = set.frames.iter().filter_map(curve).collect();
-            selections.push(Selection { label: s.label(), rows, curves });
+            // The reproduction errors are the same for every frame (one K for all): the first frame's table.
+            let loo =
+                set.frames.first().filter(|f| f.candidates.iter().any(|c| !c.held_out_errors.is_empty())).map(|f| {
+                    let demos = f.candidates.iter().map(|c| c.held_out_errors.len()).max().unwrap_or(0);
+                    LooTable {
+                        demos: (1..=demos).collect(),
+                        rows: f
+                            .candidates
+                            .iter()
+                            .map(|c| LooRow {
+                                k: c.components,
+                                chosen: c.components == f.model.priors.len(),
+                                mean: num(c.held_out_error),
+                                errors: c.held_out_errors.iter().map(|e| format!("{e:.4}")).collect(),
+                            })
+                            .collect(),
+                    }
+                });
+            selections.push(Selection { label: s.label(), rows, curves, loo });
         }
     }
     let warnings = rec

@@ -113,6 +113,8 @@ pub enum Select {
     HeldOut,
     Bic,
     /// The K (the same for every frame) whose reproductions of left-out demos, for their own objects, come closest.
+    /// Every candidate records the error of each left-out demo (the leave-one-demo-out table, in the report); a
+    /// list of one candidate, `components: [8]`, evaluates that K the same way.
     Reproduction,
 }
 
@@ -144,7 +146,8 @@ fn default_restarts() -> usize {
 impl TypedStage for Gmm {
     type Params = Params;
     const KIND: &'static str = "gmm";
-    const VERSION: u32 = 1;
+    // 2: with `select: reproduction`, each candidate records the error of every left-out demo.
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str =
         "Fits one GMM per frame over (time, constraint) by EM; K chosen by held-out demos or BIC";
     const INPUTS: &'static [Port] = &[Port::new::<Constraints>("constraints", "task-space constraints")];
@@ -259,7 +262,12 @@ pub fn fit_all(c: &Constraints, p: &Params, env: &dyn Env) -> Result<GmmSet, Sta
         return Err(StageError::new(format!("`select: held_out` needs at least 2 demos, got {demos}"))
             .with_hint("add demos, give one `components` value, or use `select: bic`"));
     }
-    if ks.len() > 1 && p.select == Select::Reproduction {
+    // A list of candidates, even of one, is evaluated by leave-one-demo-out reproduction.
+    if p.select == Select::Reproduction && !matches!(p.components, Components::One(_)) {
+        if demos < 2 {
+            return Err(StageError::new(format!("`select: reproduction` needs at least 2 demos, got {demos}"))
+                .with_hint("add demos, or give one `components` number"));
+        }
         return select_by_reproduction(c, p, &ks, env);
     }
     let data: Vec<FrameData<'_>> =
@@ -290,6 +298,7 @@ pub fn fit_all(c: &Constraints, p: &Params, env: &dyn Env) -> Result<GmmSet, Sta
                     aic: c.report.aic,
                     held_out_ll: c.held_out_ll,
                     held_out_error: None,
+                    held_out_errors: Vec::new(),
                 })
                 .collect(),
         })
@@ -379,7 +388,10 @@ fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn E
             errors.push((sq / n as f64).sqrt());
         }
         let error = if fits_every_fold { Some(errors.iter().sum::<f64>() / demos as f64) } else { None };
-        per_k.push((k, all, error));
+        if !fits_every_fold {
+            errors.clear();
+        }
+        per_k.push((k, all, error, errors));
     }
     let score = |e: Option<f64>| e.unwrap_or(f64::INFINITY);
     let best = per_k.iter().enumerate().fold(0, |b, (i, x)| if score(x.2) < score(per_k[b].2) { i } else { b });
@@ -397,7 +409,7 @@ fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn E
             fit: Some(per_k[best].1[fi].fit.clone()),
             candidates: per_k
                 .iter()
-                .map(|(k, all, err)| {
+                .map(|(k, all, err, errors)| {
                     let r = &all[fi].fit;
                     Candidate {
                         components: *k,
@@ -406,6 +418,7 @@ fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn E
                         aic: r.aic,
                         held_out_ll: None,
                         held_out_error: *err,
+                        held_out_errors: errors.clone(),
                     }
                 })
                 .collect(),
@@ -532,10 +545,24 @@ mod tests {
         let set = fit_all(&c, &p, &Serial { seed: 3 }).unwrap();
         let f = &set.frames[0];
         let errors: Vec<f64> = f.candidates.iter().map(|c| c.held_out_error.unwrap()).collect();
+        // Each candidate's error is the mean of its per-demo table.
+        for c in &f.candidates {
+            assert!(!c.held_out_errors.is_empty());
+            let mean = c.held_out_errors.iter().sum::<f64>() / c.held_out_errors.len() as f64;
+            assert!((mean - c.held_out_error.unwrap()).abs() < 1e-15);
+        }
         assert!(errors.iter().all(|e| e.is_finite() && *e >= 0.0), "{errors:?}");
         let best = f.candidates.iter().min_by(|a, b| a.held_out_error.partial_cmp(&b.held_out_error).unwrap()).unwrap();
         assert_eq!(f.model.priors.len(), best.components);
         assert!(f.candidates.iter().all(|c| c.held_out_ll.is_none()));
+        // One candidate in a list is evaluated the same way, with a table of one error per demo; a plain number is
+        // a plain fit.
+        let one = Params { components: Components::Candidates(vec![2]), ..p.clone() };
+        let set = fit_all(&c, &one, &Serial { seed: 3 }).unwrap();
+        assert_eq!(set.frames[0].candidates[0].held_out_errors.len(), 4);
+        assert_eq!(set.frames[0].candidates[0].held_out_errors, f.candidates[1].held_out_errors);
+        let plain = Params { components: Components::One(2), ..p };
+        assert!(fit_all(&c, &plain, &Serial { seed: 3 }).unwrap().frames[0].candidates[0].held_out_errors.is_empty());
     }
 
     #[test]

@@ -344,6 +344,10 @@ pub struct Candidate {
     /// reproduction for its own objects by models fit on the others.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub held_out_error: Option<f64>,
+    /// With `select: reproduction`: that RMS distance for each left-out demo, in the demos' order (the
+    /// leave-one-demo-out error table; `held_out_error` is its mean).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub held_out_errors: Vec<f64>,
 }
 
 /// GMR output per frame at common query times.
