@@ -21,12 +21,6 @@ stages:
     kind: gmm
     inputs: { constraints: constraints/constraints }
     params: { components: 8 }
-  # Leave one demo out: each demo in turn is held out, K = 8 is fit on the others and the held-out demo is
-  # reproduced for its own start, file and bin; the report shows each demo's error.
-  held_out:
-    kind: gmm
-    inputs: { constraints: constraints/constraints }
-    params: { components: [8], select: reproduction }
   gmr:
     kind: gmr
     inputs: { model: gmm/model }

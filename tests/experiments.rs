@@ -315,11 +315,11 @@ fn the_task_seed_table_in_the_readme_is_the_locked_result() {
     }
 }
 
-/// `mouse-3`'s leave-one-demo-out stage gives one error per demo, and the README quotes their range.
+/// `mouse-4`'s leave-one-demo-out stage gives one error per demo, and the README quotes their range.
 #[test]
 fn leave_one_demo_out_reports_every_demo_and_the_readme_quotes_it() {
     let registry = stages::registry();
-    let plan = pipeline::load(Path::new("experiments/mouse-3.yaml"), &[], &registry).unwrap();
+    let plan = pipeline::load(Path::new("experiments/mouse-4.yaml"), &[], &registry).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let ws = Workspace::new(dir.path());
     let report = execute(&plan, &ws, &RunOptions::new(2, Arc::new(AtomicBool::new(false))), &pipeline::exec::Quiet);
@@ -329,7 +329,7 @@ fn leave_one_demo_out_reports_every_demo_and_the_readme_quotes_it() {
         serde_json::from_slice(&ws.cache.object(&d.outputs[0].hash).unwrap().unwrap()).unwrap();
     let errors: Vec<f64> =
         serde_json::from_value(set["frames"][0]["candidates"][0]["held_out_errors"].clone()).unwrap();
-    assert_eq!(errors.len(), 3);
+    assert_eq!(errors.len(), 4);
     let (lo, hi) = errors.iter().fold((f64::INFINITY, 0.0_f64), |(a, b), &e| (a.min(e), b.max(e)));
     let readme = std::fs::read_to_string("README.md").unwrap();
     let claim = format!("distance of {lo:.2}–{hi:.2}");
