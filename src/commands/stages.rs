@@ -40,6 +40,14 @@ pub fn run(registry: &Registry, only: Option<&str>, markdown: bool) -> anyhow::R
                 out!("  param  {name:12} {}", doc.replace('\n', " "));
             }
         }
+        if only.is_some()
+            && let Some(example) = stages::example(stage.kind())
+        {
+            out!("  example:");
+            for line in example.lines() {
+                out!("    {line}");
+            }
+        }
         out!();
     }
     Ok(Code::Ok)

@@ -29,7 +29,28 @@ macro_rules! stage_kinds {
         pub fn all() -> Vec<Box<dyn pipeline::Stage>> {
             vec![$(typed::boxed::<$module::$kind>()),*]
         }
+
+        /// The YAML example in a stage kind's documentation (the first ```` ```yaml ```` block of its file's `//!`
+        /// comment), so that `lfd stages KIND` shows it and a test checks that every example is valid.
+        pub fn example(kind: &str) -> Option<String> {
+            let sources: &[(&str, &str)] =
+                &[$((<$module::$kind as TypedStage>::KIND, include_str!(concat!(stringify!($module), ".rs")))),*];
+            let (_, source) = sources.iter().find(|(k, _)| *k == kind)?;
+            doc_example(source)
+        }
     };
+}
+
+/// The first YAML block of a file's `//!` documentation, without the comment markers.
+fn doc_example(source: &str) -> Option<String> {
+    let doc: Vec<&str> = source
+        .lines()
+        .take_while(|l| l.starts_with("//!") || l.trim().is_empty())
+        .map(|l| l.strip_prefix("//!").map_or(l, |r| r.strip_prefix(' ').unwrap_or(r)))
+        .collect();
+    let start = doc.iter().position(|l| l.trim() == "```yaml")?;
+    let len = doc[start + 1..].iter().position(|l| l.trim() == "```")?;
+    Some(doc[start + 1..start + 1 + len].join("\n") + "\n")
 }
 
 stage_kinds! {
