@@ -13,7 +13,7 @@ use crate::figures::{
     AXES, Figure, PALETTE, bounds, draw_error, rasterize, register_font, renderings,
     tick, world_panel,
 };
-use crate::ik::Aabb;
+use crate::algo::frames::Aabb;
 use crate::typed::TypedStage;
 use crate::types::{FigurePng, FigureSvg, JointTrajectory, Reproduction};
 use pipeline::{ParamError, Port, StageContext, StageError};
@@ -70,17 +70,9 @@ impl TypedStage for ArmFigures {
     ];
 
     fn validate(p: &Params) -> Vec<ParamError> {
-        let mut e = Vec::new();
-        for (name, v) in [("panel_width", p.panel_width), ("panel_height", p.panel_height)] {
-            if !(100..=4000).contains(&v) {
-                e.push(ParamError::new(&[name], format!("`{name}` must be in 100..=4000, got {v}")));
-            }
-        }
-        if !(72..=600).contains(&p.dpi) {
-            e.push(ParamError::new(&["dpi"], format!("`dpi` must be in 72..=600, got {}", p.dpi)));
-        }
+        let mut e = crate::figures::check_panels(p.panel_width, p.panel_height, p.dpi);
         for (name, b) in &p.obstacles {
-            if !(0..3).all(|i| b.min[i].is_finite() && b.max[i].is_finite() && b.min[i] <= b.max[i]) {
+            if !b.is_valid() {
                 e.push(ParamError::new(&["obstacles", name], format!("obstacle `{name}` must have finite `min` ≤ `max`")));
             }
         }

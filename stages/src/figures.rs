@@ -93,22 +93,7 @@ impl TypedStage for Figures {
     ];
 
     fn validate(p: &Params) -> Vec<pipeline::ParamError> {
-        let mut e = Vec::new();
-        if !(100..=4000).contains(&p.panel_width) {
-            e.push(pipeline::ParamError::new(
-                &["panel_width"],
-                format!("`panel_width` must be in 100..=4000, got {}", p.panel_width),
-            ));
-        }
-        if !(100..=4000).contains(&p.panel_height) {
-            e.push(pipeline::ParamError::new(
-                &["panel_height"],
-                format!("`panel_height` must be in 100..=4000, got {}", p.panel_height),
-            ));
-        }
-        if !(72..=600).contains(&p.dpi) {
-            e.push(pipeline::ParamError::new(&["dpi"], format!("`dpi` must be in 72..=600, got {}", p.dpi)));
-        }
+        let mut e = check_panels(p.panel_width, p.panel_height, p.dpi);
         for (name, s) in &p.shapes {
             if !(2..=3).contains(&s.bar_to.len()) || !s.bar_to.iter().all(|v| v.is_finite()) {
                 e.push(pipeline::ParamError::new(
@@ -167,6 +152,20 @@ impl TypedStage for Figures {
         }
         Ok(())
     }
+}
+
+/// The panel size and resolution checks every figure stage shares.
+pub(crate) fn check_panels(width: u32, height: u32, dpi: u32) -> Vec<pipeline::ParamError> {
+    let mut e = Vec::new();
+    for (name, v) in [("panel_width", width), ("panel_height", height)] {
+        if !(100..=4000).contains(&v) {
+            e.push(pipeline::ParamError::new(&[name], format!("`{name}` must be in 100..=4000, got {v}")));
+        }
+    }
+    if !(72..=600).contains(&dpi) {
+        e.push(pipeline::ParamError::new(&["dpi"], format!("`dpi` must be in 72..=600, got {dpi}")));
+    }
+    e
 }
 
 pub(crate) const PALETTE: [RGBColor; 6] = [

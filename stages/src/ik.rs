@@ -29,6 +29,7 @@
 //! ```
 
 use crate::algo::ik::{Limits, Settings, track};
+pub use crate::algo::frames::Aabb;
 use crate::algo::robot::Chain;
 use crate::typed::TypedStage;
 use crate::types::{GmrSet, JointCsv, JointTrajectory, Metrics, Reproduction, RobotModel, facts};
@@ -113,25 +114,6 @@ fn default_orientation_weight() -> f64 {
     1e2
 }
 
-/// An axis-aligned box.
-#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct Aabb {
-    pub min: [f64; 3],
-    pub max: [f64; 3],
-}
-
-impl Aabb {
-    /// Distance from `p` to the box; inside, minus the distance to the nearest face.
-    pub fn signed_distance(&self, p: &[f64]) -> f64 {
-        let outside: f64 = (0..3).map(|i| (self.min[i] - p[i]).max(p[i] - self.max[i]).max(0.0).powi(2)).sum();
-        if outside > 0.0 {
-            return outside.sqrt();
-        }
-        -(0..3).map(|i| (p[i] - self.min[i]).min(self.max[i] - p[i])).fold(f64::INFINITY, f64::min)
-    }
-}
-
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Weights {
@@ -210,7 +192,7 @@ impl TypedStage for Ik {
             }
         }
         for (name, b) in &p.obstacles {
-            if !(0..3).all(|i| b.min[i].is_finite() && b.max[i].is_finite() && b.min[i] <= b.max[i]) {
+            if !b.is_valid() {
                 e.push(ParamError::new(&["obstacles", name], format!("obstacle `{name}` must have finite `min` ≤ `max`")));
             }
         }
@@ -414,20 +396,22 @@ fn some_names<'a>(names: impl Iterator<Item = &'a String>) -> String {
 }
 
 fn limits(p: &Params, robot: &RobotModel, chain: &Chain) -> Result<Limits, StageError> {
-    let mut l = Limits { lower: Vec::new(), upper: Vec::new(), max_speed: Vec::new() };
-    for &k in &chain.joints {
-        let j = &robot.joints[k];
-        let (lo, hi) = (j.lower() + p.margin, j.upper() - p.margin);
+    let mut l = Limits::of(robot, chain);
+    for (i, &k) in chain.joints.iter().enumerate() {
+        let (lo, hi) = (l.lower[i] + p.margin, l.upper[i] - p.margin);
         if lo > hi {
+            let j = &robot.joints[k];
             return Err(StageError::invalid(format!(
                 "joint `{}` has range [{}, {}]: a margin of {} rad leaves nothing",
-                j.name, j.lower(), j.upper(), p.margin
+                j.name,
+                j.lower(),
+                j.upper(),
+                p.margin
             ))
             .with_hint("lower `margin`"));
         }
-        l.lower.push(lo);
-        l.upper.push(hi);
-        l.max_speed.push(j.max_speed() * p.speed_scale);
+        (l.lower[i], l.upper[i]) = (lo, hi);
+        l.max_speed[i] *= p.speed_scale;
     }
     Ok(l)
 }

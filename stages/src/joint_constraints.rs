@@ -70,11 +70,7 @@ impl TypedStage for JointConstraints {
 
 /// One frame per joint: its angle per demo and sample.
 pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError> {
-    let first = demos.demos.first().ok_or_else(|| StageError::new("no demos"))?;
-    if let Some(d) = demos.demos.iter().find(|d| d.len() != first.len()) {
-        return Err(StageError::new(format!("demo `{}` has {} samples but `{}` has {}", d.name, d.len(), first.name, first.len()))
-            .with_hint("wire `joint_constraints` after `align` so that demos share one time base"));
-    }
+    let first = crate::task_constraints::first_of_aligned(demos, "joint_constraints")?;
     if demos.joint_names.is_empty() {
         return Err(StageError::new("the demos have no joint columns")
             .with_hint("joint angles are read from `j.NAME` columns (radians)"));

@@ -118,8 +118,8 @@ impl TypedStage for TaskConstraints {
     }
 }
 
-/// Builds every frame's constraint from aligned demos.
-pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError> {
+/// The first demo, once every demo is known to have as many samples (what `align` guarantees).
+pub(crate) fn first_of_aligned<'a>(demos: &'a Demos, stage: &str) -> Result<&'a Demo, StageError> {
     let first = demos.demos.first().ok_or_else(|| StageError::new("no demos"))?;
     if let Some(d) = demos.demos.iter().find(|d| d.len() != first.len()) {
         return Err(StageError::new(format!(
@@ -129,8 +129,14 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
             first.name,
             first.len()
         ))
-        .with_hint("wire `task_constraints` after `align` so that demos share one time base"));
+        .with_hint(format!("wire `{stage}` after `align` so that demos share one time base")));
     }
+    Ok(first)
+}
+
+/// Builds every frame's constraint from aligned demos.
+pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError> {
+    let first = first_of_aligned(demos, "task_constraints")?;
     let names: Vec<String> = match &p.objects {
         Some(list) => {
             for o in list {

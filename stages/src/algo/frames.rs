@@ -92,6 +92,35 @@ pub fn rotation_3d(q: &[f64]) -> Matrix3<f64> {
     UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])).to_rotation_matrix().into_inner()
 }
 
+/// An axis-aligned box (a sampling region, an obstacle), in a frame's coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Aabb {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+impl Aabb {
+    /// Finite corners with `min` ≤ `max` on every axis.
+    pub fn is_valid(&self) -> bool {
+        (0..3).all(|i| self.min[i].is_finite() && self.max[i].is_finite() && self.min[i] <= self.max[i])
+    }
+
+    /// Distance from `p` to the box; inside, minus the distance to the nearest face.
+    pub fn signed_distance(&self, p: &[f64]) -> f64 {
+        let outside: f64 = (0..3).map(|i| (self.min[i] - p[i]).max(p[i] - self.max[i]).max(0.0).powi(2)).sum();
+        if outside > 0.0 {
+            return outside.sqrt();
+        }
+        -(0..3).map(|i| (p[i] - self.min[i]).min(self.max[i] - p[i])).fold(f64::INFINITY, f64::min)
+    }
+
+    /// Distance from `p` to the box (0 inside).
+    pub fn distance(&self, p: &[f64]) -> f64 {
+        self.signed_distance(p).max(0.0)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -72,6 +72,18 @@ pub struct Limits {
     pub max_speed: Vec<f64>,
 }
 
+impl Limits {
+    /// The robot's own limits of a chain's joints, in chain order.
+    pub fn of(robot: &crate::algo::robot::RobotModel, chain: &Chain) -> Self {
+        let joints = || chain.joints.iter().map(|&k| &robot.joints[k]);
+        Self {
+            lower: joints().map(crate::algo::robot::JointModel::lower).collect(),
+            upper: joints().map(crate::algo::robot::JointModel::upper).collect(),
+            max_speed: joints().map(crate::algo::robot::JointModel::max_speed).collect(),
+        }
+    }
+}
+
 /// The joint trajectory and how well it reaches the targets.
 #[derive(Clone, Debug)]
 pub struct Track {
@@ -259,11 +271,7 @@ mod tests {
     fn arm() -> (crate::algo::robot::RobotModel, Chain, Limits) {
         let r = parse_urdf(include_str!("../../../experiments/robots/nao.urdf")).unwrap();
         let c = r.chain("torso", "r_gripper", &[("RHand", 0.0)]).unwrap();
-        let l = Limits {
-            lower: c.joints.iter().map(|&k| r.joints[k].lower()).collect(),
-            upper: c.joints.iter().map(|&k| r.joints[k].upper()).collect(),
-            max_speed: c.joints.iter().map(|&k| r.joints[k].max_speed()).collect(),
-        };
+        let l = Limits::of(&r, &c);
         (r, c, l)
     }
 

@@ -33,7 +33,7 @@ use motion::{
 use mouse::{plan_mouse, render_mouse};
 use obstacle::{plan_obstacle, render_obstacle};
 
-pub use nao::{Arm, Box3, NaoDemo, NaoObstacleParams, NaoReachParams, nao_csv, nao_obstacle_demos, nao_reach_demos};
+pub use nao::{Aabb, Arm, NaoDemo, NaoObstacleParams, NaoReachParams, nao_csv, nao_obstacle_demos, nao_reach_demos};
 
 /// One synthetic demonstration, sampled at a constant rate.
 ///

@@ -10,6 +10,7 @@
 
 use super::motion::{intervals, jittered, min_jerk, smooth_noise, taper, uniform};
 use super::{SynthError, Xoshiro256PlusPlus, invalid};
+pub use crate::algo::frames::Aabb;
 use crate::algo::ik::{Limits, Settings, track};
 use crate::algo::robot::{Chain, RobotModel};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
@@ -17,32 +18,16 @@ use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
-/// An axis-aligned box in the torso frame, m.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(deny_unknown_fields)]
-pub struct Box3 {
-    pub min: [f64; 3],
-    pub max: [f64; 3],
+/// Draws a point uniformly in a box.
+fn sample(b: &Aabb, rng: &mut Xoshiro256PlusPlus) -> Vector3<f64> {
+    Vector3::from_fn(|i, _| uniform(rng, b.min[i], b.max[i]))
 }
 
-impl Box3 {
-    fn sample(&self, rng: &mut Xoshiro256PlusPlus) -> Vector3<f64> {
-        Vector3::from_fn(|i, _| uniform(rng, self.min[i], self.max[i]))
-    }
-
-    fn check(&self, field: &str) -> Result<(), SynthError> {
-        let ok = (0..3).all(|i| self.min[i].is_finite() && self.max[i].is_finite() && self.min[i] <= self.max[i]);
-        if ok {
-            Ok(())
-        } else {
-            Err(invalid(field, "a box with finite `min` ≤ `max` on every axis", &format!("{self:?}")))
-        }
-    }
-
-    /// Distance from a point to the box (0 inside).
-    pub fn distance(&self, p: &Vector3<f64>) -> f64 {
-        let d = Vector3::from_fn(|i, _| (self.min[i] - p[i]).max(p[i] - self.max[i]).max(0.0));
-        d.norm()
+fn check_box(b: &Aabb, field: &str) -> Result<(), SynthError> {
+    if b.is_valid() {
+        Ok(())
+    } else {
+        Err(invalid(field, "a box with finite `min` ≤ `max` on every axis", &format!("{b:?}")))
     }
 }
 
@@ -64,11 +49,11 @@ pub struct NaoReachParams {
     /// Each rest joint is jittered uniformly by up to this, rad, in [0, 0.5]. Default 0.1.
     pub rest_jitter: f64,
     /// Where the object is drawn (torso frame, m). Default x 0.16–0.19, y −0.13…−0.07, z 0.01–0.05.
-    pub object_region: Box3,
+    pub object_region: Aabb,
     /// Largest yaw of the object about z, rad, in [0, π]. Default 0.4.
     pub object_yaw: f64,
     /// Where the goal is drawn (torso frame, m). Default x 0.14–0.17, y −0.22…−0.18, z 0.06–0.10.
-    pub goal_region: Box3,
+    pub goal_region: Aabb,
     /// The hand comes down on the object from this height above it, m, in [0, 0.1]. Default 0.03.
     pub approach_height: f64,
     /// The carry passes this high above the middle of object and goal, m, in [0, 0.1]. Default 0.04.
@@ -91,9 +76,9 @@ impl Default for NaoReachParams {
             noise_smoothing_secs: 0.1,
             rest: [1.4, -0.2, 1.2, 0.5, 0.0],
             rest_jitter: 0.1,
-            object_region: Box3 { min: [0.16, -0.13, 0.01], max: [0.19, -0.07, 0.05] },
+            object_region: Aabb { min: [0.16, -0.13, 0.01], max: [0.19, -0.07, 0.05] },
             object_yaw: 0.4,
-            goal_region: Box3 { min: [0.14, -0.22, 0.06], max: [0.17, -0.18, 0.10] },
+            goal_region: Aabb { min: [0.14, -0.22, 0.06], max: [0.17, -0.18, 0.10] },
             approach_height: 0.03,
             lift: 0.04,
             reach_secs: 1.5,
@@ -123,8 +108,8 @@ pub struct NaoObstacleParams {
     pub table_z: f64,
     /// Where the hand starts and where it ends (torso frame, m). Defaults: around (0.17, −0.03, 0.015) and
     /// (0.17, −0.18, 0.015).
-    pub start_region: Box3,
-    pub goal_region: Box3,
+    pub start_region: Aabb,
+    pub goal_region: Aabb,
     /// The path's apex is this far above the obstacle top, plus up to `clearance_jitter`, m. Defaults 0.03, 0.02.
     pub clearance: f64,
     pub clearance_jitter: f64,
@@ -146,8 +131,8 @@ impl Default for NaoObstacleParams {
             obstacle_xy: [0.17, -0.10],
             footprint: [0.04, 0.03],
             table_z: 0.0,
-            start_region: Box3 { min: [0.16, -0.04, 0.01], max: [0.18, -0.02, 0.02] },
-            goal_region: Box3 { min: [0.16, -0.19, 0.01], max: [0.18, -0.17, 0.02] },
+            start_region: Aabb { min: [0.16, -0.04, 0.01], max: [0.18, -0.02, 0.02] },
+            goal_region: Aabb { min: [0.16, -0.19, 0.01], max: [0.18, -0.17, 0.02] },
             clearance: 0.03,
             clearance_jitter: 0.02,
             sample_rate_hz: 50.0,
@@ -180,8 +165,8 @@ impl NaoReachParams {
             return Err(invalid("rest", "5 finite angles", &format!("{:?}", self.rest)));
         }
         range("rest_jitter", self.rest_jitter, "in [0, 0.5]", |v| (0.0..=0.5).contains(&v))?;
-        self.object_region.check("object_region")?;
-        self.goal_region.check("goal_region")?;
+        check_box(&self.object_region, "object_region")?;
+        check_box(&self.goal_region, "goal_region")?;
         range("object_yaw", self.object_yaw, "in [0, π]", |v| (0.0..=std::f64::consts::PI).contains(&v))?;
         range("approach_height", self.approach_height, "in [0, 0.1]", |v| (0.0..=0.1).contains(&v))?;
         range("lift", self.lift, "in [0, 0.1]", |v| (0.0..=0.1).contains(&v))?;
@@ -209,18 +194,18 @@ impl NaoObstacleParams {
         if !self.obstacle_xy.iter().chain([&self.table_z]).all(|v| v.is_finite()) {
             return Err(invalid("obstacle_xy", "finite", &format!("{:?}", self.obstacle_xy)));
         }
-        self.start_region.check("start_region")?;
-        self.goal_region.check("goal_region")?;
+        check_box(&self.start_region, "start_region")?;
+        check_box(&self.goal_region, "goal_region")?;
         range("clearance", self.clearance, "in (0, 0.1]", |v| v > 0.0 && v <= 0.1)?;
         range("clearance_jitter", self.clearance_jitter, "in [0, 0.1]", |v| (0.0..=0.1).contains(&v))?;
         range("duration_secs", self.duration_secs, "in (0, 60]", |v| v > 0.0 && v <= 60.0)
     }
 
     /// The obstacle as a box (torso frame).
-    pub fn obstacle(&self) -> Box3 {
+    pub fn obstacle(&self) -> Aabb {
         let [x, y] = self.obstacle_xy;
         let [w, d] = self.footprint;
-        Box3 {
+        Aabb {
             min: [x - w / 2.0, y - d / 2.0, self.table_z],
             max: [x + w / 2.0, y + d / 2.0, self.table_z + self.height],
         }
@@ -255,11 +240,7 @@ impl Arm {
                 chain.len()
             )));
         }
-        let limits = Limits {
-            lower: chain.joints.iter().map(|&k| robot.joints[k].lower()).collect(),
-            upper: chain.joints.iter().map(|&k| robot.joints[k].upper()).collect(),
-            max_speed: chain.joints.iter().map(|&k| robot.joints[k].max_speed()).collect(),
-        };
+        let limits = Limits::of(robot, &chain);
         Ok(Self { chain, limits })
     }
 
@@ -300,8 +281,8 @@ pub fn nao_reach_demos(p: &NaoReachParams, arm: &Arm, seed: u64) -> Result<Vec<N
             .collect();
         let mut scene = None;
         for _ in 0..ATTEMPTS {
-            let object = p.object_region.sample(&mut rng);
-            let goal = p.goal_region.sample(&mut rng);
+            let object = sample(&p.object_region, &mut rng);
+            let goal = sample(&p.goal_region, &mut rng);
             let yaw = uniform(&mut rng, -p.object_yaw, p.object_yaw);
             let above = object + Vector3::new(0.0, 0.0, p.approach_height);
             let apex = 0.5 * (object + goal) + Vector3::new(0.0, 0.0, p.lift);
@@ -358,8 +339,8 @@ pub fn nao_obstacle_demos(p: &NaoObstacleParams, arm: &Arm, seed: u64) -> Result
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(master.random::<u64>());
         let mut scene = None;
         for _ in 0..ATTEMPTS {
-            let start = p.start_region.sample(&mut rng);
-            let goal = p.goal_region.sample(&mut rng);
+            let start = sample(&p.start_region, &mut rng);
+            let goal = sample(&p.goal_region, &mut rng);
             let apex = top + Vector3::new(0.0, 0.0, p.clearance + uniform(&mut rng, 0.0, p.clearance_jitter));
             let Some(q_start) = arm.solve(&nominal, &start) else { continue };
             let Some(q_apex) = arm.solve(&q_start, &apex) else { continue };
@@ -381,7 +362,7 @@ pub fn nao_obstacle_demos(p: &NaoObstacleParams, arm: &Arm, seed: u64) -> Result
             ("obstacle".to_string(), top.into(), [1.0, 0.0, 0.0, 0.0]),
         ];
         let demo = render(arm, &moves, p.sample_rate_hz, p.noise, p.noise_smoothing_secs, objects, &mut rng);
-        let clearance = demo.ee.iter().map(|e| obstacle.distance(&Vector3::from(*e))).fold(f64::INFINITY, f64::min);
+        let clearance = demo.ee.iter().map(|e| obstacle.distance(e)).fold(f64::INFINITY, f64::min);
         if !(clearance > 0.0) {
             return Err(SynthError::Geometry(format!(
                 "demo {}: the joint-space motion touches the obstacle (clearance {clearance:.4} m); raise `clearance`",
@@ -523,8 +504,7 @@ mod tests {
             let demos = nao_obstacle_demos(&p, &arm, 1).unwrap();
             let obstacle = p.obstacle();
             for d in &demos {
-                let clearance =
-                    d.ee.iter().map(|e| obstacle.distance(&Vector3::from(*e))).fold(f64::INFINITY, f64::min);
+                let clearance = d.ee.iter().map(|e| obstacle.distance(e)).fold(f64::INFINITY, f64::min);
                 assert!(clearance > 0.005, "height {h}: clearance {clearance}");
                 let top = d.ee.iter().map(|e| e[2]).fold(f64::NEG_INFINITY, f64::max);
                 assert!(top > h + p.clearance - 0.002, "height {h}: apex {top}");
@@ -567,13 +547,13 @@ mod tests {
         bad(NaoReachParams { lift: -0.1, ..NaoReachParams::default() }, "lift");
         bad(
             NaoReachParams {
-                object_region: Box3 { min: [0.2, 0.0, 0.0], max: [0.1, 0.0, 0.0] },
+                object_region: Aabb { min: [0.2, 0.0, 0.0], max: [0.1, 0.0, 0.0] },
                 ..NaoReachParams::default()
             },
             "object_region",
         );
         let far = NaoReachParams {
-            object_region: Box3 { min: [0.6, 0.0, 0.0], max: [0.6, 0.0, 0.0] },
+            object_region: Aabb { min: [0.6, 0.0, 0.0], max: [0.6, 0.0, 0.0] },
             demos: 1,
             ..NaoReachParams::default()
         };
