@@ -1,6 +1,6 @@
 """Times the Python peers on the workload of `cargo bench --bench learn` (run that first: it writes the data).
 
-    pip install scikit-learn gmr
+    pip install scikit-learn gmr pyswarms
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python3 benches/peers.py   # one thread, as lfd's stages run at -j 1
 
 Not used by the tests.
@@ -45,3 +45,38 @@ try:
     print(f"gmr GMM.predict 200 queries K=5: {best_of(pred, 200) * 1e3:.3f} ms (median)")
 except ImportError:
     print("gmr not installed")
+
+try:
+    import logging
+
+    import pyswarms as ps
+    from pyswarms.utils.functions import single_obj as fx
+
+    logging.getLogger("pyswarms").setLevel(logging.ERROR)
+    # The workload of experiments/pso-benchmarks.yaml: 10-D, 30 particles x 200 iterations, seeds 0-9, with
+    # pyswarms' example constants and its default boundary handling (periodic).
+    for name, f, lo, hi in [("rastrigin", fx.rastrigin, -5.12, 5.12), ("rosenbrock", fx.rosenbrock, -5.0, 10.0)]:
+        bests, secs = [], []
+        for seed in range(10):
+            np.random.seed(seed)
+            opt = ps.single.GlobalBestPSO(
+                n_particles=30, dimensions=10, options={"c1": 0.5, "c2": 0.3, "w": 0.9},
+                bounds=(np.full(10, lo), np.full(10, hi)),
+            )
+            t = time.perf_counter()
+            cost, _ = opt.optimize(f, iters=200, verbose=False)
+            secs.append(time.perf_counter() - t)
+            bests.append(cost)
+        bests.sort()
+        print(
+            f"pyswarms GlobalBestPSO {name}-10D 30x200 seeds 0-9: median best {np.median(bests):.3f}, worst {bests[-1]:.3f}, "
+            f"best of all {bests[0]:.3f}; {np.median(secs) / 6000 * 1e6:.2f} us per evaluation (median run {np.median(secs) * 1e3:.1f} ms)"
+        )
+    # The loop's own cost: an objective that does nothing.
+    opt = ps.single.GlobalBestPSO(n_particles=30, dimensions=10, options={"c1": 0.5, "c2": 0.3, "w": 0.9},
+                                  bounds=(np.full(10, -1.0), np.full(10, 1.0)))
+    t = time.perf_counter()
+    opt.optimize(lambda x: np.zeros(x.shape[0]), iters=200, verbose=False)
+    print(f"pyswarms loop overhead (objective returns zeros): {(time.perf_counter() - t) / 6000 * 1e6:.2f} us per evaluation")
+except ImportError:
+    print("pyswarms not installed")

@@ -73,6 +73,10 @@ pub enum Command {
         /// Worker threads (default: number of cores).
         #[arg(short = 'j', long)]
         jobs: Option<usize>,
+        /// Let stages start the external programs the experiment names (a `command` fitness). Off by default, so
+        /// an experiment from someone else's branch runs nothing but lfd.
+        #[arg(long)]
+        allow_commands: bool,
     },
     /// Check an experiment without running it; reports every problem at once.
     #[command(after_help = "Example:\n  lfd validate experiments/mouse-3.yaml --set gmm.components=4")]
@@ -145,6 +149,9 @@ pub enum Command {
         /// Keep the recomputed outputs in this folder.
         #[arg(long)]
         keep: Option<PathBuf>,
+        /// Let stages start the external programs the experiment names (see `lfd run --help`).
+        #[arg(long)]
+        allow_commands: bool,
     },
     /// Compare two snapshots (lock files, run records, or experiments' latest runs), or a lock at a git revision with the working tree.
     #[command(
@@ -280,7 +287,9 @@ pub fn run() -> anyhow::Result<Code> {
     let registry = stages::registry();
     let ws = pipeline::exec::Workspace::new(artifacts_dir(&cli));
     match cli.command {
-        Command::Run { exp, jobs } => crate::commands::run::run(&registry, &ws, &exp, jobs),
+        Command::Run { exp, jobs, allow_commands } => {
+            crate::commands::run::run(&registry, &ws, &exp, jobs, allow_commands)
+        }
         Command::Validate { exp } => crate::commands::validate::run(&registry, &exp),
         Command::Status { exp } => crate::commands::status::run(&registry, &ws, &exp),
         Command::Dag { exp, format } => crate::commands::dag::run(&registry, &exp, format),
@@ -290,11 +299,11 @@ pub fn run() -> anyhow::Result<Code> {
             crate::commands::show::run(&registry, &ws, &target, artifact.as_deref(), variant.as_deref(), summary)
         }
         Command::Report { exp } => crate::commands::report::run(&registry, &ws, &exp),
-        Command::Check { exp, jobs, keep } => crate::commands::check::run(
+        Command::Check { exp, jobs, keep, allow_commands } => crate::commands::check::run(
             &registry,
             &ws,
             &exp,
-            &crate::commands::check::Options { jobs, keep: keep.as_deref() },
+            &crate::commands::check::Options { jobs, keep: keep.as_deref(), allow_commands },
         ),
         Command::Diff { a, b, rev, format, html } => crate::commands::diff::run(
             &registry,

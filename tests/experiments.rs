@@ -335,3 +335,53 @@ fn leave_one_demo_out_reports_every_demo_and_the_readme_quotes_it() {
     let claim = format!("distance of {lo:.2}–{hi:.2}");
     assert!(readme.contains(&claim), "README lacks `{claim}`");
 }
+
+/// The README's PSO table rows for lfd are what `pso-benchmarks`'s lock holds (CI recomputes the lock).
+#[test]
+fn the_pso_table_in_the_readme_is_the_locked_result() {
+    let lock = pipeline::lock::read(Path::new("experiments/pso-benchmarks.lock")).unwrap();
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    for (stage, name) in [
+        ("rastrigin ", "Rastrigin-10D, lfd, SPSO-2011 defaults"),
+        ("rastrigin_pyswarms_constants ", "Rastrigin-10D, lfd, pyswarms' constants"),
+        ("rosenbrock ", "Rosenbrock-10D, lfd, SPSO-2011 defaults"),
+        ("rosenbrock_pyswarms_constants ", "Rosenbrock-10D, lfd, pyswarms' constants"),
+    ] {
+        let mut v: Vec<(f64, u32)> = lock
+            .stages
+            .iter()
+            .filter(|(l, _)| l.starts_with(stage))
+            .map(|(l, s)| {
+                let best = s.outputs["metrics"].value.as_ref().unwrap()["values"]["best"].as_f64().unwrap();
+                (best, l.split("seed=").nth(1).unwrap().trim_end_matches(']').parse().unwrap())
+            })
+            .collect();
+        assert_eq!(v.len(), 10, "{stage}");
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let row =
+            format!("| {name} | {:.2} | {:.2} ({}) | {:.2} |", f64::midpoint(v[4].0, v[5].0), v[9].0, v[9].1, v[0].0);
+        assert!(readme.contains(&row), "README lacks `{row}`");
+    }
+}
+
+/// The README's roll-over figures are `rollover-pca`'s locked metrics.
+#[test]
+fn the_rollover_claims_in_the_readme_are_the_locked_result() {
+    let pca = locked("experiments/rollover-pca.lock", "pca");
+    let points = locked("experiments/rollover-pca.lock", "points");
+    let claim = format!(
+        "{} components explain {:.1} % of the variance; {} control points",
+        pca["components"],
+        100.0 * pca["explained"],
+        points["control_points"]
+    );
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    let claim = format!(
+        "within {:.3} rad RMS of the demo on\nits worst joint ({:.3} of that is the PCA itself) and {:.3} rad at its worst sample",
+        points["error_rms_worst"], pca["reconstruction_rms_worst"], points["error_max"]
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    // Rebuilding from 9 points adds less than 0.01 rad RMS to the PCA's own error on the worst joint.
+    assert!(points["error_rms_worst"] < pca["reconstruction_rms_worst"] + 0.01);
+}

@@ -46,11 +46,13 @@ pub struct RunOptions {
     pub cancel: Arc<AtomicBool>,
     /// `check` only: a cache whose verified entries are taken for stages with the `trust` policy.
     pub trusted: Option<Cache>,
+    /// Stages may start external programs (a `command` fitness); off unless the user asks (`--allow-commands`).
+    pub allow_commands: bool,
 }
 
 impl RunOptions {
     pub fn new(jobs: usize, cancel: Arc<AtomicBool>) -> Self {
-        Self { jobs, cancel, trusted: None }
+        Self { jobs, cancel, trusted: None, allow_commands: false }
     }
 }
 
@@ -431,6 +433,8 @@ fn run_one(shared: &Shared<'_, '_>, node: NodeIndex, inputs: Vec<Option<Input>>,
         cancel: &shared.options.cancel,
         sink: &ws.cache,
         store: Some(&ws.cache),
+        workdir: &plan.base_dir,
+        allow_commands: shared.options.allow_commands,
     });
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| n.stage.run(&ctx)));
     let produced = ctx.produced();

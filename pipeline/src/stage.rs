@@ -334,6 +334,8 @@ pub struct StageContext<'a> {
     cancel: &'a AtomicBool,
     sink: &'a dyn BlobStore,
     store: Option<&'a dyn Store>,
+    workdir: &'a std::path::Path,
+    allow_commands: bool,
     produced: Mutex<Vec<Option<Blob>>>,
     warnings: Mutex<Vec<String>>,
 }
@@ -358,6 +360,10 @@ pub struct ContextParts<'a> {
     pub cancel: &'a AtomicBool,
     pub sink: &'a dyn BlobStore,
     pub store: Option<&'a dyn Store>,
+    /// The experiment's folder: where an external program the stage runs starts.
+    pub workdir: &'a std::path::Path,
+    /// Whether the run allows stages to start external programs (`--allow-commands`).
+    pub allow_commands: bool,
 }
 
 impl<'a> StageContext<'a> {
@@ -378,6 +384,8 @@ impl<'a> StageContext<'a> {
             cancel: p.cancel,
             sink: p.sink,
             store: p.store,
+            workdir: p.workdir,
+            allow_commands: p.allow_commands,
             produced: Mutex::new(vec![None; outputs.len()]),
             warnings: Mutex::new(Vec::new()),
         }
@@ -564,6 +572,33 @@ impl<'a> StageContext<'a> {
             s.put(&k, &bytes).map_err(|e| StageError::io(format!("cannot store a memo entry: {e}")))?;
         }
         Ok(bytes)
+    }
+
+    /// A memo entry stored by [`Self::memo_put`] (in this or an earlier run), verified; `None` without one.
+    pub fn memo_get(&self, key: &[u8]) -> Option<Vec<u8>> {
+        self.store.and_then(|s| s.get(&self.memo_key(key)))
+    }
+
+    /// Stores a memo entry under `key` (the full description of what was computed), for [`Self::memo_get`].
+    pub fn memo_put(&self, key: &[u8], bytes: &[u8]) -> Result<(), StageError> {
+        match self.store {
+            Some(s) => {
+                s.put(&self.memo_key(key), bytes).map_err(|e| StageError::io(format!("cannot store a memo entry: {e}")))
+            }
+            None => Ok(()),
+        }
+    }
+
+    /// The folder an external program started by this stage runs in: the experiment's own.
+    pub fn workdir(&self) -> &std::path::Path {
+        // An experiment named without a folder (`lfd run exp.yaml`) lives in the current one.
+        if self.workdir.as_os_str().is_empty() { std::path::Path::new(".") } else { self.workdir }
+    }
+
+    /// Whether this run lets stages start external programs (the user passed `--allow-commands`): an experiment
+    /// from someone else's branch runs nothing but lfd unless the user says so.
+    pub fn commands_allowed(&self) -> bool {
+        self.allow_commands
     }
 
     fn checkpoint_key(&self) -> ContentHash {

@@ -14,6 +14,8 @@ pub struct Options<'a> {
     pub jobs: Option<usize>,
     /// Keep the temporary outputs here instead of deleting them.
     pub keep: Option<&'a Path>,
+    /// Stages may start external programs.
+    pub allow_commands: bool,
 }
 
 pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) -> anyhow::Result<Code> {
@@ -53,8 +55,11 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
     };
     let scratch = Workspace::new(&temp);
     say!("checking `{}` against {} from scratch (-j {jobs})", plan.name, lock_file.display());
-    let options =
-        RunOptions { trusted: Some(ws.cache.clone()), ..RunOptions::new(jobs, Arc::new(AtomicBool::new(false))) };
+    let options = RunOptions {
+        trusted: Some(ws.cache.clone()),
+        allow_commands: o.allow_commands,
+        ..RunOptions::new(jobs, Arc::new(AtomicBool::new(false)))
+    };
     let report = session::run(&plan, &scratch, &options, &Progress::new()).report;
     if !report.succeeded() {
         super::print_failures(&session::failures(&plan, &report));

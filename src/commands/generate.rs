@@ -3,8 +3,8 @@
 
 use crate::cli::Code;
 use stages::algo::synth::{
-    Arm, MouseParams, NaoObstacleParams, NaoReachParams, ObstacleParams, SynthDemo, mouse_demos, nao_csv,
-    nao_obstacle_demos, nao_reach_demos, obstacle_demos, to_csv,
+    Arm, MouseParams, NaoObstacleParams, NaoReachParams, ObstacleParams, RolloverParams, SynthDemo, mouse_demos,
+    nao_csv, nao_obstacle_demos, nao_reach_demos, obstacle_demos, rollover_csv, rollover_demos, to_csv,
 };
 use std::path::Path;
 
@@ -18,6 +18,8 @@ pub enum Task {
     NaoReach,
     /// The Nao's right arm over a box-shaped obstacle of a given height (m) from a start to a goal on the table.
     NaoObstacle,
+    /// The whole Nao rolling over from its back to its front: the 25 motors' angles over time.
+    Rollover,
 }
 
 pub struct Options<'a> {
@@ -38,7 +40,7 @@ pub fn run(o: &Options<'_>) -> anyhow::Result<Code> {
             Ok(demos) => demos.iter().map(to_csv).collect(),
             Err(code) => return Ok(code),
         },
-        Task::NaoReach | Task::NaoObstacle => match nao(o) {
+        Task::NaoReach | Task::NaoObstacle | Task::Rollover => match nao(o) {
             Ok(texts) => texts,
             Err(code) => return Ok(code),
         },
@@ -80,6 +82,11 @@ fn nao(o: &Options<'_>) -> Result<Vec<String>, Code> {
         say!("error: {e}");
         Code::Invalid
     };
+    if matches!(o.task, Task::Rollover) {
+        let demos = rollover_demos(&RolloverParams { demos: o.demos, ..RolloverParams::default() }, &robot, o.seed)
+            .map_err(fail)?;
+        return Ok(demos.iter().map(rollover_csv).collect());
+    }
     let arm = Arm::right(&robot).map_err(fail)?;
     let demos = match o.task {
         Task::NaoReach => {
@@ -124,6 +131,6 @@ fn planar(o: &Options<'_>) -> Result<Vec<SynthDemo>, Code> {
             obstacle_demos(&p, o.seed)
         }
         // Written by `nao`.
-        Task::NaoReach | Task::NaoObstacle => Vec::new(),
+        Task::NaoReach | Task::NaoObstacle | Task::Rollover => Vec::new(),
     })
 }

@@ -7,7 +7,13 @@ use pipeline::{Registry, record, session};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usize>) -> anyhow::Result<Code> {
+pub fn run(
+    registry: &Registry,
+    ws: &Workspace,
+    exp: &ExpArgs,
+    jobs: Option<usize>,
+    allow_commands: bool,
+) -> anyhow::Result<Code> {
     let plan = match super::load(registry, exp) {
         Ok(p) => p,
         Err(code) => return Ok(code),
@@ -45,8 +51,12 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, jobs: Option<usiz
         );
     }
     let progress = Progress::new();
-    let session::Run { report, record: mut rec } =
-        session::run(&plan, ws, &RunOptions::new(jobs, Arc::clone(&cancel)), &progress);
+    let session::Run { report, record: mut rec } = session::run(
+        &plan,
+        ws,
+        &RunOptions { allow_commands, ..RunOptions::new(jobs, Arc::clone(&cancel)) },
+        &progress,
+    );
     rec.git_commit = git_head(&exp.experiment);
     let saved = record::save(ws, &plan.output_name(), &rec);
     super::print_failures(&session::failures(&plan, &report));

@@ -116,6 +116,10 @@ pub fn align(
     if demos.demos.is_empty() {
         return Err(StageError::new("no demos to align"));
     }
+    if demos.dims == 0 && p.method == Method::Dtw {
+        return Err(StageError::new("`dtw` aligns end-effector paths, and these demos have only joint columns")
+            .with_hint("use `method: resample` for joint-space recordings"));
+    }
     let n = p.samples;
     let resampled: Vec<Demo> = demos.demos.iter().map(|d| resample_demo(d, n)).collect();
     let mean_duration = demos.demos.iter().map(Demo::duration_secs).sum::<f64>() / demos.demos.len() as f64;

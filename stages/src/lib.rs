@@ -2,6 +2,8 @@
 //! no stage touches YAML, the cache or the filesystem.
 
 pub mod algo;
+mod charts;
+mod fitness;
 mod typed;
 pub mod types;
 
@@ -69,4 +71,8 @@ stage_kinds! {
     ik::Ik,
     arm_figures::ArmFigures,
     figures::Figures,
+    pca::Pca,
+    control_points::ControlPointsStage,
+    pso::Pso,
+    servo_trajectory::ServoTrajectoryStage,
 }

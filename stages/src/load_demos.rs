@@ -277,11 +277,15 @@ fn layout(path: &str, headers: &[String], rate_hz: Option<f64>) -> Result<Layout
             )));
         }
     };
-    let x = find("x").ok_or_else(|| missing("x"))?;
-    let y = find("y").ok_or_else(|| missing("y"))?;
-    let mut ee = vec![x, y];
-    if let Some(z) = find("z") {
-        ee.push(z);
+    // A joint-space recording (servo angles only: `t` and `j.JOINT` columns, no `x`, `y`) has no end effector.
+    let joint_only = find("x").is_none() && find("y").is_none() && headers.iter().any(|h| h.starts_with("j."));
+    let mut ee = Vec::new();
+    if !joint_only {
+        ee.push(find("x").ok_or_else(|| missing("x"))?);
+        ee.push(find("y").ok_or_else(|| missing("y"))?);
+        if let Some(z) = find("z") {
+            ee.push(z);
+        }
     }
     let dims = ee.len();
     let (orientation, ee_orientation) = orientation_columns(path, headers, "", dims)?;
@@ -311,6 +315,12 @@ fn layout(path: &str, headers: &[String], rate_hz: Option<f64>) -> Result<Layout
         }
         if objects.iter().any(|o| o.name == obj) {
             continue;
+        }
+        if dims == 0 {
+            return Err(StageError::new(format!(
+                "`{path}` line 1: object column `{h}` in a file without end-effector columns"
+            ))
+            .with_hint("add the end effector's `x`, `y` [, `z`] columns, or drop the object columns"));
         }
         let mut position = Vec::new();
         for axis in &AXES[..dims] {

@@ -13,8 +13,8 @@
 //! ```
 
 use crate::algo::synth::{
-    Arm, MouseParams, NaoDemo, NaoObstacleParams, NaoReachParams, ObstacleParams, SynthDemo, mouse_demos,
-    nao_obstacle_demos, nao_reach_demos, obstacle_demos,
+    Arm, MOTORS, MouseParams, NaoDemo, NaoObstacleParams, NaoReachParams, ObstacleParams, RolloverDemo, RolloverParams,
+    SynthDemo, mouse_demos, nao_obstacle_demos, nao_reach_demos, obstacle_demos, rollover_demos,
 };
 use crate::typed::TypedStage;
 use crate::types::{Demo, Demos, Orientation, RobotModel, Rows};
@@ -42,6 +42,9 @@ pub struct Params {
     /// Nao obstacle settings.
     #[serde(default, skip_serializing_if = "is_default")]
     pub nao_obstacle: NaoObstacleParams,
+    /// Nao roll-over settings (all 25 motors).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub rollover: RolloverParams,
 }
 
 /// Settings left at their defaults stay out of the canonical params (and so out of older cache keys).
@@ -56,6 +59,8 @@ pub enum Task {
     Obstacle,
     NaoReach,
     NaoObstacle,
+    /// The Nao rolling over from its back to its front: a full-body servo recording.
+    Rollover,
 }
 
 impl TypedStage for SynthDemos {
@@ -73,7 +78,11 @@ impl TypedStage for SynthDemos {
 
     /// The mouse and obstacle tasks are 2-D, the Nao's 3-D.
     fn output_facts(p: &Params, _: &[&pipeline::Facts]) -> Vec<pipeline::Facts> {
-        let dims = if matches!(p.task, Task::Mouse | Task::Obstacle) { "2" } else { "3" };
+        let dims = match p.task {
+            Task::Mouse | Task::Obstacle => "2",
+            Task::NaoReach | Task::NaoObstacle => "3",
+            Task::Rollover => "0",
+        };
         vec![pipeline::Facts::new().with_values(crate::types::facts::DIMS, [dims])]
     }
 
@@ -83,6 +92,7 @@ impl TypedStage for SynthDemos {
             Task::Obstacle => p.obstacle.check().map_err(|e| ("obstacle", e)),
             Task::NaoReach => p.nao_reach.check().map_err(|e| ("nao_reach", e)),
             Task::NaoObstacle => p.nao_obstacle.check().map_err(|e| ("nao_obstacle", e)),
+            Task::Rollover => p.rollover.check().map_err(|e| ("rollover", e)),
         };
         match result {
             Ok(()) => Vec::new(),
@@ -94,6 +104,14 @@ impl TypedStage for SynthDemos {
         let raw = match p.task {
             Task::Mouse => mouse_demos(&p.mouse, ctx.seed()?),
             Task::Obstacle => obstacle_demos(&p.obstacle, ctx.seed()?),
+            Task::Rollover => {
+                let robot = ctx.input_opt::<RobotModel>("robot")?.ok_or_else(|| {
+                    StageError::invalid("the roll-over needs the robot")
+                        .with_hint("wire `inputs: { robot: robot/robot }` from a `load_robot` stage")
+                })?;
+                let demos = rollover_demos(&p.rollover, &robot, ctx.seed()?).map_err(|e| StageError::invalid(e.to_string()))?;
+                return ctx.output("demos", &rollover_to_demos(&demos));
+            }
             Task::NaoReach | Task::NaoObstacle => {
                 let robot = ctx.input_opt::<RobotModel>("robot")?.ok_or_else(|| {
                     StageError::invalid("the Nao tasks need the robot")
@@ -134,6 +152,29 @@ pub fn nao_to_demos(raw: &[NaoDemo], joint_names: &[String]) -> Demos {
                     objects: d.objects.iter().map(|o| std::iter::repeat_n(o.1.as_slice(), n).collect()).collect(),
                     object_orientations: d.objects.iter().map(|o| std::iter::repeat_n(o.2.as_slice(), n).collect()).collect(),
                 }
+            })
+            .collect(),
+    }
+}
+
+/// Converts roll-over recordings to the `Demos` artifact (joints only, no end effector).
+pub fn rollover_to_demos(raw: &[RolloverDemo]) -> Demos {
+    Demos {
+        dims: 0,
+        joint_names: MOTORS.iter().map(|m| (*m).to_owned()).collect(),
+        object_names: vec![],
+        orientation: Orientation::None,
+        demos: raw
+            .iter()
+            .enumerate()
+            .map(|(i, d)| Demo {
+                name: format!("demo-{:02}", i + 1),
+                time_secs: d.time_secs.clone(),
+                ee: Rows::empty_rows(d.time_secs.len()),
+                ee_orientation: Rows::default(),
+                joints: d.joints.iter().map(Vec::as_slice).collect(),
+                objects: vec![],
+                object_orientations: vec![],
             })
             .collect(),
     }

@@ -114,6 +114,10 @@ impl TypedStage for TaskConstraints {
 
     fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
         let demos: Demos = ctx.input("demos")?;
+        if demos.dims == 0 {
+            return Err(StageError::new("the demos have no end-effector columns (a joint-space recording)")
+                .with_hint("task-space constraints need `x`, `y` [, `z`]; use `joint_constraints` or `pca` for joints"));
+        }
         ctx.output("constraints", &constraints(&demos, p)?)
     }
 }

@@ -430,6 +430,124 @@ pub struct JointTrajectory {
 pub struct JointCsv(pub Vec<u8>);
 pipeline::bytes_artifact!(JointCsv, "JointCsv", "csv", Data);
 
+/// A PCA basis of joint space (`pca`): x = mean + Σ_k ξ_k · components\[k\].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PcaBasis {
+    /// The joints, in the order of every vector here.
+    pub joint_names: Vec<String>,
+    /// Mean posture (rad per joint).
+    pub mean: Vec<f64>,
+    /// Kept components (unit vectors over the joints), by decreasing variance.
+    pub components: Vec<Vec<f64>>,
+    /// Every eigenvalue of the joint covariance (rad², descending), kept or not.
+    pub variances: Vec<f64>,
+    /// Fraction of the total variance each kept component explains.
+    pub explained: Vec<f64>,
+}
+
+/// Latent trajectories (`pca`): each demo in the basis' coordinates.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Latent {
+    pub demos: Vec<LatentDemo>,
+}
+
+/// One demo in latent coordinates.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LatentDemo {
+    pub name: String,
+    pub time_secs: Vec<f64>,
+    /// Per sample: ξ (one number per kept component).
+    pub points: Vec<Vec<f64>>,
+}
+
+/// Control points of one latent trajectory (`control_points`), with everything needed to turn them (or changed
+/// values at the same times) back into servo angles: the basis, the sample times and the joint limits.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlPoints {
+    pub basis: PcaBasis,
+    /// The demo they summarize.
+    pub demo: String,
+    /// Times at which a trajectory is rebuilt (the demo's samples).
+    pub sample_times: Vec<f64>,
+    /// Sample index and time of each control point (the first and last sample included).
+    pub indices: Vec<usize>,
+    pub time_secs: Vec<f64>,
+    /// Latent values at the control points (one row per point).
+    pub points: Vec<Vec<f64>>,
+    /// Joint limits (rad, in the basis' joint order) applied after the inverse map; empty without a robot.
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+}
+
+/// Servo angles of named joints over time: what a robot or a simulator plays.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoTrajectory {
+    pub time_secs: Vec<f64>,
+    pub joint_names: Vec<String>,
+    /// Per time: one angle (rad) per joint.
+    pub positions: Vec<Vec<f64>>,
+}
+
+/// What `pso` found, and how.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PsoResult {
+    /// `minimize` or `maximize`; every fitness here is in the user's sign.
+    pub goal: String,
+    /// The fitness function, as configured.
+    pub fitness: serde_json::Value,
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+    /// The start (particle 0 of the first iteration) and its fitness (`None` when it failed or none was given).
+    pub start: Option<Vec<f64>>,
+    pub start_fitness: Option<f64>,
+    pub best: Vec<f64>,
+    pub best_fitness: f64,
+    /// `budget`, `stall` or `target`.
+    pub stopped: String,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub failed: usize,
+    /// Per iteration: the best so far, and the mean of its successful evaluations.
+    pub trace: Vec<PsoIteration>,
+    /// Every evaluation, in order.
+    pub log: Vec<PsoEvaluation>,
+}
+
+/// One iteration of a swarm.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PsoIteration {
+    pub iteration: usize,
+    pub best: Option<f64>,
+    pub mean: Option<f64>,
+    pub failed: usize,
+}
+
+/// One evaluation: the candidate and its fitness, or why it failed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PsoEvaluation {
+    pub iteration: usize,
+    pub particle: usize,
+    pub x: Vec<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fitness: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
+}
+
+pipeline::json_artifact!(PcaBasis, "PcaBasis");
+pipeline::json_artifact!(Latent, "Latent");
+pipeline::json_artifact!(ControlPoints, "ControlPoints");
+pipeline::json_artifact!(ServoTrajectory, "ServoTrajectory");
+pipeline::json_artifact!(PsoResult, "PsoResult");
+
 pub use crate::algo::robot::RobotModel;
 pipeline::json_artifact!(RobotModel, "Robot");
 pipeline::json_artifact!(JointTrajectory, "JointTrajectory");

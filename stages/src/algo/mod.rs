@@ -1,5 +1,6 @@
 //! Numerical algorithms as free functions over explicit inputs. Pure: no IO, no params parsing.
 
+pub mod control_points;
 pub mod dtw;
 pub mod frames;
 pub mod gaussian;
@@ -7,6 +8,8 @@ pub mod gmm;
 pub mod gmr;
 pub mod ik;
 pub mod kmeans;
+pub mod pca;
+pub mod pso;
 pub mod reproduce;
 pub mod robot;
 pub mod select;

@@ -1,0 +1,571 @@
+//! `pso`: particle swarm optimization of a vector against a named fitness: a box given in params, or a demo's
+//! control points (`start` input, from `control_points`) within ± `span` of their values, as the report searched
+//! "random perturbations of the control points" (its §3.3, Fig 3.4). Pure apart from the `command` fitness,
+//! which runs a program in the experiment's folder when the run allows it (`--allow-commands`).
+//!
+//! The swarm is `algo::pso` (SPSO-2011 constants, global-best or ring topology, named boundary strategies,
+//! optional velocity clamp). Each iteration's particles are scored concurrently on the stage's share of the run's
+//! `-j` threads; the result is bit-identical for any thread count because every particle draws from its own
+//! random stream. The run stops on its evaluation budget (`particles` × `iterations`, or `max_evaluations`, in
+//! whole iterations), on stall (the best improved by no more than `tol` over `patience` iterations) or on reaching
+//! `target`. `goal: minimize` (default) or `maximize`. A failed evaluation (a program's timeout, crash, garbage or
+//! non-finite answer) is recorded with its reason and counts as the worst possible fitness: it never becomes a
+//! particle's best. Expensive fitnesses (programs, simulations) are memoized by content: the same candidate with
+//! the same fitness definition (and the content of its `files`) is scored once, across runs. A run that is killed
+//! resumes from its last finished iteration (a checkpoint in the cache).
+//!
+//! ```yaml
+//! pso:
+//!   kind: pso
+//!   params:
+//!     fitness: { benchmark: rastrigin }
+//!     dims: 10
+//!     lower: -5.12
+//!     upper: 5.12
+//!     particles: 30
+//!     iterations: 200
+//! ```
+
+use crate::algo::pso::{Benchmark, Boundary, SPSO_ACCELERATION, SPSO_INERTIA, Settings, Stop, StopReason, Swarm, Topology};
+use crate::charts::{Charts, Panel, Series};
+use crate::figures::{Figure, PALETTE, rasterize};
+use crate::fitness::{Candidate, CommandFitness, Failure, Fitness};
+use crate::typed::TypedStage;
+use crate::types::{ControlPoints, FigurePng, FigureSvg, Metrics, PsoEvaluation, PsoIteration, PsoResult, ServoTrajectory};
+use pipeline::{ParamError, Port, StageContext, StageError};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+pub struct Pso;
+
+/// Params of `pso`.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// What scores a candidate: `{ benchmark: NAME }` or `{ command: [PROGRAM, ARGS…], timeout_secs, files }`.
+    pub fitness: FitnessSpec,
+    /// `minimize` (default) or `maximize` the fitness.
+    #[serde(default)]
+    pub goal: Goal,
+    /// Swarm size (default 30).
+    #[serde(default = "default_particles")]
+    pub particles: usize,
+    /// Iterations, the initial swarm included (default 100); the budget is `particles` × `iterations`.
+    #[serde(default = "default_iterations")]
+    pub iterations: usize,
+    /// A budget of evaluations instead (spent in whole iterations).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_evaluations: Option<usize>,
+    /// Inertia weight w (default 1/(2 ln 2) ≈ 0.7213, SPSO-2011).
+    #[serde(default = "default_inertia")]
+    pub inertia: f64,
+    /// Cognitive and social coefficients c1, c2 (default 0.5 + ln 2 ≈ 1.1931 each, SPSO-2011).
+    #[serde(default = "default_acceleration")]
+    pub cognitive: f64,
+    #[serde(default = "default_acceleration")]
+    pub social: f64,
+    /// `global` (default) or `ring`.
+    #[serde(default)]
+    pub topology: Topology,
+    /// `clamp_reflect` (default, SPSO-2011: clamp, v ← −0.5 v), `clamp`, `clamp_stop`, `reflect`, `periodic`, `random`.
+    #[serde(default)]
+    pub boundary: Boundary,
+    /// Largest speed per dimension as a fraction of its range (default: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity_clamp: Option<f64>,
+    /// Stop when the best has improved by no more than `tol` (default 0) over this many iterations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub patience: Option<usize>,
+    #[serde(default)]
+    pub tol: f64,
+    /// Stop once the best reaches this fitness (at or below when minimizing, at or above when maximizing).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target: Option<f64>,
+    /// The box searched without a `start`: its dimension and bounds (a number for every dimension, or a list).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dims: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lower: Option<Bound>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upper: Option<Bound>,
+    /// With a `start`: the box is each control point's value ± `span` × the range of its latent coordinate over
+    /// the control points (default 0.2).
+    #[serde(default = "default_span")]
+    pub span: f64,
+    #[serde(default = "crate::pca::default_width")]
+    pub panel_width: u32,
+    #[serde(default = "crate::pca::default_height")]
+    pub panel_height: u32,
+    #[serde(default = "crate::pca::default_dpi")]
+    pub dpi: u32,
+}
+
+/// A fitness function, by name.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FitnessSpec {
+    /// A standard test function: `sphere`, `rastrigin`, `rosenbrock` or `ackley` (minimum 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub benchmark: Option<Benchmark>,
+    /// An external program and its arguments, started in the experiment's folder (protocol:
+    /// `docs/fitness-command.md`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<Vec<String>>,
+    /// Seconds a command may take per candidate (default 60).
+    #[serde(default = "default_timeout", skip_serializing_if = "is_default_timeout")]
+    pub timeout_secs: f64,
+    /// Files (globs, relative to the experiment) the command reads: their content is part of the cache and memo
+    /// keys, so editing the scoring script scores again.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub files: Vec<String>,
+}
+
+/// A bound for every dimension, or one per dimension.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(untagged)]
+pub enum Bound {
+    All(f64),
+    Each(Vec<f64>),
+}
+
+/// The box's dimension: `dims`, or the length of a bound given as a list.
+fn box_dims(dims: Option<usize>, lo: &Bound, hi: &Bound) -> usize {
+    dims.unwrap_or(match (lo, hi) {
+        (Bound::Each(v), _) | (_, Bound::Each(v)) => v.len(),
+        _ => 1,
+    })
+}
+
+impl Bound {
+    fn expand(&self, dims: usize) -> Vec<f64> {
+        match self {
+            Self::All(v) => vec![*v; dims],
+            Self::Each(v) => v.clone(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Goal {
+    #[default]
+    Minimize,
+    Maximize,
+}
+
+impl Goal {
+    /// The fitness as the swarm minimizes it.
+    fn internal(self, f: f64) -> f64 {
+        match self {
+            Self::Minimize => f,
+            Self::Maximize => -f,
+        }
+    }
+}
+
+fn default_particles() -> usize {
+    30
+}
+fn default_iterations() -> usize {
+    100
+}
+fn default_inertia() -> f64 {
+    SPSO_INERTIA
+}
+fn default_acceleration() -> f64 {
+    SPSO_ACCELERATION
+}
+fn default_span() -> f64 {
+    0.2
+}
+fn default_timeout() -> f64 {
+    60.0
+}
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_default_timeout(v: &f64) -> bool {
+    *v == default_timeout()
+}
+
+/// Largest budget of evaluations (the trace and log stay in memory).
+const MAX_EVALUATIONS: usize = 2_000_000;
+/// Largest search dimension.
+const MAX_DIMS: usize = 10_000;
+/// How often a run with a cheap fitness saves its state (an expensive one saves after every iteration).
+const CHECKPOINT_EVERY: Duration = Duration::from_secs(2);
+
+impl TypedStage for Pso {
+    type Params = Params;
+    const KIND: &'static str = "pso";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str = "Particle swarm optimization of a vector or of control points against a named fitness";
+    const INPUTS: &'static [Port] =
+        &[Port::new::<ControlPoints>("start", "control points to optimize (from `control_points`)").optional()];
+    const OUTPUTS: &'static [Port] = &[
+        Port::new::<PsoResult>("result", "best vector and fitness, the convergence trace and every evaluation"),
+        Port::new::<Metrics>("metrics", "best and start fitness, evaluations, iterations, failures"),
+        Port::new::<FigureSvg>("figure", "convergence; with control points, the demo's and the optimized ones"),
+        Port::new::<FigurePng>("figure_png", "the convergence figure (PNG)"),
+    ];
+
+    fn randomized(_: &Params) -> bool {
+        true
+    }
+
+    fn files(p: &Params) -> Vec<String> {
+        p.fitness.files.clone()
+    }
+
+    fn validate(p: &Params) -> Vec<ParamError> {
+        let mut e = crate::figures::check_panels(p.panel_width, p.panel_height, p.dpi);
+        let f = &p.fitness;
+        match (&f.benchmark, &f.command) {
+            (Some(_), Some(_)) => e.push(ParamError::new(&["fitness"], "`fitness` names both a `benchmark` and a `command`").with_hint("keep one")),
+            (None, None) => e.push(
+                ParamError::new(&["fitness"], "`fitness` names no function")
+                    .with_hint("write `{ benchmark: rastrigin }` or `{ command: [python3, score.py] }`"),
+            ),
+            _ => {}
+        }
+        if f.command.as_ref().is_some_and(|c| c.is_empty() || c[0].is_empty()) {
+            e.push(ParamError::new(&["fitness", "command"], "`command` needs a program").with_hint("`command: [python3, score.py]`"));
+        }
+        if f.command.is_none() && (!f.files.is_empty() || f.timeout_secs != default_timeout()) {
+            e.push(ParamError::new(&["fitness"], "`timeout_secs` and `files` are for a `command` fitness"));
+        }
+        if !(f.timeout_secs > 0.0 && f.timeout_secs <= 86_400.0) {
+            e.push(ParamError::new(&["fitness", "timeout_secs"], format!("`timeout_secs` must be in (0, 86400], got {}", f.timeout_secs)));
+        }
+        if !(1..=100_000).contains(&p.particles) {
+            e.push(ParamError::new(&["particles"], format!("`particles` must be in 1..=100000, got {}", p.particles)));
+        }
+        if p.iterations == 0 {
+            e.push(ParamError::new(&["iterations"], "`iterations` must be at least 1"));
+        }
+        let budget = p.max_evaluations.unwrap_or(p.particles.saturating_mul(p.iterations));
+        if budget > MAX_EVALUATIONS {
+            e.push(
+                ParamError::new(&[if p.max_evaluations.is_some() { "max_evaluations" } else { "iterations" }], format!("the budget of {budget} evaluations exceeds {MAX_EVALUATIONS}"))
+                    .with_hint("fewer particles or iterations"),
+            );
+        }
+        if p.max_evaluations.is_some_and(|m| m < p.particles) {
+            e.push(ParamError::new(&["max_evaluations"], "`max_evaluations` is smaller than one iteration of `particles`"));
+        }
+        for (name, v) in [("inertia", p.inertia), ("cognitive", p.cognitive), ("social", p.social)] {
+            if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
+                e.push(ParamError::new(&[name], format!("`{name}` must be in [0, 10], got {v}")));
+            }
+        }
+        if p.velocity_clamp.is_some_and(|v| !(v > 0.0 && v.is_finite())) {
+            e.push(ParamError::new(&["velocity_clamp"], "`velocity_clamp` must be a positive fraction of the range"));
+        }
+        if p.patience == Some(0) {
+            e.push(ParamError::new(&["patience"], "`patience` must be at least 1 iteration"));
+        }
+        if !(p.tol >= 0.0 && p.tol.is_finite()) {
+            e.push(ParamError::new(&["tol"], format!("`tol` must be finite and ≥ 0, got {}", p.tol)));
+        }
+        if p.target.is_some_and(|t| !t.is_finite()) {
+            e.push(ParamError::new(&["target"], "`target` must be finite"));
+        }
+        if !(p.span > 0.0 && p.span.is_finite()) {
+            e.push(ParamError::new(&["span"], format!("`span` must be positive, got {}", p.span)));
+        }
+        if p.dims.is_some_and(|d| !(1..=MAX_DIMS).contains(&d)) {
+            e.push(ParamError::new(&["dims"], format!("`dims` must be in 1..={MAX_DIMS}")));
+        }
+        if let (Some(lo), Some(hi)) = (&p.lower, &p.upper) {
+            let dims = box_dims(p.dims, lo, hi);
+            let (lo, hi) = (lo.expand(dims), hi.expand(dims));
+            if lo.len() != dims || hi.len() != dims {
+                e.push(ParamError::new(&["lower"], format!("`lower` and `upper` need {dims} numbers each (`dims`)")));
+            } else if let Some(d) = (0..dims).find(|&d| !(lo[d].is_finite() && hi[d].is_finite() && lo[d] < hi[d])) {
+                e.push(ParamError::new(&["upper"], format!("dimension {d}: bounds must be finite with lower < upper, got [{}, {}]", lo[d], hi[d])));
+            }
+        } else if p.lower.is_some() != p.upper.is_some() {
+            e.push(ParamError::new(&[if p.lower.is_none() { "lower" } else { "upper" }], "`lower` and `upper` go together"));
+        }
+        e
+    }
+
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let start: Option<ControlPoints> = ctx.input_opt("start")?;
+        let problem = Problem::new(p, start)?;
+        let fitness: Box<dyn Fitness> = match (&p.fitness.benchmark, &p.fitness.command) {
+            (Some(b), _) => Box::new(*b),
+            (None, Some(argv)) => {
+                if !ctx.commands_allowed() {
+                    return Err(StageError::invalid(format!(
+                        "the fitness runs a program (`{}`), and this run does not allow programs",
+                        argv.join(" ")
+                    ))
+                    .with_hint("run again with `--allow-commands` if you trust this experiment"));
+                }
+                Box::new(CommandFitness::new(argv.clone(), Duration::from_secs_f64(p.fitness.timeout_secs), ctx.workdir()))
+            }
+            (None, None) => return Err(StageError::invalid("`fitness` names no function")),
+        };
+        let result = optimize(p, &problem, fitness.as_ref(), ctx)?;
+        let svg = convergence_figure(&result, &problem, p).svg()?;
+        ctx.output("figure_png", &FigurePng(rasterize(&svg, p.dpi)?))?;
+        ctx.output("figure", &FigureSvg(svg.into_bytes()))?;
+        ctx.output("metrics", &metrics(&result))?;
+        ctx.output("result", &result)
+    }
+}
+
+/// What is searched: a box, or control points around their demo values.
+struct Problem {
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    start: Option<Vec<f64>>,
+    points: Option<ControlPoints>,
+}
+
+impl Problem {
+    fn new(p: &Params, start: Option<ControlPoints>) -> Result<Self, StageError> {
+        match start {
+            Some(cp) => {
+                if p.lower.is_some() || p.dims.is_some() {
+                    return Err(StageError::invalid("`pso` has a `start` and a box (`dims`, `lower`, `upper`)")
+                        .with_hint("with control points the box is ± `span` around them; drop `dims`, `lower` and `upper`"));
+                }
+                let k = cp.basis.components.len();
+                let (mut lower, mut upper) = (Vec::new(), Vec::new());
+                let range: Vec<f64> = (0..k)
+                    .map(|d| {
+                        let (lo, hi) = cp.points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| (a.min(r[d]), b.max(r[d])));
+                        (hi - lo).max(1e-6)
+                    })
+                    .collect();
+                for row in &cp.points {
+                    for (d, v) in row.iter().enumerate() {
+                        lower.push(v - p.span * range[d]);
+                        upper.push(v + p.span * range[d]);
+                    }
+                }
+                let start = cp.points.iter().flatten().copied().collect();
+                Ok(Self { lower, upper, start: Some(start), points: Some(cp) })
+            }
+            None => {
+                let (Some(lo), Some(hi)) = (&p.lower, &p.upper) else {
+                    return Err(StageError::invalid("`pso` has nothing to search: no `start` input and no box")
+                        .with_hint("wire `inputs: { start: points/points }`, or give `dims`, `lower` and `upper`"));
+                };
+                let dims = box_dims(p.dims, lo, hi);
+                Ok(Self { lower: lo.expand(dims), upper: hi.expand(dims), start: None, points: None })
+            }
+        }
+    }
+
+    /// The servo trajectory a candidate stands for (control points only).
+    fn trajectory(&self, x: &[f64]) -> Option<ServoTrajectory> {
+        let cp = self.points.as_ref()?;
+        let k = cp.basis.components.len();
+        let rows: Vec<Vec<f64>> = x.chunks(k).map(<[f64]>::to_vec).collect();
+        Some(crate::control_points::servo(cp, &rows))
+    }
+}
+
+/// What a checkpoint holds: the swarm and everything recorded so far.
+#[derive(Serialize, Deserialize)]
+struct State {
+    swarm: Swarm,
+    log: Vec<PsoEvaluation>,
+    start_fitness: Option<f64>,
+    done: Option<StopReason>,
+}
+
+fn optimize(p: &Params, problem: &Problem, fitness: &dyn Fitness, ctx: &StageContext<'_>) -> Result<PsoResult, StageError> {
+    let settings = Settings {
+        particles: p.particles,
+        inertia: p.inertia,
+        cognitive: p.cognitive,
+        social: p.social,
+        topology: p.topology,
+        boundary: p.boundary,
+        velocity_clamp: p.velocity_clamp,
+    };
+    let stop = Stop {
+        max_evaluations: p.max_evaluations.unwrap_or(p.particles * p.iterations),
+        patience: p.patience,
+        tol: p.tol,
+        target: p.target.map(|t| p.goal.internal(t)),
+    };
+    let seed = ctx.seed()?;
+    let mut state = match ctx.checkpoint().and_then(|b| serde_json::from_slice::<State>(&b).ok()) {
+        Some(s) if s.swarm.settings == settings && s.swarm.lower == problem.lower => {
+            ctx.warn(format!("resuming from iteration {} (a checkpoint of an interrupted run)", s.swarm.iteration));
+            s
+        }
+        _ => State {
+            swarm: Swarm::new(settings, problem.lower.clone(), problem.upper.clone(), problem.start.as_deref(), seed),
+            log: Vec::new(),
+            start_fitness: None,
+            done: None,
+        },
+    };
+    let memo_prefix = memo_prefix(p, problem, ctx);
+    let total_iterations = stop.max_evaluations / p.particles;
+    let mut saved = Instant::now();
+    while state.done.is_none() {
+        ctx.check_cancel()?;
+        let iteration = state.swarm.iteration;
+        let jobs: Vec<(usize, Vec<f64>)> = state.swarm.x.iter().cloned().enumerate().collect();
+        let cancelled = || ctx.cancelled();
+        let answers = ctx.par_map(&jobs, |(particle, x)| {
+            let id = iteration * p.particles + particle;
+            evaluate(fitness, problem, &memo_prefix, Candidate { id, iteration, particle: *particle, x, trajectory: None }, &cancelled, ctx)
+        });
+        ctx.check_cancel()?;
+        let mut values = Vec::with_capacity(answers.len());
+        for ((particle, x), answer) in jobs.into_iter().zip(answers) {
+            let (fitness, failure) = match answer {
+                Ok(f) => (Some(f), None),
+                Err(Failure::Candidate(why)) => (None, Some(why)),
+                Err(Failure::Fatal(e)) => return Err(e),
+            };
+            values.push(fitness.map_or(f64::INFINITY, |f| p.goal.internal(f)));
+            if iteration == 0 && particle == 0 && problem.start.is_some() {
+                state.start_fitness = fitness;
+            }
+            state.log.push(PsoEvaluation { iteration, particle, x, fitness, failure });
+        }
+        state.done = state.swarm.observe(&values, &stop);
+        let best = state.swarm.best().1;
+        let shown = if best.is_finite() { format!("{:.6}", p.goal.internal(best)) } else { "none yet".into() };
+        ctx.progress((iteration + 1) as f64 / total_iterations.max(1) as f64, &format!("iteration {} of {total_iterations}, best {shown}", iteration + 1));
+        if state.done.is_none() && (fitness.expensive() || saved.elapsed() >= CHECKPOINT_EVERY) {
+            let bytes = serde_json::to_vec(&state).map_err(|e| StageError::new(format!("cannot encode the checkpoint: {e}")))?;
+            ctx.save_checkpoint(&bytes)?;
+            saved = Instant::now();
+        }
+    }
+    let (best_x, best) = state.swarm.best();
+    if !best.is_finite() {
+        let first = state.log.iter().find_map(|e| e.failure.clone()).unwrap_or_default();
+        return Err(StageError::new(format!("every one of {} evaluations failed; the first: {first}", state.log.len()))
+            .with_hint("check the fitness on one candidate by hand (docs/fitness-command.md shows how)"));
+    }
+    let user = |v: f64| (v.is_finite()).then(|| p.goal.internal(v));
+    Ok(PsoResult {
+        goal: match p.goal {
+            Goal::Minimize => "minimize".into(),
+            Goal::Maximize => "maximize".into(),
+        },
+        fitness: serde_json::to_value(&p.fitness).unwrap_or_default(),
+        lower: problem.lower.clone(),
+        upper: problem.upper.clone(),
+        start: problem.start.clone(),
+        start_fitness: state.start_fitness,
+        best: best_x.to_vec(),
+        best_fitness: p.goal.internal(best),
+        stopped: match state.done {
+            Some(StopReason::Stall) => "stall".into(),
+            Some(StopReason::Target) => "target".into(),
+            _ => "budget".into(),
+        },
+        iterations: state.swarm.trace.len(),
+        evaluations: state.log.len(),
+        failed: state.log.iter().filter(|e| e.fitness.is_none()).count(),
+        trace: state
+            .swarm
+            .trace
+            .iter()
+            .map(|t| PsoIteration { iteration: t.iteration, best: user(t.best), mean: t.mean.map(|m| p.goal.internal(m)), failed: t.failed })
+            .collect(),
+        log: state.log,
+    })
+}
+
+/// The part of a memo key every candidate shares: the stage version, the fitness definition, the content of its
+/// files and, for control points, what turns a candidate into a trajectory.
+fn memo_prefix(p: &Params, problem: &Problem, ctx: &StageContext<'_>) -> Vec<u8> {
+    let mut key = b"lfd-pso-evaluation-v1\0".to_vec();
+    key.extend_from_slice(serde_json::to_string(&p.fitness).unwrap_or_default().as_bytes());
+    for f in ctx.files {
+        key.extend_from_slice(f.path.as_bytes());
+        key.extend_from_slice(&f.hash.0);
+    }
+    if let Some(cp) = &problem.points {
+        key.extend_from_slice(serde_json::to_string(cp).unwrap_or_default().as_bytes());
+    }
+    pipeline::hash::ContentHash::of(&key).0.to_vec()
+}
+
+/// Scores one candidate, from the memo when an expensive fitness has scored these bytes before. Failures are not
+/// memoized: a rerun tries again.
+fn evaluate(
+    fitness: &dyn Fitness,
+    problem: &Problem,
+    prefix: &[u8],
+    candidate: Candidate<'_>,
+    cancelled: &(dyn Fn() -> bool + Sync),
+    ctx: &StageContext<'_>,
+) -> Result<f64, Failure> {
+    let key = fitness.expensive().then(|| {
+        let mut k = prefix.to_vec();
+        for v in candidate.x {
+            k.extend_from_slice(&v.to_le_bytes());
+        }
+        k
+    });
+    if let Some(k) = &key
+        && let Some(b) = ctx.memo_get(k)
+        && let Ok(bytes) = <[u8; 8]>::try_from(b.as_slice())
+    {
+        return Ok(f64::from_le_bytes(bytes));
+    }
+    let trajectory = problem.trajectory(candidate.x);
+    let f = fitness.evaluate(&Candidate { trajectory: trajectory.as_ref(), ..candidate }, cancelled)?;
+    if let Some(k) = &key {
+        ctx.memo_put(k, &f.to_le_bytes()).map_err(Failure::Fatal)?;
+    }
+    Ok(f)
+}
+
+fn metrics(r: &PsoResult) -> Metrics {
+    let mut values = BTreeMap::new();
+    values.insert("best".to_owned(), r.best_fitness);
+    if let Some(s) = r.start_fitness {
+        values.insert("start".to_owned(), s);
+    }
+    values.insert("evaluations".to_owned(), r.evaluations as f64);
+    values.insert("iterations".to_owned(), r.iterations as f64);
+    values.insert("failed".to_owned(), r.failed as f64);
+    Metrics { values }
+}
+
+/// Best and mean fitness per iteration; with control points, each latent coordinate's demo and optimized points.
+fn convergence_figure(r: &PsoResult, problem: &Problem, p: &Params) -> Charts {
+    let best: Vec<(f64, f64)> = r.trace.iter().filter_map(|t| t.best.map(|b| (t.iteration as f64, b))).collect();
+    let mean: Vec<(f64, f64)> = r.trace.iter().filter_map(|t| t.mean.map(|m| (t.iteration as f64, m))).collect();
+    let mut panels = vec![Panel {
+        title: format!("convergence ({})", r.goal),
+        x_desc: "iteration".into(),
+        y_desc: "fitness".into(),
+        series: vec![Series::line("best so far", best, PALETTE[0], 2), Series::line("iteration mean", mean, PALETTE[4], 1)],
+        log_y: p.goal == Goal::Minimize,
+    }];
+    if let Some(cp) = &problem.points {
+        let k = cp.basis.components.len();
+        for d in 0..k.min(3) {
+            let demo: Vec<(f64, f64)> = cp.time_secs.iter().zip(&cp.points).map(|(t, x)| (*t, x[d])).collect();
+            let best: Vec<(f64, f64)> = cp.time_secs.iter().zip(r.best.chunks(k)).map(|(t, x)| (*t, x[d])).collect();
+            let mut demo_line = Series::line("demo's control points", demo, PALETTE[3], 1);
+            demo_line.marker = 4;
+            let mut best_line = Series::line("optimized", best, PALETTE[1], 2);
+            best_line.marker = 4;
+            panels.push(Panel {
+                title: format!("control points, ξ{}", d + 1),
+                x_desc: "t (s)".into(),
+                y_desc: format!("ξ{}", d + 1),
+                series: vec![demo_line, best_line],
+                log_y: false,
+            });
+        }
+    }
+    Charts { panels, cols: 1, size: (p.panel_width, p.panel_height) }
+}
