@@ -19,8 +19,8 @@ use pipeline::Registry;
 /// declarations, the registry, the schema (`lfd schema`) and the stage tables of the README and ARCHITECTURE
 /// (`lfd stages --markdown`, checked by a freshness test) all come from this one list.
 macro_rules! stage_kinds {
-    ($($module:ident::$kind:ident),* $(,)?) => {
-        $(mod $module;)*
+    ($($(#[$meta:meta])* $module:ident::$kind:ident),* $(,)?) => {
+        $($(#[$meta])* mod $module;)*
 
         /// Every stage kind.
         pub fn registry() -> Registry {
@@ -29,14 +29,14 @@ macro_rules! stage_kinds {
 
         /// Every stage kind, boxed, for a registry that adds its own (tests).
         pub fn all() -> Vec<Box<dyn pipeline::Stage>> {
-            vec![$(typed::boxed::<$module::$kind>()),*]
+            vec![$($(#[$meta])* typed::boxed::<$module::$kind>()),*]
         }
 
         /// The YAML example in a stage kind's documentation (the first ```` ```yaml ```` block of its file's `//!`
         /// comment), so that `lfd stages KIND` shows it and a test checks that every example is valid.
         pub fn example(kind: &str) -> Option<String> {
             let sources: &[(&str, &str)] =
-                &[$((<$module::$kind as TypedStage>::KIND, include_str!(concat!(stringify!($module), ".rs")))),*];
+                &[$($(#[$meta])* (<$module::$kind as TypedStage>::KIND, include_str!(concat!(stringify!($module), ".rs")))),*];
             let (_, source) = sources.iter().find(|(k, _)| *k == kind)?;
             doc_example(source)
         }
@@ -75,4 +75,6 @@ stage_kinds! {
     control_points::ControlPointsStage,
     pso::Pso,
     servo_trajectory::ServoTrajectoryStage,
+    #[cfg(feature = "sim")]
+    simulate::Simulate,
 }

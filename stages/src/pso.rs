@@ -113,6 +113,18 @@ pub struct FitnessSpec {
     /// `docs/fitness-command.md`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub command: Option<Vec<String>>,
+    /// A simulated score of the candidate's motion: `rollover` or `standup` (needs `robot` and `initial`, and
+    /// control points to optimize).
+    #[cfg(feature = "sim")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim: Option<crate::fitness::SimScore>,
+    /// The robot's URDF for `sim`, relative to the experiment.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
+    /// Where a `sim` motion starts: `back`, `front` or `standing`.
+    #[cfg(feature = "sim")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial: Option<crate::algo::sim::InitialPose>,
     /// Seconds a command may take per candidate (default 60).
     #[serde(default = "default_timeout", skip_serializing_if = "is_default_timeout")]
     pub timeout_secs: f64,
@@ -120,6 +132,21 @@ pub struct FitnessSpec {
     /// keys, so editing the scoring script scores again.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub files: Vec<String>,
+}
+
+impl FitnessSpec {
+    fn is_sim(&self) -> bool {
+        #[cfg(feature = "sim")]
+        return self.sim.is_some();
+        #[cfg(not(feature = "sim"))]
+        false
+    }
+    fn has_initial(&self) -> bool {
+        #[cfg(feature = "sim")]
+        return self.initial.is_some();
+        #[cfg(not(feature = "sim"))]
+        false
+    }
 }
 
 /// A bound for every dimension, or one per dimension.
@@ -214,19 +241,22 @@ impl TypedStage for Pso {
     }
 
     fn files(p: &Params) -> Vec<String> {
-        p.fitness.files.clone()
+        p.fitness.files.iter().chain(&p.fitness.robot).cloned().collect()
     }
 
     fn validate(p: &Params) -> Vec<ParamError> {
         let mut e = crate::figures::check_panels(p.panel_width, p.panel_height, p.dpi);
         let f = &p.fitness;
-        match (&f.benchmark, &f.command) {
-            (Some(_), Some(_)) => e.push(ParamError::new(&["fitness"], "`fitness` names both a `benchmark` and a `command`").with_hint("keep one")),
-            (None, None) => e.push(
+        match usize::from(f.benchmark.is_some()) + usize::from(f.command.is_some()) + usize::from(f.is_sim()) {
+            0 => e.push(
                 ParamError::new(&["fitness"], "`fitness` names no function")
-                    .with_hint("write `{ benchmark: rastrigin }` or `{ command: [python3, score.py] }`"),
+                    .with_hint("write `{ benchmark: rastrigin }`, `{ command: [python3, score.py] }` or `{ sim: rollover, robot: robots/nao.urdf, initial: back }`"),
             ),
-            _ => {}
+            1 => {}
+            _ => e.push(ParamError::new(&["fitness"], "`fitness` names more than one of `benchmark`, `command` and `sim`").with_hint("keep one")),
+        }
+        if f.is_sim() != f.robot.is_some() || f.is_sim() != f.has_initial() {
+            e.push(ParamError::new(&["fitness"], "a `sim` fitness needs `robot` and `initial`, and only it takes them"));
         }
         if f.command.as_ref().is_some_and(|c| c.is_empty() || c[0].is_empty()) {
             e.push(ParamError::new(&["fitness", "command"], "`command` needs a program").with_hint("`command: [python3, score.py]`"));
@@ -304,6 +334,17 @@ impl TypedStage for Pso {
                     .with_hint("run again with `--allow-commands` if you trust this experiment"));
                 }
                 Box::new(CommandFitness::new(argv.clone(), Duration::from_secs_f64(p.fitness.timeout_secs), ctx.workdir()))
+            }
+            #[cfg(feature = "sim")]
+            (None, None) if p.fitness.sim.is_some() => {
+                let robot = p.fitness.robot.clone().unwrap_or_default();
+                Box::new(crate::fitness::SimFitness {
+                    urdf: crate::simulate::urdf_text(ctx.files, &robot)?,
+                    robot,
+                    initial: p.fitness.initial.unwrap_or(crate::algo::sim::InitialPose::Back),
+                    score: p.fitness.sim.unwrap_or(crate::fitness::SimScore::Rollover),
+                    settings: crate::algo::sim::Settings::default(),
+                })
             }
             (None, None) => return Err(StageError::invalid("`fitness` names no function")),
         };

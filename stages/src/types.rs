@@ -547,6 +547,10 @@ pipeline::json_artifact!(Latent, "Latent");
 pipeline::json_artifact!(ControlPoints, "ControlPoints");
 pipeline::json_artifact!(ServoTrajectory, "ServoTrajectory");
 pipeline::json_artifact!(PsoResult, "PsoResult");
+#[cfg(feature = "sim")]
+pub use crate::algo::sim::Run as SimRun;
+#[cfg(feature = "sim")]
+pipeline::json_artifact!(SimRun, "SimRun");
 
 pub use crate::algo::robot::RobotModel;
 pipeline::json_artifact!(RobotModel, "Robot");

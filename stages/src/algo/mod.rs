@@ -13,5 +13,7 @@ pub mod pso;
 pub mod reproduce;
 pub mod robot;
 pub mod select;
+#[cfg(feature = "sim")]
+pub mod sim;
 pub mod smooth;
 pub mod synth;

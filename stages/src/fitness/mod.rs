@@ -3,8 +3,12 @@
 //! decides the order, the threads and the memo.
 
 mod command;
+#[cfg(feature = "sim")]
+mod sim;
 
 pub(crate) use command::CommandFitness;
+#[cfg(feature = "sim")]
+pub(crate) use sim::{Score as SimScore, SimFitness};
 
 use crate::algo::pso::Benchmark;
 use crate::types::ServoTrajectory;

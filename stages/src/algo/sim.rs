@@ -1,0 +1,421 @@
+//! Physics simulation of a robot from its URDF (rapier3d, through rapier3d-urdf): the links as one multibody on a
+//! ground plane, gravity −Z, a position motor per joint, a servo trajectory played on it. Pure: the URDF text and
+//! the trajectory arrive as arguments; no IO, no threads, no clock. Deterministic: one world per call, stepped
+//! sequentially, so the same inputs give the same bits.
+//!
+//! **Model.** Multibody joints (reduced coordinates), not impulse joints: a multibody cannot violate its joints, which
+//! is what a servo-driven robot does, at the price of speed (rapier's docs recommend it for robotics). The links keep
+//! the URDF's masses and inertias and its collision shapes; adjacent links do not collide, other pairs of links do
+//! (the arms against the torso). A joint's motor drives it to its target with `stiffness` and `damping` (rapier's
+//! acceleration-based model), its force capped at the URDF's `effort`; the target moves towards the trajectory's
+//! value at no more than the URDF's `velocity`, so commanded motion respects both limits, and the joint's own
+//! limits are hard limits of the multibody. `RHipYawPitch` follows `LHipYawPitch` (the Nao's one hip motor).
+//! Contacts with the ground use Coulomb friction `friction`.
+//!
+//! **Timing.** A fixed step of 1/`step_hz` s (default 200 Hz: the Nao's servo loop is 100 Hz, and half of that step
+//! keeps the 5 kg body's contacts stable with 4 solver iterations). Before the trajectory the robot lies or stands
+//! still for `settle_secs` at the trajectory's first posture; after its end the last posture is held for `hold_secs`.
+
+use crate::types::ServoTrajectory;
+use rapier3d::math::{Pose, Vector};
+use rapier3d::prelude::*;
+use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
+use serde::{Deserialize, Serialize};
+
+/// How the robot starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialPose {
+    /// Lying on its back (the torso's front axis up).
+    Back,
+    /// Lying on its front.
+    Front,
+    /// Standing upright on its soles.
+    Standing,
+}
+
+/// Simulation settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Settings {
+    pub step_hz: f64,
+    pub stiffness: f64,
+    pub damping: f64,
+    pub friction: f64,
+    pub settle_secs: f64,
+    pub hold_secs: f64,
+    /// States recorded per second.
+    pub record_hz: f64,
+    /// Scale of every link's mass and inertia (1: as in the URDF), for robustness checks.
+    pub mass_scale: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            step_hz: 200.0,
+            stiffness: 1e5,
+            damping: 1e3,
+            friction: 0.8,
+            settle_secs: 0.5,
+            hold_secs: 1.0,
+            record_hz: 50.0,
+            mass_scale: 1.0,
+        }
+    }
+}
+
+/// What a simulation gives back.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Run {
+    /// Times of the recorded states (s; 0 is the trajectory's start, negative while settling).
+    pub time_secs: Vec<f64>,
+    pub link_names: Vec<String>,
+    /// Per recorded time, per link: position x y z (m) and orientation w x y z.
+    pub poses: Vec<Vec<[f64; 7]>>,
+    /// Per recorded time: the height of the head link (m) and the torso's front (x) and up (z) axes' z component.
+    pub head_height: Vec<f64>,
+    pub front_z: Vec<f64>,
+    pub up_z: Vec<f64>,
+    /// Per recorded time: the number of links touching the ground.
+    pub ground_contacts: Vec<usize>,
+    /// RMS and largest difference between commanded and reached joint angles while the trajectory plays (rad).
+    pub tracking_rms: f64,
+    pub tracking_max: f64,
+}
+
+/// Why a simulation has no result.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("the URDF does not load into the simulator: {0}")]
+    Urdf(String),
+    #[error("joint `{0}` of the trajectory is not a moving joint of the robot")]
+    UnknownJoint(String),
+    #[error("the robot has no link `{0}` (needed for {1})")]
+    MissingLink(String, &'static str),
+    #[error("the trajectory's `{joint}` is not a finite angle at t = {time} s")]
+    NonFiniteTrajectory { joint: String, time: f64 },
+    #[error("the simulation became unstable at t = {time:.3} s: {what}")]
+    Unstable { time: f64, what: String },
+}
+
+/// Fastest a link may move before the state counts as blown up (m/s).
+const MAX_SPEED: f32 = 100.0;
+
+/// Plays `trajectory` on the robot of `urdf` from `initial`.
+pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, s: &Settings) -> Result<Run, SimError> {
+    let (robot, description) = UrdfRobot::from_str(urdf, loader_options(Pose::IDENTITY, s), std::path::Path::new(""))
+        .map_err(|e| SimError::Urdf(e.to_string()))?;
+    let joint_names: Vec<String> =
+        robot.joints.iter().map(|j| description.joints[j.urdf_joint_index].name.clone()).collect();
+    let link_names: Vec<String> =
+        robot.links.iter().map(|l| description.links[l.urdf_link_index].name.clone()).collect();
+    // Which trajectory column drives each rapier joint (the mimic follows its master).
+    let mut drive: Vec<Option<usize>> = vec![None; joint_names.len()];
+    for (t, row) in trajectory.time_secs.iter().zip(&trajectory.positions) {
+        if let Some(j) = row.iter().position(|v| !v.is_finite()) {
+            return Err(SimError::NonFiniteTrajectory { joint: trajectory.joint_names[j].clone(), time: *t });
+        }
+    }
+    for name in &trajectory.joint_names {
+        if !joint_names.iter().enumerate().any(|(i, n)| {
+            n == name && description.joints[robot.joints[i].urdf_joint_index].joint_type != urdf_rs::JointType::Fixed
+        }) {
+            return Err(SimError::UnknownJoint(name.clone()));
+        }
+    }
+    for (i, j) in robot.joints.iter().enumerate() {
+        let uj = &description.joints[j.urdf_joint_index];
+        let source = uj.mimic.as_ref().map_or(uj.name.as_str(), |m| m.joint.as_str());
+        drive[i] = trajectory.joint_names.iter().position(|n| n == source);
+    }
+    let limits: Vec<(f32, f32)> = robot
+        .joints
+        .iter()
+        .map(|j| {
+            let l = &description.joints[j.urdf_joint_index].limit;
+            (l.effort as f32, l.velocity as f32)
+        })
+        .collect();
+    let torso = link_index(&link_names, "torso", "the torso's orientation")?;
+    let head = link_index(&link_names, "Head", "the head height")?;
+
+    // Place the robot: rotate into the initial pose, then lift it so its lowest point rests on the ground.
+    let turn = match initial {
+        InitialPose::Back => Rotation::from_rotation_y(-std::f32::consts::FRAC_PI_2),
+        InitialPose::Front => Rotation::from_rotation_y(std::f32::consts::FRAC_PI_2),
+        InitialPose::Standing => Rotation::IDENTITY,
+    };
+    let lowest = {
+        let (probe, _) =
+            UrdfRobot::from_str(urdf, loader_options(Pose::from_rotation(turn), s), std::path::Path::new(""))
+                .map_err(|e| SimError::Urdf(e.to_string()))?;
+        let mut world = PhysicsWorld::new();
+        let h = probe.insert_using_multibody_joints(
+            &mut world.bodies,
+            &mut world.colliders,
+            &mut world.multibody_joints,
+            UrdfMultibodyOptions::empty(),
+        );
+        h.links
+            .iter()
+            .flat_map(|l| &l.colliders)
+            .map(|c| world.colliders[c.handle].compute_aabb().mins.z)
+            .fold(f32::INFINITY, f32::min)
+    };
+    let shift = Pose::from_parts(Vector::new(0.0, 0.0, 0.002 - lowest), turn);
+    let (robot, _) = UrdfRobot::from_str(urdf, loader_options(shift, s), std::path::Path::new(""))
+        .map_err(|e| SimError::Urdf(e.to_string()))?;
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::new(0.0, 0.0, -9.81);
+    world.integration_parameters.dt = (1.0 / s.step_hz) as f32;
+    let ground = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.1)));
+    world.insert_collider(ColliderBuilder::cuboid(20.0, 20.0, 0.1).friction(s.friction as f32), Some(ground));
+    let handles = robot.insert_using_multibody_joints(
+        &mut world.bodies,
+        &mut world.colliders,
+        &mut world.multibody_joints,
+        UrdfMultibodyOptions::empty(),
+    );
+    for h in &handles.links {
+        for c in &h.colliders {
+            if let Some(co) = world.colliders.get_mut(c.handle) {
+                co.set_friction(s.friction as f32);
+            }
+        }
+    }
+
+    let dt = 1.0 / s.step_hz;
+    let start = -s.settle_secs;
+    let end = trajectory.time_secs.last().copied().unwrap_or(0.0) + s.hold_secs;
+    let steps = ((end - start) * s.step_hz).round() as usize;
+    let record_every = ((s.step_hz / s.record_hz).round() as usize).max(1);
+    let mut targets: Vec<f32> =
+        (0..handles.joints.len()).map(|i| drive[i].map_or(0.0, |c| sample(trajectory, c, 0.0) as f32)).collect();
+    let mut run = Run {
+        time_secs: Vec::new(),
+        link_names: link_names.clone(),
+        poses: Vec::new(),
+        head_height: Vec::new(),
+        front_z: Vec::new(),
+        up_z: Vec::new(),
+        ground_contacts: Vec::new(),
+        tracking_rms: 0.0,
+        tracking_max: 0.0,
+    };
+    let (mut sq, mut count) = (0.0f64, 0usize);
+    for k in 0..=steps {
+        let t = start + k as f64 * dt;
+        // Command: each target moves towards the trajectory at no more than the joint's speed limit.
+        for (i, jh) in handles.joints.iter().enumerate() {
+            let Some(jh) = jh.joint else { continue };
+            let want = drive[i].map_or(targets[i], |c| sample(trajectory, c, t.max(0.0)) as f32);
+            let (effort, speed) = limits[i];
+            let step = speed * dt as f32;
+            targets[i] += (want - targets[i]).clamp(-step, step);
+            if let Some((mb, link)) = world.multibody_joints.get_mut(jh)
+                && let Some(l) = mb.link_mut(link)
+            {
+                l.joint.data.set_motor_position(JointAxis::AngX, targets[i], s.stiffness as f32, s.damping as f32);
+                l.joint.data.set_motor_max_force(JointAxis::AngX, effort);
+            }
+        }
+        if k % record_every == 0 {
+            record(&mut run, &world, &handles, t, torso, head, ground);
+            if t >= 0.0 && t <= end - s.hold_secs {
+                for (i, jh) in handles.joints.iter().enumerate() {
+                    let (Some(jh), Some(c)) = (jh.joint, drive[i]) else { continue };
+                    if let Some((mb, link)) = world.multibody_joints.get(jh)
+                        && let Some(l) = mb.link(link)
+                    {
+                        let q = f64::from(l.joint.coords()[3]);
+                        let e = (q - sample(trajectory, c, t)).abs();
+                        sq += e * e;
+                        count += 1;
+                        run.tracking_max = run.tracking_max.max(e);
+                    }
+                }
+            }
+        }
+        if k < steps {
+            world.step();
+            if !world.quarantine().is_empty() {
+                return Err(SimError::Unstable { time: t, what: "a body's state became non-finite".into() });
+            }
+            for h in &handles.links {
+                let b = &world.bodies[h.body];
+                if !(b.linvel().length() < MAX_SPEED) {
+                    return Err(SimError::Unstable {
+                        time: t,
+                        what: format!(
+                            "link `{}` moves at {} m/s",
+                            link_names[handles.links.iter().position(|x| x.body == h.body).unwrap_or(0)],
+                            b.linvel().length()
+                        ),
+                    });
+                }
+            }
+        }
+    }
+    run.tracking_rms = if count > 0 { (sq / count as f64).sqrt() } else { 0.0 };
+    Ok(run)
+}
+
+fn loader_options(shift: Pose, s: &Settings) -> UrdfLoaderOptions {
+    let _ = s;
+    UrdfLoaderOptions { shift, enable_joint_collisions: false, ..UrdfLoaderOptions::default() }
+}
+
+fn link_index(names: &[String], name: &str, what: &'static str) -> Result<usize, SimError> {
+    names.iter().position(|n| n == name).ok_or_else(|| SimError::MissingLink(name.to_owned(), what))
+}
+
+/// The trajectory's column `c` at time `t` (linear between samples, held outside).
+fn sample(traj: &ServoTrajectory, c: usize, t: f64) -> f64 {
+    let ts = &traj.time_secs;
+    if ts.is_empty() {
+        return 0.0;
+    }
+    if t <= ts[0] {
+        return traj.positions[0][c];
+    }
+    let n = ts.len();
+    if t >= ts[n - 1] {
+        return traj.positions[n - 1][c];
+    }
+    let i = ts.partition_point(|&x| x <= t) - 1;
+    let a = (t - ts[i]) / (ts[i + 1] - ts[i]);
+    traj.positions[i][c] * (1.0 - a) + traj.positions[i + 1][c] * a
+}
+
+fn record(
+    run: &mut Run,
+    world: &PhysicsWorld,
+    handles: &rapier3d_urdf::UrdfRobotHandles<Option<MultibodyJointHandle>>,
+    t: f64,
+    torso: usize,
+    head: usize,
+    ground: RigidBodyHandle,
+) {
+    let poses: Vec<[f64; 7]> = handles
+        .links
+        .iter()
+        .map(|h| {
+            let p = world.bodies[h.body].position();
+            let (v, q) = (p.translation, p.rotation);
+            [
+                f64::from(v.x),
+                f64::from(v.y),
+                f64::from(v.z),
+                f64::from(q.w),
+                f64::from(q.x),
+                f64::from(q.y),
+                f64::from(q.z),
+            ]
+        })
+        .collect();
+    let rot = world.bodies[handles.links[torso].body].position().rotation;
+    run.front_z.push(f64::from((rot * Vector::X).z));
+    run.up_z.push(f64::from((rot * Vector::Z).z));
+    run.head_height.push(poses[head][2]);
+    let touching = handles
+        .links
+        .iter()
+        .filter(|h| {
+            h.colliders.iter().any(|c| {
+                world.narrow_phase.contact_pairs_with(c.handle).any(|pair| {
+                    pair.has_any_active_contact()
+                        && [pair.collider1, pair.collider2].iter().any(|o| {
+                            world.colliders.get(*o).and_then(rapier3d::geometry::Collider::parent) == Some(ground)
+                        })
+                })
+            })
+        })
+        .count();
+    run.ground_contacts.push(touching);
+    run.time_secs.push(t);
+    run.poses.push(poses);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const NAO: &str = include_str!("../../../experiments/robots/nao.urdf");
+
+    fn hold(names: &[&str], value: f64, secs: f64) -> ServoTrajectory {
+        ServoTrajectory {
+            time_secs: vec![0.0, secs],
+            joint_names: names.iter().map(|n| (*n).to_owned()).collect(),
+            positions: vec![vec![value; names.len()]; 2],
+        }
+    }
+
+    #[test]
+    fn a_free_falling_box_follows_the_closed_form() {
+        // Gravity −Z, a fixed 200 Hz step: z(t) = z_0 − g t²/2 to first order in dt, for a second of fall.
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = 1.0 / 200.0;
+        let b = world.insert_body(RigidBodyBuilder::dynamic().translation(Vector::new(0.0, 0.0, 10.0)));
+        world.insert_collider(ColliderBuilder::cuboid(0.1, 0.1, 0.1), Some(b));
+        let dt = 1.0 / 200.0;
+        for n in 1..=200u32 {
+            world.step();
+            let z = f64::from(world.bodies[b].translation().z);
+            let n = f64::from(n);
+            let t = n * dt;
+            // A first-order integrator is within g·dt·t of the closed form (plus f32 rounding at 10 m).
+            assert!((z - (10.0 - 9.81 * t * t / 2.0)).abs() <= 9.81 * dt * t + 1e-5, "step {n}: {z}");
+        }
+    }
+
+    #[test]
+    fn the_robot_holding_its_zero_pose_stands_for_five_seconds_and_repeats_bit_for_bit() {
+        let t = hold(&["HeadYaw"], 0.0, 4.0);
+        let a = simulate(NAO, &t, InitialPose::Standing, &Settings::default()).unwrap();
+        let n = a.time_secs.len();
+        assert!(a.time_secs[n - 1] - a.time_secs[0] >= 5.0);
+        assert!(a.up_z.iter().all(|z| *z > 0.98), "tilted: {}", a.up_z.iter().copied().fold(1.0, f64::min));
+        assert!(a.head_height[n - 1] > 0.95 * a.head_height[0], "{} -> {}", a.head_height[0], a.head_height[n - 1]);
+        assert!(a.ground_contacts[n - 1] >= 2, "both feet on the ground");
+        // Deterministic: the same bits again, and from another thread at the same time.
+        let again = std::thread::scope(|s| {
+            let h = s.spawn(|| simulate(NAO, &t, InitialPose::Standing, &Settings::default()).unwrap());
+            let here = simulate(NAO, &t, InitialPose::Standing, &Settings::default()).unwrap();
+            (here, h.join().unwrap())
+        });
+        assert_eq!(a, again.0);
+        assert_eq!(a, again.1);
+    }
+
+    #[test]
+    fn a_joint_commanded_past_its_limit_stays_within_it() {
+        // HeadYaw's limit is ±2.0857 rad; command 3 rad and measure the head's yaw against the torso.
+        let t = hold(&["HeadYaw"], 3.0, 2.0);
+        let r = simulate(NAO, &t, InitialPose::Standing, &Settings::default()).unwrap();
+        let torso = r.link_names.iter().position(|n| n == "torso").unwrap();
+        let head = r.link_names.iter().position(|n| n == "Head").unwrap();
+        let q =
+            |p: &[f64; 7]| nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(p[3], p[4], p[5], p[6]));
+        let mut largest: f64 = 0.0;
+        for poses in &r.poses {
+            largest = largest.max(q(&poses[torso]).angle_to(&q(&poses[head])));
+        }
+        assert!(largest > 2.0 && largest < 2.0857 + 0.01, "head yaw reached {largest}");
+    }
+
+    #[test]
+    fn unknown_joints_and_non_finite_states_are_errors() {
+        let e = simulate(NAO, &hold(&["Tail"], 0.0, 1.0), InitialPose::Back, &Settings::default()).unwrap_err();
+        assert_eq!(e, SimError::UnknownJoint("Tail".into()));
+        let e =
+            simulate(NAO, &hold(&["HeadYaw", "LKneePitch"], f64::NAN, 1.0), InitialPose::Back, &Settings::default())
+                .unwrap_err();
+        assert_eq!(e, SimError::NonFiniteTrajectory { joint: "HeadYaw".into(), time: 0.0 });
+        // Even motors far too stiff for the step stay finite (rapier's acceleration-based motors are implicit).
+        let wild = Settings { stiffness: 1e12, damping: 0.0, step_hz: 50.0, ..Settings::default() };
+        let r =
+            simulate(NAO, &hold(&["LShoulderPitch", "LKneePitch"], 2.0, 1.0), InitialPose::Standing, &wild).unwrap();
+        assert!(r.poses.iter().flatten().flatten().all(|v: &f64| v.is_finite()) && r.tracking_rms.is_finite());
+    }
+}

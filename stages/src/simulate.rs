@@ -1,0 +1,245 @@
+//! `simulate`: plays a servo trajectory on the robot in a physics simulation (rapier3d; `algo::sim` has the model:
+//! one multibody from the URDF, ground with friction, gravity −Z, a position motor per joint within the URDF's
+//! effort and speed limits, a fixed 200 Hz step) from a named initial pose, and records every link's pose over time.
+//! Pure: the URDF arrives as a file the engine read, the trajectory as an input.
+//!
+//! Metrics: the torso's front axis at the end (`front_z_end`: +1 lying on the back, −1 on the front), its up axis
+//! (`up_z_end`), the head height at the end and its lowest and highest, `fell` (1 when the start was standing and
+//! the torso ends tilted more than 60°), the joint tracking error (RMS and largest, rad), and the two scores that
+//! `pso` maximizes with a `sim` fitness: `rollover` = (1 − front_z_end) / 2 (0 on the back, ½ on a side, 1 on the
+//! front) and `standup` = the head height at the end, 0 when the torso ends tilted more than 60° (fallen). An
+//! unstable simulation (a non-finite state, a link faster than 100 m/s) is a failure naming the time, never NaN in
+//! an artifact.
+//!
+//! ```yaml
+//! replay:
+//!   kind: simulate
+//!   inputs: { trajectory: points/trajectory }
+//!   params: { robot: robots/nao.urdf, initial: back }
+//! ```
+
+use crate::algo::sim::{InitialPose, Run, Settings, simulate};
+use crate::charts::{Charts, Panel, Series};
+use crate::figures::{Figure, PALETTE, rasterize};
+use crate::typed::TypedStage;
+use crate::types::{Demos, FigurePng, FigureSvg, Metrics, ServoTrajectory, SimRun};
+use pipeline::{FileInput, ParamError, Port, StageContext, StageError};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+pub struct Simulate;
+
+/// Params of `simulate` (and of a `sim` fitness of `pso`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// The robot's URDF, relative to the experiment.
+    pub robot: String,
+    /// `back`, `front` or `standing`.
+    pub initial: InitialPose,
+    /// Physics steps per second (default 200).
+    #[serde(default = "d_step")]
+    pub step_hz: f64,
+    /// Motor stiffness and damping (rapier's acceleration-based model; defaults 1e5 and 1e3).
+    #[serde(default = "d_stiffness")]
+    pub stiffness: f64,
+    #[serde(default = "d_damping")]
+    pub damping: f64,
+    /// Coulomb friction of every contact (default 0.8).
+    #[serde(default = "d_friction")]
+    pub friction: f64,
+    /// Seconds at the first posture before the trajectory starts (default 0.5) and at the last after it (1.0).
+    #[serde(default = "d_settle")]
+    pub settle_secs: f64,
+    #[serde(default = "d_hold")]
+    pub hold_secs: f64,
+    #[serde(default = "crate::pca::default_width")]
+    pub panel_width: u32,
+    #[serde(default = "crate::pca::default_height")]
+    pub panel_height: u32,
+    #[serde(default = "crate::pca::default_dpi")]
+    pub dpi: u32,
+}
+
+fn d_step() -> f64 {
+    200.0
+}
+fn d_stiffness() -> f64 {
+    1e5
+}
+fn d_damping() -> f64 {
+    1e3
+}
+fn d_friction() -> f64 {
+    0.8
+}
+fn d_settle() -> f64 {
+    0.5
+}
+fn d_hold() -> f64 {
+    1.0
+}
+
+impl Params {
+    pub(crate) fn settings(&self) -> Settings {
+        Settings {
+            step_hz: self.step_hz,
+            stiffness: self.stiffness,
+            damping: self.damping,
+            friction: self.friction,
+            settle_secs: self.settle_secs,
+            hold_secs: self.hold_secs,
+            ..Settings::default()
+        }
+    }
+
+    pub(crate) fn check(&self, at: &[&str]) -> Vec<ParamError> {
+        let mut e = Vec::new();
+        let path = |k: &'static str| -> Vec<&str> { at.iter().copied().chain([k]).collect() };
+        for (k, v, lo, hi) in [
+            ("step_hz", self.step_hz, 50.0, 2000.0),
+            ("stiffness", self.stiffness, 0.0, 1e9),
+            ("damping", self.damping, 0.0, 1e9),
+            ("friction", self.friction, 0.0, 10.0),
+            ("settle_secs", self.settle_secs, 0.0, 60.0),
+            ("hold_secs", self.hold_secs, 0.0, 60.0),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                e.push(ParamError::new(&path(k), format!("`{k}` must be in [{lo}, {hi}], got {v}")));
+            }
+        }
+        if self.robot.is_empty() {
+            e.push(ParamError::new(&path("robot"), "`robot` names no URDF file"));
+        }
+        e
+    }
+}
+
+impl TypedStage for Simulate {
+    type Params = Params;
+    const KIND: &'static str = "simulate";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str = "Plays a servo trajectory on the robot in a physics simulation (rapier3d)";
+    const INPUTS: &'static [Port] = &[
+        Port::new::<ServoTrajectory>("trajectory", "servo angles over time (from `control_points` or `servo_trajectory`)").optional(),
+        Port::new::<Demos>("demos", "or recorded demos: the first one's joint columns are played").optional(),
+    ];
+    const OUTPUTS: &'static [Port] = &[
+        Port::new::<SimRun>("run", "every link's pose over time, head height, torso axes, ground contacts"),
+        Port::new::<Metrics>("metrics", "final torso orientation, head height, fell, tracking error, rollover and standup scores"),
+        Port::new::<FigureSvg>("figure", "head height and torso axes over time"),
+        Port::new::<FigurePng>("figure_png", "the same (PNG)"),
+    ];
+
+    fn files(p: &Params) -> Vec<String> {
+        vec![p.robot.clone()]
+    }
+
+    fn validate(p: &Params) -> Vec<ParamError> {
+        let mut e = crate::figures::check_panels(p.panel_width, p.panel_height, p.dpi);
+        e.extend(p.check(&[]));
+        e
+    }
+
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let trajectory = match (ctx.input_opt::<ServoTrajectory>("trajectory")?, ctx.input_opt::<Demos>("demos")?) {
+            (Some(t), None) => t,
+            (None, Some(d)) => first_demo(&d)?,
+            _ => {
+                return Err(StageError::invalid("`simulate` needs one trajectory")
+                    .with_hint("wire `trajectory` (a servo trajectory) or `demos`, not both and not neither"));
+            }
+        };
+        let urdf = urdf_text(ctx.files, &p.robot)?;
+        let run = simulate(&urdf, &trajectory, p.initial, &p.settings()).map_err(|e| sim_error(&e, &p.robot))?;
+        let metrics = metrics(&run, p.initial);
+        let svg = figure(&run, (p.panel_width, p.panel_height)).svg()?;
+        ctx.output("figure_png", &FigurePng(rasterize(&svg, p.dpi)?))?;
+        ctx.output("figure", &FigureSvg(svg.into_bytes()))?;
+        ctx.output("metrics", &metrics)?;
+        ctx.output("run", &run)
+    }
+}
+
+/// The URDF text among the files the engine read.
+pub(crate) fn urdf_text(files: &[FileInput], robot: &str) -> Result<String, StageError> {
+    let f = files.iter().find(|f| f.path == robot).or(files.first()).ok_or_else(|| StageError::invalid(format!("no file `{robot}`")))?;
+    String::from_utf8(f.read_all()?).map_err(|_| StageError::invalid(format!("`{}` is not UTF-8 text", f.path)))
+}
+
+pub(crate) fn sim_error(e: &crate::algo::sim::SimError, robot: &str) -> StageError {
+    use crate::algo::sim::SimError;
+    match e {
+        SimError::UnknownJoint(_) | SimError::NonFiniteTrajectory { .. } => StageError::invalid(e.to_string()).with_hint(format!("the trajectory's joints must be moving joints of `{robot}`")),
+        SimError::Urdf(_) | SimError::MissingLink(..) => StageError::invalid(format!("`{robot}`: {e}")),
+        SimError::Unstable { .. } => StageError::new(e.to_string()).with_hint("lower the motor `stiffness` or raise `step_hz`"),
+    }
+}
+
+/// The first demo's joint columns as a servo trajectory.
+fn first_demo(d: &Demos) -> Result<ServoTrajectory, StageError> {
+    let demo = d.demos.first().ok_or_else(|| StageError::new("no demos"))?;
+    if d.joint_names.is_empty() {
+        return Err(StageError::invalid("the demos have no joint columns").with_hint("servo angles are read from `j.NAME` columns"));
+    }
+    Ok(ServoTrajectory {
+        time_secs: demo.time_secs.iter().map(|t| t - demo.time_secs[0]).collect(),
+        joint_names: d.joint_names.clone(),
+        positions: demo.joints.iter().map(<[f64]>::to_vec).collect(),
+    })
+}
+
+/// The `rollover` score: (1 − z of the torso's front axis at the end) / 2.
+pub(crate) fn rollover_score(run: &Run) -> f64 {
+    (1.0 - run.front_z.last().copied().unwrap_or(1.0)) / 2.0
+}
+
+/// The `standup` score: the head height at the end, 0 when the torso ends tilted more than 60°.
+pub(crate) fn standup_score(run: &Run) -> f64 {
+    if run.up_z.last().copied().unwrap_or(0.0) > 0.5 { run.head_height.last().copied().unwrap_or(0.0) } else { 0.0 }
+}
+
+fn metrics(run: &Run, initial: InitialPose) -> Metrics {
+    let last = |v: &[f64]| v.last().copied().unwrap_or(0.0);
+    let mut values = BTreeMap::new();
+    values.insert("front_z_end".to_owned(), last(&run.front_z));
+    values.insert("up_z_end".to_owned(), last(&run.up_z));
+    values.insert("head_height_end".to_owned(), last(&run.head_height));
+    values.insert("head_height_min".to_owned(), run.head_height.iter().copied().fold(f64::INFINITY, f64::min));
+    values.insert("head_height_max".to_owned(), run.head_height.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+    let fell = initial == InitialPose::Standing && last(&run.up_z) < 0.5;
+    values.insert("fell".to_owned(), f64::from(u8::from(fell)));
+    values.insert("tracking_rms".to_owned(), run.tracking_rms);
+    values.insert("tracking_max".to_owned(), run.tracking_max);
+    values.insert("rollover".to_owned(), rollover_score(run));
+    values.insert("standup".to_owned(), standup_score(run));
+    Metrics { values }
+}
+
+fn figure(run: &Run, size: (u32, u32)) -> Charts {
+    let series = |v: &[f64]| run.time_secs.iter().copied().zip(v.iter().copied()).collect::<Vec<_>>();
+    Charts {
+        panels: vec![
+            Panel {
+                title: "head height".into(),
+                x_desc: "t (s)".into(),
+                y_desc: "m".into(),
+                series: vec![Series::line("head", series(&run.head_height), PALETTE[0], 2)],
+                log_y: false,
+            },
+            Panel {
+                title: "torso axes, z component (front: +1 on the back, −1 on the front)".into(),
+                x_desc: "t (s)".into(),
+                y_desc: "z".into(),
+                series: vec![
+                    Series::line("front axis", series(&run.front_z), PALETTE[1], 2),
+                    Series::line("up axis", series(&run.up_z), PALETTE[2], 2),
+                ],
+                log_y: false,
+            },
+        ],
+        cols: 1,
+        size,
+    }
+}
