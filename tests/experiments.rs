@@ -385,3 +385,30 @@ fn the_rollover_claims_in_the_readme_are_the_locked_result() {
     // Rebuilding from 9 points adds less than 0.01 rad RMS to the PCA's own error on the worst joint.
     assert!(points["error_rms_worst"] < pca["reconstruction_rms_worst"] + 0.01);
 }
+
+/// The README's simulation table is the locked result of the three roll-over experiments.
+#[test]
+fn the_simulation_claims_in_the_readme_are_the_locked_result() {
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let replay = locked("experiments/rollover-replay.lock", "replay_demo");
+    let claim = format!("`rollover` {:.4} (front axis z {:.4} at the end)", replay["rollover"], replay["front_z_end"]);
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    // The report: the demonstration replayed does not roll the robot over.
+    assert!(replay["rollover"] < 0.05, "{replay:?}");
+    let pso = locked("experiments/rollover-pso.lock", "pso");
+    let small = locked("experiments/rollover-pso.lock", "replay");
+    assert_eq!(pso["best"], small["rollover"], "the replay scores what the swarm found");
+    let claim = format!("raise `rollover` from {:.4} to {:.3}", pso["start"], small["rollover"]);
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    assert!(small["rollover"] > replay["rollover"], "PSO improves on the demo");
+    let large = locked("experiments/rollover-pso-large.lock", "replay");
+    let claim = format!(
+        "reach `rollover` {:.3} (front axis z {:.2}: tipped, not rolled); in the 8 perturbed worlds median {:.3}, worst {:.3}, success rate {}",
+        large["rollover"],
+        large["front_z_end"],
+        large["robust.median"],
+        large["robust.worst"],
+        large["robust.success_rate"]
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+}

@@ -49,3 +49,85 @@ fn a_swarm_scored_by_simulation_is_identical_at_j1_and_j2() {
     let best = r["best_fitness"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&best), "{best}");
 }
+
+fn chromium() -> Option<std::path::PathBuf> {
+    let candidates = ["chromium", "chromium-browser", "google-chrome"];
+    std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths).flat_map(|d| candidates.iter().map(move |c| d.join(c))).find(|p| p.is_file())
+    })
+}
+
+/// Runs the browser headless on `url` with `args`; gives back stdout and stderr.
+fn browse(browser: &Path, profile: &Path, args: &[&str], url: &str) -> (String, String) {
+    let out = std::process::Command::new(browser)
+        .args(["--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr", "--log-level=0"])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .args(args)
+        .arg(url)
+        .output()
+        .unwrap();
+    (String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn the_replay_page_is_self_contained_and_draws_in_a_real_browser() {
+    let yaml = "name: sim\nstages:\n  demos:\n    kind: load_demos\n    params: { files: data/*.csv }\n  replay:\n    kind: simulate\n    inputs: { demos: demos/demos }\n    params: { robot: nao.urdf, initial: standing }\n";
+    let dir = project(yaml, "t,j.HeadYaw,j.LShoulderPitch\n0,0,1.4\n1,0.8,0.2\n2,-0.5,1.0\n");
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let page = dir.path().join("artifacts/sim/replay/replay.html");
+    let html = std::fs::read_to_string(&page).unwrap();
+    // Self-contained: nothing fetched, the run inline.
+    for outside in ["src=\"http", "href=\"http", "src=\"//", "<link", "import("] {
+        assert!(!html.contains(outside), "the page reaches out: {outside}");
+    }
+    let data = html.split("<script id=\"lfd-run\" type=\"application/json\">").nth(1).unwrap();
+    let data: serde_json::Value = serde_json::from_str(data.split("</script>").next().unwrap()).unwrap();
+    assert!(data["time"].as_array().unwrap().len() > 100);
+    assert!(std::fs::metadata(dir.path().join("artifacts/sim/replay/filmstrip_png.png")).unwrap().len() > 10_000);
+
+    let Some(browser) = chromium() else {
+        assert!(
+            std::env::var_os("LFD_REQUIRE_BROWSER").is_none(),
+            "LFD_REQUIRE_BROWSER is set but no chromium is on PATH"
+        );
+        eprintln!("no chromium on PATH: the replay page was checked statically only");
+        return;
+    };
+    let url = format!("file://{}?t=1.5", page.display());
+    let profile = tempfile::tempdir().unwrap();
+    let (dom, log) = browse(&browser, profile.path(), &["--dump-dom"], &url);
+    assert!(!dom.contains("data-error=\""), "the page threw: {dom:.400}\n{log}");
+    let drawn = dom
+        .split("data-drawn=\"")
+        .nth(1)
+        .and_then(|s| s.split('"').next())
+        .unwrap_or_else(|| panic!("nothing drawn:\n{log}"));
+    // The frame nearest t = 1.5 s at 50 states per second, after the 0.5 s settle: state 100.
+    assert_eq!(drawn, "100", "{log}");
+    for line in log.lines() {
+        assert!(
+            !(line.contains("CONSOLE") && (line.contains("Uncaught") || line.contains("rror"))),
+            "console error: {line}"
+        );
+    }
+    let shot = profile.path().join("shot.png");
+    let (_, log) =
+        browse(&browser, profile.path(), &["--window-size=900,700", &format!("--screenshot={}", shot.display())], &url);
+    let decoder =
+        png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&shot).unwrap_or_else(|e| panic!("{e}\n{log}"))));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let pixels = &buf[..info.buffer_size()];
+    let channels = info.color_type.samples();
+    // Not blank: a good share of the pixels is neither white nor the page's black text.
+    let painted = pixels
+        .chunks(channels)
+        .filter(|p| {
+            let (r, g, b) = (i32::from(p[0]), i32::from(p[1]), i32::from(p[2]));
+            (b - r) > 30 && r + g + b > 150 && r + g + b < 700
+        })
+        .count();
+    assert!(painted > 5_000, "only {painted} pixels of the robot's colour in the screenshot");
+}

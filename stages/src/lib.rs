@@ -3,6 +3,8 @@
 
 pub mod algo;
 mod charts;
+#[cfg(feature = "sim")]
+mod filmstrip;
 mod fitness;
 mod typed;
 pub mod types;

@@ -9,7 +9,9 @@
 //! `pso` maximizes with a `sim` fitness: `rollover` = (1 − front_z_end) / 2 (0 on the back, ½ on a side, 1 on the
 //! front) and `standup` = the head height at the end, 0 when the torso ends tilted more than 60° (fallen). An
 //! unstable simulation (a non-finite state, a link faster than 100 m/s) is a failure naming the time, never NaN in
-//! an artifact.
+//! an artifact. With `robustness`, the motion is replayed in perturbed worlds (friction ±20 %, motor gains ±20 %,
+//! link masses ±10 % by default, drawn from the stage seed) and `robust.success_rate` says in how many it still
+//! reaches the `success` score: a motion that works only in the one exact world is reported as fragile.
 //!
 //! ```yaml
 //! replay:
@@ -22,7 +24,7 @@ use crate::algo::sim::{InitialPose, Run, Settings, simulate};
 use crate::charts::{Charts, Panel, Series};
 use crate::figures::{Figure, PALETTE, rasterize};
 use crate::typed::TypedStage;
-use crate::types::{Demos, FigurePng, FigureSvg, Metrics, ServoTrajectory, SimRun};
+use crate::types::{Demos, FigurePng, FigureSvg, Metrics, PageHtml, ServoTrajectory, SimRun};
 use pipeline::{FileInput, ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -46,6 +48,13 @@ pub struct Params {
     pub stiffness: f64,
     #[serde(default = "d_damping")]
     pub damping: f64,
+    /// `acceleration` (default: gains per unit of inertia, rapier's recommended model) or `force` (gains in
+    /// N·m/rad and N·m·s/rad).
+    #[serde(default, skip_serializing_if = "is_acceleration")]
+    pub motor: MotorModelParam,
+    /// Factor on every joint's URDF effort, the cap of its motor (default 1).
+    #[serde(default = "d_one", skip_serializing_if = "is_one")]
+    pub effort_scale: f64,
     /// Coulomb friction of every contact (default 0.8).
     #[serde(default = "d_friction")]
     pub friction: f64,
@@ -54,12 +63,68 @@ pub struct Params {
     pub settle_secs: f64,
     #[serde(default = "d_hold")]
     pub hold_secs: f64,
+    /// Re-run the motion in perturbed worlds and report how often it still succeeds (default: no check).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robustness: Option<Robustness>,
     #[serde(default = "crate::pca::default_width")]
     pub panel_width: u32,
     #[serde(default = "crate::pca::default_height")]
     pub panel_height: u32,
     #[serde(default = "crate::pca::default_dpi")]
     pub dpi: u32,
+}
+
+/// A robustness check: `worlds` perturbed copies of the world, each with friction, motor gains (stiffness and
+/// damping together) and every link's mass scaled by factors drawn uniformly in 1 ± the given fractions (from the
+/// stage seed). A world succeeds when `score` reaches `success` in it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Robustness {
+    /// `rollover` or `standup`.
+    pub score: crate::fitness::SimScore,
+    /// The score a world must reach to count as a success.
+    pub success: f64,
+    /// Perturbed worlds (default 8).
+    #[serde(default = "d_worlds")]
+    pub worlds: usize,
+    /// Largest relative change of friction (default 0.2), motor gains (0.2) and link masses (0.1).
+    #[serde(default = "d_twenty")]
+    pub friction: f64,
+    #[serde(default = "d_twenty")]
+    pub gains: f64,
+    #[serde(default = "d_ten")]
+    pub masses: f64,
+}
+
+fn d_worlds() -> usize {
+    8
+}
+fn d_twenty() -> f64 {
+    0.2
+}
+fn d_ten() -> f64 {
+    0.1
+}
+
+/// Which rapier motor model drives the joints.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum MotorModelParam {
+    #[default]
+    Acceleration,
+    Force,
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_acceleration(m: &MotorModelParam) -> bool {
+    *m == MotorModelParam::Acceleration
+}
+fn d_one() -> f64 {
+    1.0
+}
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
 }
 
 fn d_step() -> f64 {
@@ -90,6 +155,8 @@ impl Params {
             friction: self.friction,
             settle_secs: self.settle_secs,
             hold_secs: self.hold_secs,
+            force_based: self.motor == MotorModelParam::Force,
+            effort_scale: self.effort_scale,
             ..Settings::default()
         }
     }
@@ -104,9 +171,23 @@ impl Params {
             ("friction", self.friction, 0.0, 10.0),
             ("settle_secs", self.settle_secs, 0.0, 60.0),
             ("hold_secs", self.hold_secs, 0.0, 60.0),
+            ("effort_scale", self.effort_scale, 0.01, 100.0),
         ] {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 e.push(ParamError::new(&path(k), format!("`{k}` must be in [{lo}, {hi}], got {v}")));
+            }
+        }
+        if let Some(r) = &self.robustness {
+            if !(1..=1000).contains(&r.worlds) {
+                e.push(ParamError::new(&path("robustness"), format!("`robustness.worlds` must be in 1..=1000, got {}", r.worlds)));
+            }
+            for (k, v) in [("friction", r.friction), ("gains", r.gains), ("masses", r.masses)] {
+                if !(v.is_finite() && (0.0..0.9).contains(&v)) {
+                    e.push(ParamError::new(&path("robustness"), format!("`robustness.{k}` must be a fraction in [0, 0.9), got {v}")));
+                }
+            }
+            if !r.success.is_finite() {
+                e.push(ParamError::new(&path("robustness"), "`robustness.success` must be finite"));
             }
         }
         if self.robot.is_empty() {
@@ -130,10 +211,17 @@ impl TypedStage for Simulate {
         Port::new::<Metrics>("metrics", "final torso orientation, head height, fell, tracking error, rollover and standup scores"),
         Port::new::<FigureSvg>("figure", "head height and torso axes over time"),
         Port::new::<FigurePng>("figure_png", "the same (PNG)"),
+        Port::new::<FigureSvg>("filmstrip", "the robot's collision shapes from the side and from above at 8 instants"),
+        Port::new::<FigurePng>("filmstrip_png", "the filmstrip (PNG)"),
+        Port::new::<PageHtml>("replay", "a self-contained page that replays the run in 3-D with a time slider"),
     ];
 
     fn files(p: &Params) -> Vec<String> {
         vec![p.robot.clone()]
+    }
+
+    fn randomized(p: &Params) -> bool {
+        p.robustness.is_some()
     }
 
     fn validate(p: &Params) -> Vec<ParamError> {
@@ -153,12 +241,67 @@ impl TypedStage for Simulate {
         };
         let urdf = urdf_text(ctx.files, &p.robot)?;
         let run = simulate(&urdf, &trajectory, p.initial, &p.settings()).map_err(|e| sim_error(&e, &p.robot))?;
-        let metrics = metrics(&run, p.initial);
+        let mut metrics = metrics(&run, p.initial);
+        if let Some(r) = &p.robustness {
+            let seed = ctx.seed()?;
+            let worlds: Vec<u64> = (0..r.worlds as u64).collect();
+            let links = run.link_names.len();
+            let scores = ctx.par_map(&worlds, |&w| {
+                if ctx.cancelled() {
+                    return Err(StageError::cancelled());
+                }
+                let settings = perturbed(&p.settings(), r, links, seed, w);
+                let run = simulate(&urdf, &trajectory, p.initial, &settings).map_err(|e| sim_error(&e, &p.robot))?;
+                Ok(match r.score {
+                    crate::fitness::SimScore::Rollover => rollover_score(&run),
+                    crate::fitness::SimScore::Standup => standup_score(&run),
+                })
+            });
+            let scores: Vec<f64> = scores.into_iter().collect::<Result<_, _>>()?;
+            let ok = scores.iter().filter(|s| **s >= r.success).count();
+            metrics.values.insert("robust.success_rate".to_owned(), ok as f64 / scores.len() as f64);
+            metrics.values.insert("robust.worst".to_owned(), scores.iter().copied().fold(f64::INFINITY, f64::min));
+            metrics.values.insert("robust.median".to_owned(), median(&scores));
+        }
         let svg = figure(&run, (p.panel_width, p.panel_height)).svg()?;
         ctx.output("figure_png", &FigurePng(rasterize(&svg, p.dpi)?))?;
         ctx.output("figure", &FigureSvg(svg.into_bytes()))?;
+        let strip = crate::filmstrip::Filmstrip { run: &run, frames: 8, size: (220, 220) }.svg()?;
+        ctx.output("filmstrip_png", &FigurePng(rasterize(&strip, p.dpi)?))?;
+        ctx.output("filmstrip", &FigureSvg(strip.into_bytes()))?;
+        ctx.output("replay", &PageHtml(crate::filmstrip::replay_page(&run, ctx.stage_id).into_bytes()))?;
         ctx.output("metrics", &metrics)?;
         ctx.output("run", &run)
+    }
+}
+
+/// Settings of perturbed world `w`: factors drawn from the stage seed and the world's number.
+fn perturbed(base: &Settings, r: &Robustness, links: usize, seed: u64, w: u64) -> Settings {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed ^ w.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    let mut factor = |f: f64| 1.0 + f * (2.0 * rng.random::<f64>() - 1.0);
+    let friction = factor(r.friction);
+    let gains = factor(r.gains);
+    let mass_scales = (0..links).map(|_| factor(r.masses)).collect();
+    Settings {
+        friction: base.friction * friction,
+        stiffness: base.stiffness * gains,
+        damping: base.damping * gains,
+        mass_scales,
+        ..base.clone()
+    }
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        0.0
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        f64::midpoint(v[n / 2 - 1], v[n / 2])
     }
 }
 
@@ -241,5 +384,43 @@ fn figure(run: &Run, size: (u32, u32)) -> Charts {
         ],
         cols: 1,
         size,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn perturbed_worlds_stay_within_their_bounds_differ_from_each_other_and_repeat() {
+        let base = Settings::default();
+        let r = Robustness {
+            score: crate::fitness::SimScore::Rollover,
+            success: 0.9,
+            worlds: 8,
+            friction: 0.2,
+            gains: 0.2,
+            masses: 0.1,
+        };
+        let worlds: Vec<Settings> = (0..8).map(|w| perturbed(&base, &r, 30, 7, w)).collect();
+        for s in &worlds {
+            assert!((s.friction / base.friction - 1.0).abs() <= 0.2);
+            let g = s.stiffness / base.stiffness;
+            assert!((g - 1.0).abs() <= 0.2);
+            // Stiffness and damping scale together.
+            assert!((s.damping / base.damping - g).abs() < 1e-12);
+            assert_eq!(s.mass_scales.len(), 30);
+            assert!(s.mass_scales.iter().all(|m| (m - 1.0).abs() <= 0.1));
+        }
+        assert!(worlds.windows(2).all(|w| w[0] != w[1]));
+        assert_eq!(worlds[3], perturbed(&base, &r, 30, 7, 3));
+        assert_ne!(worlds[3], perturbed(&base, &r, 30, 8, 3));
+    }
+
+    #[test]
+    fn the_median_of_odd_and_even_counts() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert_eq!(median(&[]), 0.0);
     }
 }

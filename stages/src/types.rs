@@ -567,6 +567,10 @@ pipeline::json_artifact!(Metrics, "Metrics", Metrics);
 pub struct FigureSvg(pub Vec<u8>);
 pipeline::bytes_artifact!(FigureSvg, "FigureSvg", "svg", Figure);
 
+/// A self-contained HTML page (no network): a replay to open in a browser.
+pub struct PageHtml(pub Vec<u8>);
+pipeline::bytes_artifact!(PageHtml, "PageHtml", "html", Data);
+
 /// A PNG figure (the bytes of the file).
 pub struct FigurePng(pub Vec<u8>);
 pipeline::bytes_artifact!(FigurePng, "FigurePng", "png", Figure);

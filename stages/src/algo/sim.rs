@@ -5,8 +5,9 @@
 //!
 //! **Model.** Multibody joints (reduced coordinates), not impulse joints: a multibody cannot violate its joints, which
 //! is what a servo-driven robot does, at the price of speed (rapier's docs recommend it for robotics). The links keep
-//! the URDF's masses and inertias and its collision shapes; adjacent links do not collide, other pairs of links do
-//! (the arms against the torso). A joint's motor drives it to its target with `stiffness` and `damping` (rapier's
+//! the URDF's masses and inertias and its collision shapes; adjacent links do not collide, nor do pairs whose
+//! shapes already touch in the zero pose (a shoulder inside the torso's box, the soles side by side); other pairs
+//! of links do (the arms against the torso and the legs). A joint's motor drives it to its target with `stiffness` and `damping` (rapier's
 //! acceleration-based model), its force capped at the URDF's `effort`; the target moves towards the trajectory's
 //! value at no more than the URDF's `velocity`, so commanded motion respects both limits, and the joint's own
 //! limits are hard limits of the multibody. `RHipYawPitch` follows `LHipYawPitch` (the Nao's one hip motor).
@@ -45,8 +46,15 @@ pub struct Settings {
     pub hold_secs: f64,
     /// States recorded per second.
     pub record_hz: f64,
-    /// Scale of every link's mass and inertia (1: as in the URDF), for robustness checks.
-    pub mass_scale: f64,
+    /// Per link (in the loader's order), a factor on its mass and inertia (empty: as in the URDF), for
+    /// robustness checks.
+    pub mass_scales: Vec<f64>,
+    /// Motor gains in N·m/rad and N·m·s/rad (rapier's force-based model) instead of per unit of inertia.
+    pub force_based: bool,
+    /// Contacts between non-adjacent links of the robot (an arm against the torso).
+    pub self_contacts: bool,
+    /// Factor on every joint's effort limit (1: the URDF's).
+    pub effort_scale: f64,
 }
 
 impl Default for Settings {
@@ -59,7 +67,10 @@ impl Default for Settings {
             settle_secs: 0.5,
             hold_secs: 1.0,
             record_hz: 50.0,
-            mass_scale: 1.0,
+            mass_scales: Vec::new(),
+            force_based: false,
+            self_contacts: true,
+            effort_scale: 1.0,
         }
     }
 }
@@ -70,6 +81,9 @@ pub struct Run {
     /// Times of the recorded states (s; 0 is the trajectory's start, negative while settling).
     pub time_secs: Vec<f64>,
     pub link_names: Vec<String>,
+    /// Per link: its collision shapes, each as points on its surface in the link's frame (m): box corners, points
+    /// around spheres and capsule ends, cylinder rims. The convex hull of a shape's points, projected, draws it.
+    pub shapes: Vec<Vec<Vec<[f64; 3]>>>,
     /// Per recorded time, per link: position x y z (m) and orientation w x y z.
     pub poses: Vec<Vec<[f64; 7]>>,
     /// Per recorded time: the height of the head link (m) and the torso's front (x) and up (z) axes' z component.
@@ -81,6 +95,8 @@ pub struct Run {
     /// RMS and largest difference between commanded and reached joint angles while the trajectory plays (rad).
     pub tracking_rms: f64,
     pub tracking_max: f64,
+    /// The joint where the largest difference occurred, and when (s).
+    pub tracking_worst: Option<(String, f64)>,
 }
 
 /// Why a simulation has no result.
@@ -163,8 +179,17 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
             .fold(f32::INFINITY, f32::min)
     };
     let shift = Pose::from_parts(Vector::new(0.0, 0.0, 0.002 - lowest), turn);
-    let (robot, _) = UrdfRobot::from_str(urdf, loader_options(shift, s), std::path::Path::new(""))
+    let (mut robot, _) = UrdfRobot::from_str(urdf, loader_options(shift, s), std::path::Path::new(""))
         .map_err(|e| SimError::Urdf(e.to_string()))?;
+    for (link, scale) in robot.links.iter_mut().zip(&s.mass_scales) {
+        if let Some(extra) = link.body.mass_properties().additional_local_mprops.as_deref()
+            && let rapier3d::dynamics::RigidBodyAdditionalMassProps::MassProps(mp) = extra
+        {
+            let mut mp = *mp;
+            mp.set_mass(mp.mass() * *scale as f32, true);
+            link.body.set_additional_mass_properties(mp, false);
+        }
+    }
     let mut world = PhysicsWorld::new();
     world.gravity = Vector::new(0.0, 0.0, -9.81);
     world.integration_parameters.dt = (1.0 / s.step_hz) as f32;
@@ -174,15 +199,17 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
         &mut world.bodies,
         &mut world.colliders,
         &mut world.multibody_joints,
-        UrdfMultibodyOptions::empty(),
+        if s.self_contacts { UrdfMultibodyOptions::empty() } else { UrdfMultibodyOptions::DISABLE_SELF_CONTACTS },
     );
     for h in &handles.links {
         for c in &h.colliders {
             if let Some(co) = world.colliders.get_mut(c.handle) {
                 co.set_friction(s.friction as f32);
+                co.set_active_hooks(ActiveHooks::FILTER_CONTACT_PAIRS);
             }
         }
     }
+    let hooks = Overlapping::at_rest(&world, &handles);
 
     let dt = 1.0 / s.step_hz;
     let start = -s.settle_secs;
@@ -191,9 +218,15 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
     let record_every = ((s.step_hz / s.record_hz).round() as usize).max(1);
     let mut targets: Vec<f32> =
         (0..handles.joints.len()).map(|i| drive[i].map_or(0.0, |c| sample(trajectory, c, 0.0) as f32)).collect();
+    let shapes = handles
+        .links
+        .iter()
+        .map(|h| h.colliders.iter().filter_map(|c| world.colliders.get(c.handle).map(surface_points)).collect())
+        .collect();
     let mut run = Run {
         time_secs: Vec::new(),
         link_names: link_names.clone(),
+        shapes,
         poses: Vec::new(),
         head_height: Vec::new(),
         front_z: Vec::new(),
@@ -201,6 +234,7 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
         ground_contacts: Vec::new(),
         tracking_rms: 0.0,
         tracking_max: 0.0,
+        tracking_worst: None,
     };
     let (mut sq, mut count) = (0.0f64, 0usize);
     for k in 0..=steps {
@@ -215,8 +249,11 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
             if let Some((mb, link)) = world.multibody_joints.get_mut(jh)
                 && let Some(l) = mb.link_mut(link)
             {
+                if s.force_based {
+                    l.joint.data.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
+                }
                 l.joint.data.set_motor_position(JointAxis::AngX, targets[i], s.stiffness as f32, s.damping as f32);
-                l.joint.data.set_motor_max_force(JointAxis::AngX, effort);
+                l.joint.data.set_motor_max_force(JointAxis::AngX, effort * s.effort_scale as f32);
             }
         }
         if k % record_every == 0 {
@@ -231,13 +268,16 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
                         let e = (q - sample(trajectory, c, t)).abs();
                         sq += e * e;
                         count += 1;
-                        run.tracking_max = run.tracking_max.max(e);
+                        if e > run.tracking_max {
+                            run.tracking_max = e;
+                            run.tracking_worst = Some((joint_names[i].clone(), t));
+                        }
                     }
                 }
             }
         }
         if k < steps {
-            world.step();
+            world.step_with_events(&hooks, &());
             if !world.quarantine().is_empty() {
                 return Err(SimError::Unstable { time: t, what: "a body's state became non-finite".into() });
             }
@@ -258,6 +298,107 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
     }
     run.tracking_rms = if count > 0 { (sq / count as f64).sqrt() } else { 0.0 };
     Ok(run)
+}
+
+/// Pairs of the robot's colliders on different links that already touch in the robot's zero pose (a shoulder's
+/// shape inside the torso's box, the two soles side by side): their contacts would fight the motors in every
+/// pose, so they are left out; every other pair of non-adjacent links collides.
+struct Overlapping(std::collections::BTreeSet<[(u32, u32); 2]>);
+
+impl Overlapping {
+    fn at_rest(world: &PhysicsWorld, handles: &rapier3d_urdf::UrdfRobotHandles<Option<MultibodyJointHandle>>) -> Self {
+        let colliders: Vec<(usize, ColliderHandle)> = handles
+            .links
+            .iter()
+            .enumerate()
+            .flat_map(|(l, h)| h.colliders.iter().map(move |c| (l, c.handle)))
+            .collect();
+        let mut pairs = std::collections::BTreeSet::new();
+        for (i, &(la, a)) in colliders.iter().enumerate() {
+            for &(lb, b) in &colliders[i + 1..] {
+                let (ca, cb) = (&world.colliders[a], &world.colliders[b]);
+                if la != lb
+                    && rapier3d::parry::query::distance(ca.position(), ca.shape(), cb.position(), cb.shape())
+                        .is_ok_and(|d| d.distance < 1e-3)
+                {
+                    pairs.insert(Self::key(a, b));
+                }
+            }
+        }
+        Self(pairs)
+    }
+
+    fn key(a: ColliderHandle, b: ColliderHandle) -> [(u32, u32); 2] {
+        let (a, b) = (a.into_raw_parts(), b.into_raw_parts());
+        if a <= b { [a, b] } else { [b, a] }
+    }
+}
+
+impl PhysicsHooks for Overlapping {
+    fn filter_contact_pair(&self, context: &PairFilterContext) -> Option<SolverFlags> {
+        if self.0.contains(&Self::key(context.collider1, context.collider2)) {
+            None
+        } else {
+            Some(SolverFlags::default())
+        }
+    }
+}
+
+/// Points on a collider's surface, in its parent body's frame.
+fn surface_points(c: &Collider) -> Vec<[f64; 3]> {
+    let around = |center: Vector, r: f32| -> Vec<Vector> {
+        let d = r / 3f32.sqrt();
+        let mut v: Vec<Vector> = [Vector::X, -Vector::X, Vector::Y, -Vector::Y, Vector::Z, -Vector::Z]
+            .iter()
+            .map(|a| center + *a * r)
+            .collect();
+        for sx in [-d, d] {
+            for sy in [-d, d] {
+                for sz in [-d, d] {
+                    v.push(center + Vector::new(sx, sy, sz));
+                }
+            }
+        }
+        v
+    };
+    let shape = c.shape();
+    let local: Vec<Vector> = if let Some(b) = shape.as_cuboid() {
+        let h = b.half_extents;
+        let mut v = Vec::new();
+        for sx in [-h.x, h.x] {
+            for sy in [-h.y, h.y] {
+                for sz in [-h.z, h.z] {
+                    v.push(Vector::new(sx, sy, sz));
+                }
+            }
+        }
+        v
+    } else if let Some(b) = shape.as_ball() {
+        around(Vector::ZERO, b.radius)
+    } else if let Some(cap) = shape.as_capsule() {
+        let mut v = around(cap.segment.a, cap.radius);
+        v.extend(around(cap.segment.b, cap.radius));
+        v
+    } else if let Some(cy) = shape.as_cylinder() {
+        (0..12)
+            .flat_map(|k| {
+                let a = k as f32 * std::f32::consts::TAU / 12.0;
+                let (x, z) = (cy.radius * a.cos(), cy.radius * a.sin());
+                [Vector::new(x, cy.half_height, z), Vector::new(x, -cy.half_height, z)]
+            })
+            .collect()
+    } else {
+        let aabb = shape.compute_local_aabb();
+        vec![aabb.mins, aabb.maxs]
+    };
+    let pose = c.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
+    local
+        .into_iter()
+        .map(|p| {
+            let w = pose * p;
+            [f64::from(w.x), f64::from(w.y), f64::from(w.z)]
+        })
+        .collect()
 }
 
 fn loader_options(shift: Pose, s: &Settings) -> UrdfLoaderOptions {
