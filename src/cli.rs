@@ -219,9 +219,35 @@ pub enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Write demonstration CSVs as MCAP logs of ROS 2 messages (one `NAME.mcap` per `NAME.csv`).
+    #[command(
+        after_help = "Example:\n  lfd convert experiments/data/mouse-3/*.csv --out experiments/data/mouse-3-mcap"
+    )]
+    Convert {
+        /// CSV files in `load_demos`' column convention, all with the same columns.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Folder to write the logs into.
+        #[arg(long)]
+        out: PathBuf,
+        /// Chunk compression.
+        #[arg(long, value_enum, default_value = "zstd")]
+        chunks: ChunksArg,
+        /// Replace logs that already exist.
+        #[arg(long)]
+        force: bool,
+    },
     /// Print the JSON Schema of experiment files (kept in `experiments/schema.json`).
     #[command(after_help = "Example:\n  lfd schema > experiments/schema.json")]
     Schema,
+}
+
+/// Chunk compression of written MCAP logs.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum ChunksArg {
+    Zstd,
+    Lz4,
+    Uncompressed,
 }
 
 /// The artifacts folder: given, or `artifacts/` in the project root of the command's experiment (so that results
@@ -328,6 +354,18 @@ pub fn run() -> anyhow::Result<Code> {
                 robot: &robot,
                 tilt,
                 out: &out,
+                force,
+            })
+        }
+        Command::Convert { files, out, chunks, force } => {
+            crate::commands::convert::run(&crate::commands::convert::Options {
+                files: &files,
+                out: &out,
+                chunks: match chunks {
+                    ChunksArg::Zstd => stages::algo::robot_log::Chunks::Zstd,
+                    ChunksArg::Lz4 => stages::algo::robot_log::Chunks::Lz4,
+                    ChunksArg::Uncompressed => stages::algo::robot_log::Chunks::Uncompressed,
+                },
                 force,
             })
         }

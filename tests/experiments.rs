@@ -412,3 +412,25 @@ fn the_simulation_claims_in_the_readme_are_the_locked_result() {
     );
     assert!(readme.contains(&claim), "README lacks `{claim}`");
 }
+
+/// Reading the demos from MCAP logs instead of CSV changes no number: from the task-space constraints on, every
+/// artifact of `mouse-3-mcap` has the hash of `mouse-3`'s (model, regression, reproduction, metrics, figures);
+/// the loaded and aligned demos differ only in the names of their files.
+#[test]
+fn the_mcap_twin_learns_exactly_what_the_csv_experiment_learns() {
+    let csv = pipeline::lock::read(Path::new("experiments/mouse-3.lock")).unwrap();
+    let mcap = pipeline::lock::read(Path::new("experiments/mouse-3-mcap.lock")).unwrap();
+    let mut compared = 0;
+    for (id, s) in &csv.stages {
+        if id == "demos" || id == "aligned" {
+            continue;
+        }
+        let t = &mcap.stages[id];
+        for (port, out) in &s.outputs {
+            assert_eq!(t.outputs[port].hash, out.hash, "{id}/{port}");
+            assert_eq!(t.outputs[port].value, out.value, "{id}/{port}");
+            compared += 1;
+        }
+    }
+    assert!(compared >= 10, "only {compared} artifacts compared");
+}

@@ -4,6 +4,7 @@
 
 pub mod check;
 pub mod clean;
+pub mod convert;
 pub mod dag;
 pub mod diff;
 pub mod gc;

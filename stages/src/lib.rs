@@ -9,6 +9,7 @@ mod fitness;
 mod typed;
 pub mod types;
 
+pub use export_mcap::demo_log;
 /// The `ik` stage's solve on in-memory inputs (benchmarks).
 pub use ik::{Params as IkParams, solve as solve_ik};
 pub use load_demos::load as load_demo_files;
@@ -59,6 +60,7 @@ fn doc_example(source: &str) -> Option<String> {
 
 stage_kinds! {
     load_demos::LoadDemos,
+    load_mcap::LoadMcap,
     synth_demos::SynthDemos,
     align::Align,
     task_constraints::TaskConstraints,
@@ -77,6 +79,7 @@ stage_kinds! {
     control_points::ControlPointsStage,
     pso::Pso,
     servo_trajectory::ServoTrajectoryStage,
+    export_mcap::ExportMcap,
     #[cfg(feature = "sim")]
     simulate::Simulate,
 }

@@ -571,6 +571,10 @@ pipeline::bytes_artifact!(FigureSvg, "FigureSvg", "svg", Figure);
 pub struct PageHtml(pub Vec<u8>);
 pipeline::bytes_artifact!(PageHtml, "PageHtml", "html", Data);
 
+/// An MCAP log of ROS 2 messages (CDR), for Foxglove and ROS 2 tools.
+pub struct McapLog(pub Vec<u8>);
+pipeline::bytes_artifact!(McapLog, "McapLog", "mcap", Data);
+
 /// A PNG figure (the bytes of the file).
 pub struct FigurePng(pub Vec<u8>);
 pipeline::bytes_artifact!(FigurePng, "FigurePng", "png", Figure);

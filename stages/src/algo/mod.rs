@@ -12,6 +12,8 @@ pub mod pca;
 pub mod pso;
 pub mod reproduce;
 pub mod robot;
+pub mod robot_log;
+pub mod ros;
 pub mod select;
 #[cfg(feature = "sim")]
 pub mod sim;
