@@ -61,7 +61,7 @@ fn an_exported_motion_reads_back_to_the_same_numbers() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     std::fs::create_dir_all(dir.path().join("data")).unwrap();
     std::fs::copy(root.join("experiments/data/rollover/demo-01.csv"), dir.path().join("data/demo-01.csv")).unwrap();
-    let yaml = "name: x\nstages:\n  demos:\n    kind: load_demos\n    params: { files: data/*.csv }\n  pca:\n    kind: pca\n    inputs: { demos: demos/demos }\n  points:\n    kind: control_points\n    inputs: { basis: pca/basis, latent: pca/latent, demos: demos/demos }\n  servo:\n    kind: servo_trajectory\n    inputs: { points: points/points }\n  log:\n    kind: export_mcap\n    inputs: { trajectory: servo/trajectory }\n";
+    let yaml = "name: x\nstages:\n  demos:\n    kind: load_demos\n    params: { files: data/*.csv }\n  pca:\n    kind: pca\n    inputs: { demos: demos/demos }\n  points:\n    kind: control_points\n    inputs: { basis: pca/basis, latent: pca/latent, demos: demos/demos }\n  servo:\n    kind: servo_trajectory\n    inputs: { points: points/points }\n  log:\n    kind: export_mcap\n    inputs: { trajectory: servo/trajectory }\n  text:\n    kind: export_servo_text\n    inputs: { trajectory: servo/trajectory }\n";
     std::fs::write(dir.path().join("x.yaml"), yaml).unwrap();
     let out = lfd(dir.path(), &["run", "x.yaml"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
@@ -87,6 +87,18 @@ fn an_exported_motion_reads_back_to_the_same_numbers() {
     for (x, y) in a.iter().zip(b) {
         assert!((x.as_f64().unwrap() - (y.as_f64().unwrap() - t0)).abs() <= 1e-9, "{x} vs {y}");
     }
+    // The robot's servo text log reads back bit for bit, times included.
+    std::fs::create_dir_all(dir.path().join("text")).unwrap();
+    std::fs::copy(dir.path().join("artifacts/x/text/servo.txt"), dir.path().join("text/demo-01.txt")).unwrap();
+    let text = "name: text\nstages:\n  demos:\n    kind: load_robot_text\n    params: { files: text/*.txt }\n";
+    std::fs::write(dir.path().join("text.yaml"), text).unwrap();
+    let out = lfd(dir.path(), &["run", "text.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let demos: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("artifacts/text/demos/demos.json")).unwrap()).unwrap();
+    assert_eq!(demos["joint_names"], servo["joint_names"]);
+    assert_eq!(demos["demos"][0]["joints"], servo["positions"]);
+    assert_eq!(demos["demos"][0]["time_secs"], servo["time_secs"]);
 }
 
 #[test]

@@ -61,6 +61,7 @@ fn doc_example(source: &str) -> Option<String> {
 stage_kinds! {
     load_demos::LoadDemos,
     load_mcap::LoadMcap,
+    load_robot_text::LoadRobotText,
     synth_demos::SynthDemos,
     align::Align,
     task_constraints::TaskConstraints,
@@ -80,6 +81,7 @@ stage_kinds! {
     pso::Pso,
     servo_trajectory::ServoTrajectoryStage,
     export_mcap::ExportMcap,
+    export_servo_text::ExportServoText,
     #[cfg(feature = "sim")]
     simulate::Simulate,
 }

@@ -575,6 +575,10 @@ pipeline::bytes_artifact!(PageHtml, "PageHtml", "html", Data);
 pub struct McapLog(pub Vec<u8>);
 pipeline::bytes_artifact!(McapLog, "McapLog", "mcap", Data);
 
+/// The robot's servo text log (`docs/robot-text-logs.md`).
+pub struct ServoText(pub Vec<u8>);
+pipeline::bytes_artifact!(ServoText, "ServoText", "txt", Data);
+
 /// A PNG figure (the bytes of the file).
 pub struct FigurePng(pub Vec<u8>);
 pipeline::bytes_artifact!(FigurePng, "FigurePng", "png", Figure);

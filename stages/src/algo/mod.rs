@@ -13,6 +13,7 @@ pub mod pso;
 pub mod reproduce;
 pub mod robot;
 pub mod robot_log;
+pub mod robot_text;
 pub mod ros;
 pub mod select;
 #[cfg(feature = "sim")]
