@@ -183,6 +183,44 @@ mod tests {
     }
 
     #[test]
+    fn the_chunk_index_skips_chunks_without_a_wanted_topic() {
+        // Topic /a fills the first chunks, /b the later ones (small chunks, uncompressed); damage the last chunk's
+        // messages: /a still reads, because its chunks are all the reader opens, and /b fails.
+        let mut w = WriteOptions::new()
+            .compression(None)
+            .chunk_size(Some(2048))
+            .create(std::io::Cursor::new(Vec::new()))
+            .unwrap();
+        let schema = w.add_schema("geometry_msgs/msg/PoseStamped", "ros2msg", b"").unwrap();
+        let a = w.add_channel(schema, "/a", "cdr", &BTreeMap::new()).unwrap();
+        let b = w.add_channel(schema, "/b", "cdr", &BTreeMap::new()).unwrap();
+        for (c, t0) in [(a, 0u64), (b, 1_000_000)] {
+            for (i, (t, data)) in poses(100, 1000).into_iter().enumerate() {
+                let h = mcap::records::MessageHeader {
+                    channel_id: c,
+                    sequence: i as u32,
+                    log_time: t0 + t,
+                    publish_time: 0,
+                };
+                w.write_to_known_channel(&h, &data).unwrap();
+            }
+        }
+        w.finish().unwrap();
+        let mut bytes = w.into_inner().into_inner();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert!(summary.chunk_indexes.len() > 4, "{} chunks", summary.chunk_indexes.len());
+        let last = summary.chunk_indexes.last().unwrap();
+        assert!(!last.message_index_offsets.contains_key(&a));
+        // Overwrite the middle of the last chunk's records with 0xff: its messages no longer parse.
+        let (start, len) = (last.chunk_start_offset as usize, last.chunk_length as usize);
+        for x in &mut bytes[start + len / 2..start + len / 2 + 64] {
+            *x = 0xff;
+        }
+        assert_eq!(read(&bytes, &["/a".to_owned()].into()).unwrap().len(), 100);
+        assert!(matches!(read(&bytes, &["/b".to_owned()].into()), Err(LogError::Damaged(_))));
+    }
+
+    #[test]
     fn bad_files_say_what_is_wrong() {
         assert!(matches!(read(b"PK\x03\x04 not a log", &BTreeSet::new()), Err(LogError::NotMcap(_))));
         let bytes = log(Chunks::Zstd);
