@@ -434,3 +434,31 @@ fn the_mcap_twin_learns_exactly_what_the_csv_experiment_learns() {
     }
     assert!(compared >= 10, "only {compared} artifacts compared");
 }
+
+/// The README's walking table is the locked result of `walk-baseline` and `walk-pso`.
+#[test]
+fn the_walking_claims_in_the_readme_are_the_locked_result() {
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let base = locked("experiments/walk-baseline.lock", "replay");
+    let claim = format!(
+        "shuffles in place: {:.3} m in 10 s, upright (largest tilt {:.3} rad)",
+        base["walk.distance"], base["walk.tilt_max"]
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    assert_eq!(base["walk.fell"], 0.0);
+    let pso = locked("experiments/walk-pso.lock", "pso");
+    let claim = format!("`walk_distance` {:.4} → {:.3} m in 10 s without falling", pso["start"], pso["best"]);
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    assert_eq!(pso["start"], base["walk_distance"], "the baseline is the first particle");
+    // A large factor, and a score above 0 means it did not fall.
+    assert!(pso["best"] > 100.0 * pso["start"], "{pso:?}");
+    let replay = locked("experiments/walk-pso.lock", "replay");
+    assert_eq!(replay["walk_distance"], pso["best"], "the rebuilt best walk scores what the swarm found");
+    let claim = format!(
+        "covers at least 1 m in {} of 8 perturbed worlds (median {:.3} m, worst {:.3} m)",
+        replay["robust.success_rate"] * 8.0,
+        replay["robust.median"],
+        replay["robust.worst"]
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+}

@@ -131,3 +131,14 @@ fn the_replay_page_is_self_contained_and_draws_in_a_real_browser() {
         .count();
     assert!(painted > 5_000, "only {painted} pixels of the robot's colour in the screenshot");
 }
+
+#[test]
+fn a_gait_the_legs_cannot_make_is_invalid_and_says_why() {
+    let yaml = "name: sim\nstages:\n  robot:\n    kind: load_robot\n    params: { file: nao.urdf }\n  walk:\n    kind: gait\n    inputs: { robot: robot/robot }\n    params: { step_length: 0.2, hip_height: 0.19 }\n";
+    let dir = project(yaml, "t,j.HeadYaw\n0,0\n");
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("ankle would be"), "{}", stderr(&out));
+    assert!(stderr(&out).contains("beyond the leg's reach of 0.2029 m"), "{}", stderr(&out));
+    assert!(!dir.path().join("artifacts/sim/walk/trajectory.json").exists());
+}

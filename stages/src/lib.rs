@@ -80,6 +80,7 @@ stage_kinds! {
     control_points::ControlPointsStage,
     pso::Pso,
     servo_trajectory::ServoTrajectoryStage,
+    gait::Gait,
     export_mcap::ExportMcap,
     export_servo_text::ExportServoText,
     #[cfg(feature = "sim")]

@@ -121,6 +121,11 @@ pub struct FitnessSpec {
     /// The robot's URDF for `sim`, relative to the experiment.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robot: Option<String>,
+    /// With `sim: walk_distance`: a walk whose parameters the candidates set (`baseline` gait, `search`ed names in
+    /// the order of `lower` and `upper`) on the legs of `robot`.
+    #[cfg(feature = "sim")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub walk: Option<crate::fitness::WalkSearch>,
     /// Where a `sim` motion starts: `back`, `front` or `standing`.
     #[cfg(feature = "sim")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -338,12 +343,22 @@ impl TypedStage for Pso {
             #[cfg(feature = "sim")]
             (None, None) if p.fitness.sim.is_some() => {
                 let robot = p.fitness.robot.clone().unwrap_or_default();
+                let urdf = crate::simulate::urdf_text(ctx.files, &robot)?;
+                let gait = match &p.fitness.walk {
+                    Some(search) => Some(crate::fitness::GaitSpace {
+                        search: search.clone(),
+                        model: crate::algo::robot::parse_urdf(&urdf)
+                            .map_err(|e| StageError::invalid(format!("`{robot}`: {e}")))?,
+                    }),
+                    None => None,
+                };
                 Box::new(crate::fitness::SimFitness {
-                    urdf: crate::simulate::urdf_text(ctx.files, &robot)?,
                     robot,
                     initial: p.fitness.initial.unwrap_or(crate::algo::sim::InitialPose::Back),
                     score: p.fitness.sim.unwrap_or(crate::fitness::SimScore::Rollover),
                     settings: crate::algo::sim::Settings::default(),
+                    gait,
+                    urdf,
                 })
             }
             (None, None) => return Err(StageError::invalid("`fitness` names no function")),
@@ -396,7 +411,19 @@ impl Problem {
                         .with_hint("wire `inputs: { start: points/points }`, or give `dims`, `lower` and `upper`"));
                 };
                 let dims = box_dims(p.dims, lo, hi);
-                Ok(Self { lower: lo.expand(dims), upper: hi.expand(dims), start: None, points: None })
+                #[cfg(feature = "sim")]
+                let start = p.fitness.walk.as_ref().map(crate::fitness::WalkSearch::start);
+                #[cfg(not(feature = "sim"))]
+                let start = None;
+                if let Some(s) = &start
+                    && s.len() != dims
+                {
+                    return Err(StageError::invalid(format!(
+                        "the walk searches {} parameters but the box has {dims} dimensions",
+                        s.len()
+                    )));
+                }
+                Ok(Self { lower: lo.expand(dims), upper: hi.expand(dims), start, points: None })
             }
         }
     }

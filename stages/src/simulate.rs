@@ -252,10 +252,7 @@ impl TypedStage for Simulate {
                 }
                 let settings = perturbed(&p.settings(), r, links, seed, w);
                 let run = simulate(&urdf, &trajectory, p.initial, &settings).map_err(|e| sim_error(&e, &p.robot))?;
-                Ok(match r.score {
-                    crate::fitness::SimScore::Rollover => rollover_score(&run),
-                    crate::fitness::SimScore::Standup => standup_score(&run),
-                })
+                Ok(crate::fitness::sim_score(r.score, &run))
             });
             let scores: Vec<f64> = scores.into_iter().collect::<Result<_, _>>()?;
             let ok = scores.iter().filter(|s| **s >= r.success).count();
@@ -357,7 +354,46 @@ fn metrics(run: &Run, initial: InitialPose) -> Metrics {
     values.insert("tracking_max".to_owned(), run.tracking_max);
     values.insert("rollover".to_owned(), rollover_score(run));
     values.insert("standup".to_owned(), standup_score(run));
+    if initial == InitialPose::Standing
+        && let Some(w) = walk(run)
+    {
+        values.insert("walk.distance".to_owned(), w.distance);
+        values.insert("walk.drift".to_owned(), w.drift);
+        values.insert("walk.tilt_max".to_owned(), w.tilt_max);
+        values.insert("walk.fell".to_owned(), f64::from(u8::from(w.fell)));
+        values.insert("walk_distance".to_owned(), w.score());
+    }
     Metrics { values }
+}
+
+/// How a run from standing walked: the torso's forward (world x) and sideways (|y|) travel from the trajectory's
+/// start to the end, its largest tilt from upright (rad), and whether it fell (tilted more than 60° at any time).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WalkOutcome {
+    pub distance: f64,
+    pub drift: f64,
+    pub tilt_max: f64,
+    pub fell: bool,
+}
+
+impl WalkOutcome {
+    /// The `walk_distance` score: forward distance less half the sideways drift, 0 when the robot fell.
+    pub fn score(&self) -> f64 {
+        if self.fell { 0.0 } else { self.distance - 0.5 * self.drift }
+    }
+}
+
+pub fn walk(run: &Run) -> Option<WalkOutcome> {
+    let torso = run.link_names.iter().position(|n| n == "torso")?;
+    let start = run.time_secs.iter().position(|t| *t >= 0.0)?;
+    let (a, b) = (run.poses.get(start)?[torso], run.poses.last()?[torso]);
+    let tilt_max = run.up_z[start..].iter().map(|z| z.clamp(-1.0, 1.0).acos()).fold(0.0, f64::max);
+    Some(WalkOutcome {
+        distance: b[0] - a[0],
+        drift: (b[1] - a[1]).abs(),
+        tilt_max,
+        fell: tilt_max > std::f64::consts::FRAC_PI_3,
+    })
 }
 
 fn figure(run: &Run, size: (u32, u32)) -> Charts {

@@ -3,6 +3,7 @@
 pub mod control_points;
 pub mod dtw;
 pub mod frames;
+pub mod gait;
 pub mod gaussian;
 pub mod gmm;
 pub mod gmr;

@@ -15,6 +15,35 @@ pub enum Score {
     Rollover,
     /// The head height at the end (m), 0 when the torso ends tilted more than 60°.
     Standup,
+    /// From standing: the torso's forward travel less half its sideways drift (m), 0 when it tilted more than 60°
+    /// at any time.
+    WalkDistance,
+}
+
+/// A walk searched by `pso`: the baseline gait and which of its parameters the candidate vector sets, in order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WalkSearch {
+    /// The hand-set gait (the `gait` stage's params; defaults where left out). It is the first particle.
+    #[serde(default)]
+    pub baseline: crate::algo::gait::Walk,
+    /// The parameters searched, in the order of `lower` and `upper`.
+    pub search: Vec<crate::algo::gait::WalkParam>,
+}
+
+impl WalkSearch {
+    pub fn start(&self) -> Vec<f64> {
+        self.baseline.values(&self.search)
+    }
+    pub fn walk(&self, x: &[f64]) -> crate::algo::gait::Walk {
+        self.baseline.with(&self.search, x)
+    }
+}
+
+/// The walk of a `pso` over gait parameters: the search, and the robot's legs and limits.
+pub(crate) struct GaitSpace {
+    pub search: WalkSearch,
+    pub model: crate::algo::robot::RobotModel,
 }
 
 pub(crate) struct SimFitness {
@@ -23,26 +52,63 @@ pub(crate) struct SimFitness {
     pub initial: InitialPose,
     pub score: Score,
     pub settings: Settings,
+    /// When set, a candidate is a vector of walk parameters, not control points.
+    pub gait: Option<GaitSpace>,
 }
 
 impl Fitness for SimFitness {
     fn evaluate(&self, c: &Candidate<'_>, _: &(dyn Fn() -> bool + Sync)) -> Result<f64, Failure> {
-        let Some(t) = c.trajectory else {
-            return Err(Failure::Fatal(
-                StageError::invalid("a `sim` fitness scores motions: `pso` needs control points")
-                    .with_hint("wire `inputs: { start: points/points }` from a `control_points` stage"),
-            ));
+        let walked;
+        let t = match (&self.gait, c.trajectory) {
+            (Some(g), _) => {
+                let legs = crate::algo::gait::Legs::of(&g.model).map_err(|e| Failure::Fatal(StageError::invalid(e)))?;
+                let model = &g.model;
+                let limits = |n: &str| model.joint(n).map(|k| (model.joints[k].lower(), model.joints[k].upper()));
+                walked = crate::algo::gait::trajectory(&g.search.walk(c.x), &legs, &limits)
+                    .map_err(|e| Failure::Candidate(e.to_string()))?;
+                &walked
+            }
+            (None, Some(t)) => t,
+            (None, None) => {
+                return Err(Failure::Fatal(
+                    StageError::invalid("a `sim` fitness scores motions: `pso` needs control points or a `walk`")
+                        .with_hint("wire `inputs: { start: points/points }` from a `control_points` stage"),
+                ));
+            }
         };
         match simulate(&self.urdf, t, self.initial, &self.settings) {
-            Ok(run) => Ok(match self.score {
-                Score::Rollover => crate::simulate::rollover_score(&run),
-                Score::Standup => crate::simulate::standup_score(&run),
-            }),
+            Ok(run) => Ok(score(self.score, &run)),
             Err(e @ SimError::Unstable { .. }) => Err(Failure::Candidate(e.to_string())),
             Err(e) => Err(Failure::Fatal(crate::simulate::sim_error(&e, &self.robot))),
         }
     }
     fn expensive(&self) -> bool {
         true
+    }
+}
+
+/// A run's score.
+pub(crate) fn score(s: Score, run: &crate::algo::sim::Run) -> f64 {
+    match s {
+        Score::Rollover => crate::simulate::rollover_score(run),
+        Score::Standup => crate::simulate::standup_score(run),
+        Score::WalkDistance => crate::simulate::walk(run).map_or(0.0, |w| w.score()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::algo::gait::WalkParam;
+
+    #[test]
+    fn a_walk_candidate_sets_the_searched_parameters_in_order() {
+        let s = WalkSearch {
+            baseline: crate::algo::gait::Walk::default(),
+            search: vec![WalkParam::StepPeriod, WalkParam::Sway],
+        };
+        assert_eq!(s.start(), vec![0.5, 0.01]);
+        let w = s.walk(&[0.3, 0.02]);
+        assert_eq!((w.step_period, w.sway, w.step_length), (0.3, 0.02, 0.04));
     }
 }
