@@ -225,15 +225,8 @@ struct Track {
 impl Track {
     /// The pose at `t` (linear in position, normalized-linear in orientation); `None` outside the track.
     fn at(&self, t: Nanos) -> Option<Pose> {
-        let n = self.times.len();
-        if n == 0 || t < self.times[0] || t > self.times[n - 1] {
-            return None;
-        }
-        let i = self.times.partition_point(|&x| x <= t) - 1;
-        if self.times[i] == t {
-            return Some(self.poses[i]);
-        }
-        let a = (t - self.times[i]) as f64 / (self.times[i + 1] - self.times[i]) as f64;
+        let (i, a) = bracket(&self.times, t)?;
+        let Some(a) = a else { return Some(self.poses[i]) };
         let (p, q) = (&self.poses[i], &self.poses[i + 1]);
         let position: [f64; 3] = std::array::from_fn(|d| p.position[d] * (1.0 - a) + q.position[d] * a);
         let dot: f64 = p.orientation.iter().zip(&q.orientation).map(|(x, y)| x * y).sum();
@@ -270,17 +263,23 @@ struct Scalar {
 
 impl Scalar {
     fn at(&self, t: Nanos) -> Option<f64> {
-        let n = self.times.len();
-        if n == 0 || t < self.times[0] || t > self.times[n - 1] {
-            return None;
-        }
-        let i = self.times.partition_point(|&x| x <= t) - 1;
-        if self.times[i] == t {
-            return Some(self.values[i]);
-        }
-        let a = (t - self.times[i]) as f64 / (self.times[i + 1] - self.times[i]) as f64;
-        Some(self.values[i] * (1.0 - a) + self.values[i + 1] * a)
+        let (i, a) = bracket(&self.times, t)?;
+        Some(a.map_or(self.values[i], |a| self.values[i] * (1.0 - a) + self.values[i + 1] * a))
     }
+}
+
+/// Where `t` falls among increasing `times`: the sample at or before it and, unless `t` is that sample's time,
+/// the fraction of the way to the next; `None` outside the span (no extrapolation).
+fn bracket(times: &[Nanos], t: Nanos) -> Option<(usize, Option<f64>)> {
+    let (&first, &last) = (times.first()?, times.last()?);
+    if t < first || t > last {
+        return None;
+    }
+    let i = times.partition_point(|&x| x <= t) - 1;
+    if times[i] == t {
+        return Some((i, None));
+    }
+    Some((i, Some((t - times[i]) as f64 / (times[i + 1] - times[i]) as f64)))
 }
 
 /// The TF tree over time: for each (parent, child) edge, its transforms; static ones hold for all time.
