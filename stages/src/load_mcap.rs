@@ -15,7 +15,12 @@
 //! any other stream are dropped, never extrapolated. Times are the messages' header stamps (`time: header`,
 //! the default: when the robot measured) or the log times (`time: log`: when the recorder wrote), counted from
 //! the demo's first sample. One file per demo, or one file cut into demos wherever the base has a gap longer than
-//! `split_gap_secs`.
+//! `split_gap_secs`, or at each message of a marker topic (`split_marker`, any message type: its log time starts
+//! a demo, so a button press logged by the recorder cuts the log).
+//!
+//! **Encodings.** Channels in CDR (what rosbag2 writes) need their schema to name the expected type; channels in
+//! JSON are read by the message definition's field names (see [`crate::algo::ros_json`] for the mapping) and
+//! may come without a schema.
 //!
 //! ```yaml
 //! demos:
@@ -29,6 +34,7 @@
 
 use crate::algo::robot_log::{self, LogError};
 use crate::algo::ros::{self, MessageType, Nanos, Pose};
+use crate::algo::ros_json;
 use crate::load_demos::Globs;
 use crate::typed::TypedStage;
 use crate::types::{Demo, Demos, Orientation, Rows};
@@ -70,6 +76,10 @@ pub struct Params {
     /// Cut a file into demos wherever its time base pauses longer than this (s) (default: one demo per file).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub split_gap_secs: Option<f64>,
+    /// Cut a file into demos at the messages of this topic (any type): each message starts a demo at its log
+    /// time; samples before the first are dropped (default: one demo per file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split_marker: Option<String>,
     /// Fewest samples a demo may have (default 2).
     #[serde(default = "d_min_samples")]
     pub min_samples: usize,
@@ -136,6 +146,15 @@ impl TypedStage for LoadMcap {
             && !(g.is_finite() && g > 0.0)
         {
             e.push(ParamError::new(&["split_gap_secs"], format!("`split_gap_secs` must be positive, got {g}")));
+        }
+        if p.split_gap_secs.is_some() && p.split_marker.is_some() {
+            e.push(
+                ParamError::new(&["split_marker"], "`split_marker` and `split_gap_secs` both cut demos")
+                    .with_hint("keep one of the two"),
+            );
+        }
+        if p.split_marker.as_deref() == Some("") {
+            e.push(ParamError::new(&["split_marker"], "`split_marker` names no topic"));
         }
         if p.min_samples < 2 {
             e.push(ParamError::new(&["min_samples"], "`min_samples` must be at least 2"));
@@ -215,10 +234,11 @@ impl FileError {
     }
 }
 
-/// A pose over time: times (ns) strictly increasing, poses.
+/// A pose over time: times (ns) strictly increasing, the log time of each sample, poses.
 #[derive(Clone, Debug, Default)]
 struct Track {
     times: Vec<Nanos>,
+    logged: Vec<u64>,
     poses: Vec<Pose>,
 }
 
@@ -237,16 +257,18 @@ impl Track {
     }
 
     /// Sorts by time; a repeated time keeps the later message.
-    fn sorted(mut samples: Vec<(Nanos, Pose)>) -> Self {
+    fn sorted(mut samples: Vec<(Nanos, u64, Pose)>) -> Self {
         samples.sort_by_key(|s| s.0);
         let mut t = Self::default();
-        for (time, pose) in samples {
+        for (time, logged, pose) in samples {
             if t.times.last() == Some(&time)
-                && let Some(last) = t.poses.last_mut()
+                && let (Some(last), Some(last_logged)) = (t.poses.last_mut(), t.logged.last_mut())
             {
                 *last = pose;
+                *last_logged = logged;
             } else {
                 t.times.push(time);
+                t.logged.push(logged);
                 t.poses.push(pose);
             }
         }
@@ -332,14 +354,14 @@ impl Tree {
     /// The pose of `child` in `parent` over time, on the times of the path's most frequent moving edge.
     fn track(&self, parent: &str, child: &str) -> Result<Track, FileError> {
         let path = self.path(parent, child)?;
-        let base = path
+        let (base, logged) = path
             .iter()
             .map(|(p, c, _)| &self.edges[&(p.clone(), c.clone())])
             .filter(|(_, is_static)| !is_static)
             .max_by_key(|(t, _)| t.times.len())
-            .map_or_else(|| vec![0], |(t, _)| t.times.clone());
+            .map_or_else(|| (vec![0], vec![0]), |(t, _)| (t.times.clone(), t.logged.clone()));
         let mut out = Track::default();
-        'time: for t in base {
+        'time: for (t, logged) in base.into_iter().zip(logged) {
             let mut iso = nalgebra::Isometry3::identity();
             for (p, c, inverted) in &path {
                 let (track, is_static) = &self.edges[&(p.clone(), c.clone())];
@@ -349,6 +371,7 @@ impl Tree {
                 iso *= if *inverted { step.inverse() } else { step };
             }
             out.times.push(t);
+            out.logged.push(logged);
             out.poses.push(Pose::from_isometry(&iso));
         }
         Ok(out)
@@ -357,6 +380,20 @@ impl Tree {
 
 /// One sample on the time base: time, end-effector pose, object poses, joint angles.
 type Sample = (Nanos, Pose, Vec<Pose>, Vec<f64>);
+
+/// How a message's payload decodes: CDR or JSON, by the channel's encoding.
+fn decode<T>(
+    m: &robot_log::Message,
+    cdr: fn(&[u8]) -> Result<T, ros::CdrError>,
+    json: fn(&[u8]) -> Result<T, ros_json::JsonError>,
+    want: MessageType,
+) -> Result<T, FileError> {
+    let failed = |e: String| {
+        FileError::new(format!("topic `{}`, {}: {e}", m.topic, m.place()))
+            .hint(format!("the message is shorter than or different from the `{}` message", want.name()))
+    };
+    if m.encoding == "json" { json(&m.data).map_err(|e| failed(e.to_string())) } else { cdr(&m.data).map_err(|e| failed(e.to_string())) }
+}
 
 /// One file's joint names and demos.
 fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> Result<(Vec<String>, Vec<Demo>), FileError> {
@@ -372,6 +409,18 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
     }
     if let Some(j) = &p.joints {
         topics.insert(j.topic.clone());
+    }
+    let pose_topics: BTreeSet<String> = p
+        .end_effector
+        .iter()
+        .chain(p.objects.values())
+        .filter_map(|s| match s {
+            PoseSource::Topic { topic } => Some(topic.clone()),
+            PoseSource::Frames { .. } => None,
+        })
+        .collect();
+    if let Some(marker) = &p.split_marker {
+        topics.insert(marker.clone());
     }
     let messages = robot_log::read(bytes, &topics).map_err(|e| match e {
         LogError::NoTopic { .. } => FileError::new(e.to_string()).hint("name one of the log's topics in the params"),
@@ -397,14 +446,16 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
         TimeSource::Log => i64::try_from(m.log_time).unwrap_or(i64::MAX),
     };
     let expect = |m: &robot_log::Message, want: MessageType| -> Result<(), FileError> {
-        if m.encoding != "cdr" {
+        if m.encoding != "cdr" && m.encoding != "json" {
             return Err(FileError::new(format!(
-                "topic `{}` is encoded as `{}`; lfd reads ROS 2 CDR messages",
+                "topic `{}` is encoded as `{}`; lfd reads ROS 2 CDR and JSON messages",
                 m.topic, m.encoding
             ))
             .hint("record the topic with ROS 2 (rosbag2's MCAP storage writes CDR)"));
         }
-        if MessageType::from_name(&m.schema) != Some(want) {
+        // JSON describes itself: a JSON channel without a schema is read by its fields.
+        let unnamed_json = m.encoding == "json" && m.schema.is_empty();
+        if !unnamed_json && MessageType::from_name(&m.schema) != Some(want) {
             return Err(FileError::new(format!(
                 "topic `{}` carries `{}`, not `{}`",
                 m.topic,
@@ -414,28 +465,16 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
         }
         Ok(())
     };
-    let bad = |m: &robot_log::Message, e: ros::CdrError| {
-        FileError::new(format!(
-            "topic `{}`, message at log time {} ns: {e}",
-            m.topic, m.log_time
-        ))
-        .hint(format!("the message is shorter than or different from the `{}` schema", m.schema))
-    };
 
     // Pose topics.
     let mut tracks: BTreeMap<String, Track> = BTreeMap::new();
-    for topic in &topics {
-        if p.joints.as_ref().is_some_and(|j| &j.topic == topic)
-            && !p.end_effector.iter().chain(p.objects.values()).any(|s| *s == PoseSource::Topic { topic: topic.clone() })
-        {
-            continue;
-        }
+    for topic in &pose_topics {
         let mut samples = Vec::new();
         for m in messages.iter().filter(|m| &m.topic == topic) {
             expect(m, MessageType::PoseStamped)?;
-            let ps = ros::decode_pose_stamped(&m.data).map_err(|e| bad(m, e))?;
-            check_pose(&ps.pose).map_err(|what| FileError::new(format!("topic `{topic}`, message at log time {} ns: {what}", m.log_time)))?;
-            samples.push((stamp(m, &ps.header), ps.pose));
+            let ps = decode(m, ros::decode_pose_stamped, ros_json::decode_pose_stamped, MessageType::PoseStamped)?;
+            check_pose(&ps.pose).map_err(|what| FileError::new(format!("topic `{topic}`, {}: {what}", m.place())))?;
+            samples.push((stamp(m, &ps.header), m.log_time, ps.pose));
         }
         tracks.insert(topic.clone(), Track::sorted(samples));
     }
@@ -444,16 +483,19 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
     for m in &tf_messages {
         expect(m, MessageType::TfMessage)?;
         let is_static = m.topic.ends_with("_static");
-        for t in ros::decode_tf(&m.data).map_err(|e| bad(m, e))?.transforms {
-            check_pose(&t.transform).map_err(|what| FileError::new(format!("topic `{}`, transform to `{}`: {what}", m.topic, t.child_frame_id)))?;
+        for t in decode(m, ros::decode_tf, ros_json::decode_tf, MessageType::TfMessage)?.transforms {
+            check_pose(&t.transform).map_err(|what| {
+                FileError::new(format!("topic `{}`, {}, transform to `{}`: {what}", m.topic, m.place(), t.child_frame_id))
+            })?;
             let time = stamp(m, &t.header);
             let e = tree.edges.entry((t.header.frame_id.clone(), t.child_frame_id.clone())).or_insert_with(|| (Track::default(), is_static));
             e.0.times.push(time);
+            e.0.logged.push(m.log_time);
             e.0.poses.push(t.transform);
         }
     }
     for (track, _) in tree.edges.values_mut() {
-        let samples = track.times.iter().copied().zip(track.poses.iter().copied()).collect();
+        let samples = (0..track.times.len()).map(|i| (track.times[i], track.logged[i], track.poses[i])).collect();
         *track = Track::sorted(samples);
     }
     let pose_track = |s: &PoseSource| -> Result<Track, FileError> {
@@ -465,28 +507,25 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
     // Joints.
     let mut joint_names: Vec<String> = Vec::new();
     let mut joints: BTreeMap<String, Scalar> = BTreeMap::new();
-    let mut joint_times: Vec<Nanos> = Vec::new();
+    let mut joint_times: Vec<(Nanos, u64)> = Vec::new();
     if let Some(j) = &p.joints {
         for m in messages.iter().filter(|m| m.topic == j.topic) {
             expect(m, MessageType::JointState)?;
-            let js = ros::decode_joint_state(&m.data).map_err(|e| bad(m, e))?;
+            let js = decode(m, ros::decode_joint_state, ros_json::decode_joint_state, MessageType::JointState)?;
             if js.position.len() != js.name.len() {
                 return Err(FileError::new(format!(
-                    "topic `{}`, message at log time {} ns: {} names but {} positions",
+                    "topic `{}`, {}: {} names but {} positions",
                     j.topic,
-                    m.log_time,
+                    m.place(),
                     js.name.len(),
                     js.position.len()
                 )));
             }
             let t = stamp(m, &js.header);
-            joint_times.push(t);
+            joint_times.push((t, m.log_time));
             for (name, q) in js.name.iter().zip(&js.position) {
                 if !q.is_finite() {
-                    return Err(FileError::new(format!(
-                        "topic `{}`, message at log time {} ns: joint `{name}` is {q}",
-                        j.topic, m.log_time
-                    )));
+                    return Err(FileError::new(format!("topic `{}`, {}: joint `{name}` is {q}", j.topic, m.place())));
                 }
                 if !joint_names.contains(name) {
                     joint_names.push(name.clone());
@@ -515,18 +554,26 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
             }
             joint_names.clone_from(names);
         }
+        // One base sample per stamp (the last logged).
         joint_times.sort_unstable();
-        joint_times.dedup();
+        joint_times.dedup_by(|later, earlier| {
+            let same = later.0 == earlier.0;
+            if same {
+                earlier.1 = later.1;
+            }
+            same
+        });
     }
 
     // The time base, then every stream on it.
     let ee = p.end_effector.as_ref().map(&pose_track).transpose()?;
     let objects: Vec<Track> = p.objects.values().map(&pose_track).collect::<Result<_, _>>()?;
-    let base: Vec<Nanos> = match &ee {
-        Some(t) => t.times.clone(),
-        None => joint_times,
+    let (base, base_logged): (Vec<Nanos>, Vec<u64>) = match &ee {
+        Some(t) => (t.times.clone(), t.logged.clone()),
+        None => joint_times.into_iter().unzip(),
     };
     let mut rows: Vec<Sample> = Vec::with_capacity(base.len());
+    let mut logged: Vec<u64> = Vec::with_capacity(base.len());
     'base: for (i, &t) in base.iter().enumerate() {
         let e = ee.as_ref().map_or(Pose::IDENTITY, |tr| tr.poses[i]);
         let mut objs = Vec::with_capacity(objects.len());
@@ -542,22 +589,47 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
             q.push(v);
         }
         rows.push((t, e, objs, q));
+        logged.push(base_logged[i]);
     }
     if rows.is_empty() {
         return Err(FileError::new("the streams do not overlap in time: no sample has every stream")
             .hint("check `time` (header stamps or log times) and that the topics cover the same span"));
     }
-    // Cut into demos.
-    let gap = p.split_gap_secs.map(|g| (g * 1e9).round() as i64);
+    // Cut into demos: at gaps of the time base, or at the marker messages' log times.
     let mut parts: Vec<&[Sample]> = Vec::new();
-    let mut start = 0;
-    for i in 1..rows.len() {
-        if gap.is_some_and(|g| rows[i].0 - rows[i - 1].0 > g) {
-            parts.push(&rows[start..i]);
-            start = i;
+    if let Some(marker) = &p.split_marker {
+        let mut marks: Vec<u64> = messages.iter().filter(|m| &m.topic == marker).map(|m| m.log_time).collect();
+        marks.sort_unstable();
+        marks.dedup();
+        if marks.is_empty() {
+            return Err(FileError::new(format!("the marker topic `{marker}` has no messages"))
+                .hint("each message on it starts a demo; drop `split_marker` to read the file as one demo"));
         }
+        // Which marker's demo each sample falls in (0: before the first marker, dropped); samples come in stamp
+        // order, so the demo numbers must not go back.
+        let segment: Vec<usize> = logged.iter().map(|&l| marks.partition_point(|&m| m <= l)).collect();
+        if let Some(i) = segment.windows(2).position(|w| w[1] < w[0]) {
+            return Err(FileError::new(format!(
+                "the samples' stamps and log times disagree about the order around the marker at log time {} ns",
+                marks[segment[i + 1]]
+            ))
+            .hint("use `time: log` so the samples and the markers share one clock"));
+        }
+        for k in 1..=marks.len() {
+            let (a, b) = (segment.partition_point(|&s| s < k), segment.partition_point(|&s| s <= k));
+            parts.push(&rows[a..b]);
+        }
+    } else {
+        let gap = p.split_gap_secs.map(|g| (g * 1e9).round() as i64);
+        let mut start = 0;
+        for i in 1..rows.len() {
+            if gap.is_some_and(|g| rows[i].0 - rows[i - 1].0 > g) {
+                parts.push(&rows[start..i]);
+                start = i;
+            }
+        }
+        parts.push(&rows[start..]);
     }
-    parts.push(&rows[start..]);
     let many = parts.len() > 1;
     let mut demos = Vec::new();
     for (k, part) in parts.into_iter().enumerate() {
@@ -800,6 +872,120 @@ mod tests {
         assert_eq!(by_stamp.demos[0].objects[0].get(0).unwrap()[0], 0.0);
     }
 
+    /// A log with one channel of `encoding` (schema `schema`, or none) and the given messages.
+    fn json_log(topic: &str, schema: Option<&str>, encoding: &str, messages: &[(u64, Vec<u8>)]) -> Vec<u8> {
+        let mut w = mcap::Writer::new(std::io::Cursor::new(Vec::new())).unwrap();
+        let s = schema.map_or(0, |name| w.add_schema(name, "jsonschema", b"{}").unwrap());
+        let c = w.add_channel(s, topic, encoding, &BTreeMap::new()).unwrap();
+        for (i, (t, data)) in messages.iter().enumerate() {
+            let h = mcap::records::MessageHeader { channel_id: c, sequence: i as u32, log_time: *t, publish_time: *t };
+            w.write_to_known_channel(&h, data).unwrap();
+        }
+        w.finish().unwrap();
+        w.into_inner().into_inner()
+    }
+
+    #[test]
+    fn json_channels_read_like_their_cdr_twins() {
+        // The multi-rate log's end effector and joints, as JSON (ROS 2 field names; the joints with ROS 1 stamps and
+        // no schema).
+        let ee: Vec<(u64, Vec<u8>)> = (0..=200u64)
+            .map(|i| {
+                let t = i * 10;
+                let s = t as f64 / 1e3;
+                let m = serde_json::json!({
+                    "header": { "stamp": { "sec": t / 1000, "nanosec": (t % 1000) * 1_000_000 }, "frame_id": "world" },
+                    "pose": { "position": { "x": s, "y": 0.5 * s, "z": 1.0 }, "orientation": { "x": 0, "y": 0, "z": 0, "w": 1 } }
+                });
+                (t * 1_000_000, serde_json::to_vec(&m).unwrap())
+            })
+            .collect();
+        let joints: Vec<(u64, Vec<u8>)> = [0u64, 13, 41, 500, 777, 1200, 1999, 2000]
+            .iter()
+            .map(|&t| {
+                let s = t as f64 / 1e3;
+                let m = serde_json::json!({
+                    "header": { "stamp": { "secs": t / 1000, "nsecs": (t % 1000) * 1_000_000 } },
+                    "name": ["a", "b"], "position": [2.0 * s, 1.0 - s]
+                });
+                (t * 1_000_000, serde_json::to_vec(&m).unwrap())
+            })
+            .collect();
+        let mut w = mcap::Writer::new(std::io::Cursor::new(Vec::new())).unwrap();
+        let s = w.add_schema("geometry_msgs/msg/PoseStamped", "jsonschema", b"{}").unwrap();
+        let c_ee = w.add_channel(s, "/ee", "json", &BTreeMap::new()).unwrap();
+        let c_j = w.add_channel(0, "/joint_states", "json", &BTreeMap::new()).unwrap();
+        for (c, msgs) in [(c_ee, &ee), (c_j, &joints)] {
+            for (i, (t, data)) in msgs.iter().enumerate() {
+                let h = mcap::records::MessageHeader { channel_id: c, sequence: i as u32, log_time: *t, publish_time: *t };
+                w.write_to_known_channel(&h, data).unwrap();
+            }
+        }
+        w.finish().unwrap();
+        let json = w.into_inner().into_inner();
+        let p = params(serde_json::json!({ "files": "*.mcap", "end_effector": { "topic": "/ee" }, "joints": { "topic": "/joint_states" } }));
+        let from_json = load_one(json, &p).unwrap();
+        let from_cdr = load_one(multi_rate(), &p).unwrap();
+        assert_eq!(from_json.demos[0].time_secs, from_cdr.demos[0].time_secs);
+        assert_eq!(from_json.demos[0].ee, from_cdr.demos[0].ee);
+        assert_eq!(from_json.demos[0].joints, from_cdr.demos[0].joints);
+        // A moving TF edge in JSON, stamps as seconds.
+        let tf: Vec<(u64, Vec<u8>)> = (0..3u64)
+            .map(|i| {
+                let m = serde_json::json!({ "transforms": [{ "header": { "stamp": i as f64 * 0.5, "frame_id": "world" }, "child_frame_id": "hand",
+                    "transform": { "translation": { "x": i as f64, "y": 0, "z": 1 }, "rotation": { "x": 0, "y": 0, "z": 0, "w": 1 } } }] });
+                (i * 500_000_000, serde_json::to_vec(&m).unwrap())
+            })
+            .collect();
+        let p = params(serde_json::json!({ "files": "*.mcap", "end_effector": { "parent": "world", "child": "hand" } }));
+        let d = load_one(json_log("/tf", Some("tf2_msgs/msg/TFMessage"), "json", &tf), &p).unwrap();
+        assert_eq!(d.demos[0].time_secs, vec![0.0, 0.5, 1.0]);
+        assert_eq!(d.demos[0].ee.get(2).unwrap(), &[2.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn a_marker_topic_cuts_one_log_into_demos() {
+        // The end effector at 10 Hz for 3 s; markers at 0.5 s, 1.25 s and 2.0 s (a std_msgs/Empty-like topic, any
+        // payload): three demos of 8, 7 and 10 samples; the samples before 0.5 s are dropped.
+        let times: Vec<i64> = (0..30).map(|i| i * 100).collect();
+        let mut w = mcap::Writer::new(std::io::Cursor::new(Vec::new())).unwrap();
+        let s = w.add_schema("geometry_msgs/msg/PoseStamped", "ros2msg", b"").unwrap();
+        let ee = w.add_channel(s, "/ee", "cdr", &BTreeMap::new()).unwrap();
+        let mark = w.add_channel(0, "/demo_start", "cdr", &BTreeMap::new()).unwrap();
+        let mut records: Vec<(u64, u16, Vec<u8>)> =
+            pose_msgs(&times, |s| at(s, 0.0, 0.0)).into_iter().map(|(t, d)| (t, ee, d)).collect();
+        records.extend([500u64, 1250, 2000].map(|ms| (ms * 1_000_000, mark, vec![0, 1, 0, 0])));
+        records.sort_by_key(|r| r.0);
+        for (i, (t, c, data)) in records.iter().enumerate() {
+            let h = mcap::records::MessageHeader { channel_id: *c, sequence: i as u32, log_time: *t, publish_time: *t };
+            w.write_to_known_channel(&h, data).unwrap();
+        }
+        w.finish().unwrap();
+        let bytes = w.into_inner().into_inner();
+        let p = params(serde_json::json!({ "files": "*.mcap", "end_effector": { "topic": "/ee" }, "split_marker": "/demo_start" }));
+        let d = load_one(bytes.clone(), &p).unwrap();
+        let sizes: Vec<usize> = d.demos.iter().map(|d| d.time_secs.len()).collect();
+        assert_eq!(sizes, vec![8, 7, 10]);
+        assert_eq!(d.demos[1].name, "log.mcap#2");
+        assert_eq!(d.demos[1].ee.get(0).unwrap()[0], 1.3);
+        assert_eq!(d.demos[1].time_secs[0], 0.0);
+        // A marker topic that is not in the log lists the topics; an empty one says so.
+        let p = params(serde_json::json!({ "files": "*.mcap", "end_effector": { "topic": "/ee" }, "split_marker": "/start" }));
+        assert_eq!(load_one(bytes, &p).unwrap_err().to_string(), "`log.mcap`: no topic `/start` in the log; it has: /demo_start, /ee");
+        // Both ways of cutting at once is a params error.
+        let p = params(serde_json::json!({ "files": "*.mcap", "end_effector": { "topic": "/ee" }, "split_marker": "/m", "split_gap_secs": 1.0 }));
+        assert_eq!(LoadMcap::validate(&p)[0].message, "`split_marker` and `split_gap_secs` both cut demos");
+    }
+
+    #[test]
+    fn a_log_cut_short_names_the_record_where_it_ends() {
+        let good = multi_rate();
+        let e = load_one(good[..good.len() / 2].to_vec(), &params(serde_json::json!({ "files": "*.mcap", "end_effector": { "topic": "/ee" } })))
+            .unwrap_err();
+        assert!(e.to_string().contains("the chunk record at byte "), "{e}");
+        assert!(e.to_string().contains("bytes long, but the file ends"), "{e}");
+    }
+
     #[test]
     fn bad_logs_name_the_file_topic_and_field() {
         let p = params(serde_json::json!({ "files": "*.mcap", "end_effector": { "topic": "/ee" }, "objects": { "box": { "topic": "/box" } }, "joints": { "topic": "/joint_states" } }));
@@ -825,22 +1011,18 @@ mod tests {
         };
         let q = params(serde_json::json!({ "files": "*.mcap", "end_effector": { "topic": "/ee" } }));
         let e = load_one(short, &q).unwrap_err();
+        // The record offset: the chunk comes after the 8 magic bytes and the header record (opcode and length,
+        // then the profile and library strings, each a u32 length and its bytes).
+        let chunk_at = 8 + 9 + (4 + "ros2".len()) + (4 + "t".len());
         assert_eq!(
             e.to_string(),
-            "`log.mcap`: topic `/ee`, message at log time 5 ns: field `pose.position.z` at byte 36: the message ends (after 40 bytes) before the field"
+            format!("`log.mcap`: topic `/ee`, message at log time 5 ns (in the chunk at byte {chunk_at}): field `pose.position.z` at byte 36: the message ends (after 40 bytes) before the field")
         );
-        // Another encoding.
-        let json = {
-            let mut w = mcap::Writer::new(std::io::Cursor::new(Vec::new())).unwrap();
-            let s = w.add_schema("geometry_msgs/msg/PoseStamped", "jsonschema", b"{}").unwrap();
-            let c = w.add_channel(s, "/ee", "json", &BTreeMap::new()).unwrap();
-            let h = mcap::records::MessageHeader { channel_id: c, sequence: 1, log_time: 0, publish_time: 0 };
-            w.write_to_known_channel(&h, b"{}").unwrap();
-            w.finish().unwrap();
-            w.into_inner().into_inner()
-        };
-        let e = load_one(json, &q).unwrap_err();
-        assert_eq!(e.to_string(), "`log.mcap`: topic `/ee` is encoded as `json`; lfd reads ROS 2 CDR messages");
+        // A JSON message without the fields of its type, and an encoding lfd does not read.
+        let e = load_one(json_log("/ee", Some("geometry_msgs/msg/PoseStamped"), "json", &[(0, b"{}".to_vec())]), &q).unwrap_err();
+        assert!(e.to_string().ends_with(": field `header`: is missing"), "{e}");
+        let e = load_one(json_log("/ee", Some("geometry_msgs/msg/PoseStamped"), "protobuf", &[(0, b"{}".to_vec())]), &q).unwrap_err();
+        assert_eq!(e.to_string(), "`log.mcap`: topic `/ee` is encoded as `protobuf`; lfd reads ROS 2 CDR and JSON messages");
         // A joint asked for that the messages do not name.
         let q = params(serde_json::json!({ "files": "*.mcap", "joints": { "topic": "/joint_states", "names": ["a", "elbow"] } }));
         let e = load_one(good, &q).unwrap_err();

@@ -16,6 +16,7 @@ pub mod robot;
 pub mod robot_log;
 pub mod robot_text;
 pub mod ros;
+pub mod ros_json;
 pub mod select;
 #[cfg(feature = "sim")]
 pub mod sim;

@@ -18,7 +18,19 @@ pub struct Message {
     pub encoding: String,
     /// Log time (ns since the epoch).
     pub log_time: u64,
+    /// Byte offset of the chunk that holds the message (none for messages outside chunks or read without an index).
+    pub chunk_offset: Option<u64>,
     pub data: Vec<u8>,
+}
+
+impl Message {
+    /// Where the message is, for error messages: its log time and, when known, its chunk's offset.
+    pub fn place(&self) -> String {
+        match self.chunk_offset {
+            Some(at) => format!("message at log time {} ns (in the chunk at byte {at})", self.log_time),
+            None => format!("message at log time {} ns", self.log_time),
+        }
+    }
 }
 
 /// Why a log does not read.
@@ -32,11 +44,63 @@ pub enum LogError {
     NoTopic { missing: String, present: Vec<String> },
 }
 
-fn classify(e: &McapError) -> LogError {
+fn classify(e: &McapError, bytes: &[u8]) -> LogError {
     match e {
         McapError::BadMagic => LogError::NotMcap("it does not start with the MCAP magic bytes".into()),
-        other => LogError::Damaged(other.to_string()),
+        other => LogError::Damaged(match locate_damage(bytes) {
+            Some(at) => format!("{other}; {at}"),
+            None => other.to_string(),
+        }),
     }
+}
+
+/// The name of a top-level record's opcode, as the MCAP specification names it.
+fn record_name(op: u8) -> &'static str {
+    match op {
+        0x01 => "header",
+        0x02 => "footer",
+        0x03 => "schema",
+        0x04 => "channel",
+        0x05 => "message",
+        0x06 => "chunk",
+        0x07 => "message index",
+        0x08 => "chunk index",
+        0x09 => "attachment",
+        0x0A => "attachment index",
+        0x0B => "statistics",
+        0x0C => "metadata",
+        0x0D => "metadata index",
+        0x0E => "summary offset",
+        0x0F => "data end",
+        _ => "unknown",
+    }
+}
+
+/// Walks the top-level records (opcode, 8-byte length, body) and says where the framing breaks: a record that
+/// runs past the end of the file, or an end without footer and closing magic. `None` when the framing is whole
+/// (the damage is then inside a record).
+fn locate_damage(bytes: &[u8]) -> Option<String> {
+    let mut at = 8usize;
+    while at < bytes.len() {
+        let Some(head) = bytes.get(at..at + 9) else {
+            return Some(format!("the file ends inside the record header at byte {at}"));
+        };
+        let op = head[0];
+        let len = u64::from_le_bytes(head[1..9].try_into().unwrap_or([0; 8]));
+        let left = (bytes.len() - at - 9) as u64;
+        if len > left {
+            return Some(format!(
+                "the {} record at byte {at} is {len} bytes long, but the file ends {left} bytes after its header",
+                record_name(op)
+            ));
+        }
+        at += 9 + len as usize;
+        if op == 0x02 {
+            return (bytes.get(at..) != Some(mcap::MAGIC))
+                .then(|| format!("the footer ends at byte {at} without the closing magic bytes"));
+        }
+    }
+    Some(format!("the file ends at byte {at} without a footer (cut short while recording?)"))
 }
 
 /// The messages of `topics` in the log, in log-time order per topic (file order among equal times); every
@@ -54,21 +118,23 @@ pub fn read(bytes: &[u8], topics: &BTreeSet<String>) -> Result<Vec<Message>, Log
             if !index.message_index_offsets.keys().any(|id| wanted.contains(id)) {
                 continue;
             }
-            for m in summary.stream_chunk(bytes, index).map_err(|e| classify(&e))? {
-                let m = m.map_err(|e| classify(&e))?;
+            let at = index.chunk_start_offset;
+            let in_chunk = |e: McapError| LogError::Damaged(format!("the chunk at byte {at}: {e}"));
+            for m in summary.stream_chunk(bytes, index).map_err(in_chunk)? {
+                let m = m.map_err(in_chunk)?;
                 if wanted.contains(&m.channel.id) {
-                    out.push(owned(&m));
+                    out.push(owned(&m, Some(at)));
                 }
             }
         }
         summary.channels.values().map(|c| c.topic.clone()).collect()
     } else {
         let mut present = BTreeSet::new();
-        for m in mcap::MessageStream::new(bytes).map_err(|e| classify(&e))? {
-            let m = m.map_err(|e| classify(&e))?;
+        for m in mcap::MessageStream::new(bytes).map_err(|e| classify(&e, bytes))? {
+            let m = m.map_err(|e| classify(&e, bytes))?;
             present.insert(m.channel.topic.clone());
             if topics.contains(&m.channel.topic) {
-                out.push(owned(&m));
+                out.push(owned(&m, None));
             }
         }
         present
@@ -80,12 +146,13 @@ pub fn read(bytes: &[u8], topics: &BTreeSet<String>) -> Result<Vec<Message>, Log
     Ok(out)
 }
 
-fn owned(m: &mcap::Message<'_>) -> Message {
+fn owned(m: &mcap::Message<'_>, chunk_offset: Option<u64>) -> Message {
     Message {
         topic: m.channel.topic.clone(),
         schema: m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
         encoding: m.channel.message_encoding.clone(),
         log_time: m.log_time,
+        chunk_offset,
         data: m.data.to_vec(),
     }
 }
