@@ -27,3 +27,7 @@ stages:
     kind: simulate
     inputs: { trajectory: points/trajectory }
     params: { robot: robots/nao.urdf, initial: back }
+  # The replayed demo as an MCAP log: every link's pose on /tf, for Foxglove's 3-D panel.
+  log:
+    kind: export_mcap
+    inputs: { run: replay_demo/run }

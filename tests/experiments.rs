@@ -462,3 +462,40 @@ fn the_walking_claims_in_the_readme_are_the_locked_result() {
     );
     assert!(readme.contains(&claim), "README lacks `{claim}`");
 }
+
+/// `walk-robust` and `walk-turn` play walk-pso's best walk (the very trajectory its `best` stage rebuilt, with a
+/// turn added for `walk-turn`); the README's rows are their locked metrics.
+#[test]
+fn the_robust_and_turning_walk_claims_are_the_locked_result() {
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let pso = pipeline::lock::read(Path::new("experiments/walk-pso.lock")).unwrap();
+    let robust_lock = pipeline::lock::read(Path::new("experiments/walk-robust.lock")).unwrap();
+    assert_eq!(
+        robust_lock.stages["walk"].outputs["trajectory"].hash, pso.stages["best"].outputs["trajectory"].hash,
+        "walk-robust's gait parameters are walk-pso's best"
+    );
+    let r = locked("experiments/walk-robust.lock", "replay");
+    let claim = format!(
+        "covers at least 1 m in {} of 16; `walk_distance` worst {:.3}, quartiles {:.3} / {:.3} / {:.3}, best {:.3} m",
+        r["robust.success_rate"] * 16.0,
+        r["robust.worst"],
+        r["robust.p25"],
+        r["robust.median"],
+        r["robust.p75"],
+        r["robust.best"]
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    assert!(r["robust.worst"] <= r["robust.p25"] && r["robust.p25"] <= r["robust.median"]);
+    assert!(r["robust.median"] <= r["robust.p75"] && r["robust.p75"] <= r["robust.best"]);
+    let t = locked("experiments/walk-turn.lock", "replay");
+    let claim = format!(
+        "heading {:.3} rad after 10 s ({:.0} % of the planned 3.9 rad), upright (largest tilt {:.3} rad)",
+        t["walk.heading"],
+        100.0 * t["walk.heading"] / 3.9,
+        t["walk.tilt_max"]
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    assert_eq!(t["walk.fell"], 0.0);
+    // It turned most of the way round, to the left.
+    assert!(t["walk.heading"] > 3.0, "{t:?}");
+}

@@ -102,6 +102,52 @@ fn an_exported_motion_reads_back_to_the_same_numbers() {
 }
 
 #[test]
+fn a_simulated_run_exports_every_link_on_tf_and_reads_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for d in ["data", "robots"] {
+        std::fs::create_dir_all(dir.path().join(d)).unwrap();
+    }
+    std::fs::copy(root.join("experiments/data/rollover/demo-01.csv"), dir.path().join("data/demo-01.csv")).unwrap();
+    std::fs::copy(root.join("experiments/robots/nao.urdf"), dir.path().join("robots/nao.urdf")).unwrap();
+    let yaml = "name: s\nstages:\n  demos:\n    kind: load_demos\n    params: { files: data/*.csv }\n  sim:\n    kind: simulate\n    inputs: { demos: demos/demos }\n    params: { robot: robots/nao.urdf, initial: back, hold_secs: 0.1 }\n  log:\n    kind: export_mcap\n    inputs: { run: sim/run }\n";
+    std::fs::write(dir.path().join("s.yaml"), yaml).unwrap();
+    let out = lfd(dir.path(), &["run", "s.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    std::fs::create_dir_all(dir.path().join("back")).unwrap();
+    std::fs::copy(dir.path().join("artifacts/s/log/log.mcap"), dir.path().join("back/run.mcap")).unwrap();
+    // The torso and the head, each as the child of `world` in the TF tree.
+    let back = "name: back\nstages:\n  demos:\n    kind: load_mcap\n    params: { files: back/*.mcap, end_effector: { parent: world, child: torso }, objects: { head: { parent: world, child: Head } }, orientation: true }\n";
+    std::fs::write(dir.path().join("b.yaml"), back).unwrap();
+    let out = lfd(dir.path(), &["run", "b.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let run: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("artifacts/s/sim/run.json")).unwrap()).unwrap();
+    let demos: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("artifacts/back/demos/demos.json")).unwrap()).unwrap();
+    let names: Vec<&str> = run["link_names"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    let (torso, head) =
+        (names.iter().position(|n| *n == "torso").unwrap(), names.iter().position(|n| *n == "Head").unwrap());
+    let demo = &demos["demos"][0];
+    let poses = run["poses"].as_array().unwrap();
+    assert_eq!(demo["ee"].as_array().unwrap().len(), poses.len());
+    for (i, state) in poses.iter().enumerate() {
+        let p = |link: usize, k: usize| state[link][k].as_f64().unwrap();
+        let ee = &demo["ee"][i];
+        let head_at = &demo["objects"][0][i];
+        for k in 0..3 {
+            // Bit for bit: composing with the identity changes no position.
+            assert_eq!(ee[k].as_f64().unwrap(), p(torso, k), "state {i}");
+            assert_eq!(head_at[k].as_f64().unwrap(), p(head, k), "state {i}");
+        }
+        // Orientations come back normalized: the simulator's f32 quaternions are unit only to about 10⁻⁶.
+        for k in 0..4 {
+            assert!((demo["ee_orientation"][i][k].as_f64().unwrap() - p(torso, 3 + k)).abs() < 1e-5, "state {i}");
+        }
+    }
+}
+
+#[test]
 fn a_damaged_log_is_invalid_and_names_the_file() {
     let dir = project();
     let out = lfd(dir.path(), &["convert", "data/demo-01.csv", "--out", "logs"]);

@@ -3,8 +3,10 @@
 //! as `sensor_msgs/msg/JointState` on `/joint_states` at every step plus the whole motion as one
 //! `trajectory_msgs/msg/JointTrajectory` on `/joint_trajectory`; a task-space motion (`reproduction`, or the
 //! tool point `ik` reached) as `geometry_msgs/msg/PoseStamped` on `/ee_pose`, and each object of a reproduction on
-//! `/objects/NAME`. Stamps count from 0 at the motion's start; log time equals the stamp. `load_mcap` reads the
-//! file back to the same numbers.
+//! `/objects/NAME`; a simulated run (`simulate`'s `run`) as `tf2_msgs/msg/TFMessage` on `/tf`, the pose of every
+//! link in the frame at each recorded state, so Foxglove's 3-D panel replays the robot's frames. Stamps count
+//! from 0 at the motion's start (for a run, at its first recorded state, settling included); log time equals the
+//! stamp. `load_mcap` reads the file back to the same numbers.
 //!
 //! ```yaml
 //! log:
@@ -48,6 +50,8 @@ impl TypedStage for ExportMcap {
         Port::new::<ServoTrajectory>("trajectory", "a servo trajectory").optional(),
         Port::new::<JointTrajectory>("joints", "a chain's joint trajectory from `ik`").optional(),
         Port::new::<Reproduction>("reproduction", "a task-space reproduction").optional(),
+        #[cfg(feature = "sim")]
+        Port::new::<crate::types::SimRun>("run", "a simulated run: every link's pose on `/tf`").optional(),
     ];
     const OUTPUTS: &'static [Port] = &[Port::new::<McapLog>("log", "the motion as ROS 2 messages")];
 
@@ -60,8 +64,18 @@ impl TypedStage for ExportMcap {
         let servo: Option<ServoTrajectory> = ctx.input_opt("trajectory")?;
         let ik: Option<JointTrajectory> = ctx.input_opt("joints")?;
         let reproduction: Option<Reproduction> = ctx.input_opt("reproduction")?;
-        if servo.is_none() && ik.is_none() && reproduction.is_none() {
-            return Err(StageError::invalid("`export_mcap` needs an input: `trajectory`, `joints` or `reproduction`"));
+        #[cfg(feature = "sim")]
+        let run: Option<crate::types::SimRun> = ctx.input_opt("run")?;
+        #[cfg(not(feature = "sim"))]
+        let run: Option<()> = None;
+        if servo.is_none() && ik.is_none() && reproduction.is_none() && run.is_none() {
+            return Err(StageError::invalid(
+                "`export_mcap` needs an input: `trajectory`, `joints`, `reproduction` or `run`",
+            ));
+        }
+        #[cfg(feature = "sim")]
+        if let Some(r) = &run {
+            channels.push(link_channel(r, &p.frame));
         }
         if let Some(t) = &servo {
             channels.extend(joint_channels(&t.time_secs, &t.joint_names, &t.positions, &p.frame));
@@ -138,6 +152,32 @@ fn pose_channel(topic: &str, times: &[f64], poses: impl Iterator<Item = Pose>, f
         })
         .collect();
     Channel { topic: topic.into(), kind: MessageType::PoseStamped, messages }
+}
+
+/// Every link's pose at each recorded state of a simulated run, as one `TFMessage` per state on `/tf`.
+#[cfg(feature = "sim")]
+fn link_channel(run: &crate::types::SimRun, frame: &str) -> Channel {
+    let t0 = run.time_secs.first().copied().unwrap_or(0.0);
+    let messages = run
+        .time_secs
+        .iter()
+        .zip(&run.poses)
+        .map(|(t, links)| {
+            let t = nanos(t - t0);
+            let transforms = run
+                .link_names
+                .iter()
+                .zip(links)
+                .map(|(name, p)| ros::TransformStamped {
+                    header: header(t, frame),
+                    child_frame_id: name.clone(),
+                    transform: Pose { position: [p[0], p[1], p[2]], orientation: [p[3], p[4], p[5], p[6]] },
+                })
+                .collect();
+            (t.max(0) as u64, ros::encode_tf(&ros::TfMessage { transforms }))
+        })
+        .collect();
+    Channel { topic: "/tf".into(), kind: MessageType::TfMessage, messages }
 }
 
 /// A quaternion (w x y z) for a planar angle about z.

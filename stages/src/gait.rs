@@ -42,6 +42,7 @@ impl TypedStage for Gait {
             ("hip_roll", w.hip_roll, -0.5, 0.5),
             ("torso_offset", w.torso_offset, -0.1, 0.1),
             ("sway", w.sway, -0.1, 0.1),
+            ("step_turn", w.step_turn, -0.5, 0.5),
             ("hip_height", w.hip_height, 0.05, 0.2029),
             ("crouch_secs", w.crouch_secs, 0.1, 10.0),
             ("walk_secs", w.walk_secs, 0.1, 600.0),

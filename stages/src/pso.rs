@@ -121,7 +121,7 @@ pub struct FitnessSpec {
     /// The robot's URDF for `sim`, relative to the experiment.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robot: Option<String>,
-    /// With `sim: walk_distance`: a walk whose parameters the candidates set (`baseline` gait, `search`ed names in
+    /// With `sim: walk_distance` or `walk_time`: a walk whose parameters the candidates set (`baseline` gait, `search`ed names in
     /// the order of `lower` and `upper`) on the legs of `robot`.
     #[cfg(feature = "sim")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -262,6 +262,10 @@ impl TypedStage for Pso {
         }
         if f.is_sim() != f.robot.is_some() || f.is_sim() != f.has_initial() {
             e.push(ParamError::new(&["fitness"], "a `sim` fitness needs `robot` and `initial`, and only it takes them"));
+        }
+        #[cfg(feature = "sim")]
+        if let Some(w) = &f.walk {
+            e.extend(w.score.check(&["fitness", "walk", "score"]));
         }
         if f.command.as_ref().is_some_and(|c| c.is_empty() || c[0].is_empty()) {
             e.push(ParamError::new(&["fitness", "command"], "`command` needs a program").with_hint("`command: [python3, score.py]`"));

@@ -11,7 +11,18 @@
 //! unstable simulation (a non-finite state, a link faster than 100 m/s) is a failure naming the time, never NaN in
 //! an artifact. With `robustness`, the motion is replayed in perturbed worlds (friction ±20 %, motor gains ±20 %,
 //! link masses ±10 % by default, drawn from the stage seed) and `robust.success_rate` says in how many it still
-//! reaches the `success` score: a motion that works only in the one exact world is reported as fragile.
+//! reaches the `success` score: a motion that works only in the one exact world is reported as fragile; with
+//! `slope_deg` each world's ground also tilts (by ½ to 1 times that angle, in a direction drawn uniformly). The
+//! scores' spread is given as `robust.worst`, `robust.p25`, `robust.median`, `robust.p75`, `robust.best`.
+//!
+//! **Walking** (from `standing`): `walk.distance` is the torso's forward travel (world x) from the trajectory's
+//! start to the end, `walk.drift` its sideways travel |Δy|, `walk.tilt_max` its largest tilt from upright (rad),
+//! `walk.fell` 1 when that tilt passed 60°; `walk.time_to_target` the time (s, from the start) when the forward
+//! travel first reached `walk_score.target` (1 m by default; `walk.reached` says whether it did). With penalties
+//! P(dy, tilt) = `drift_penalty`·|dy| + `tilt_penalty`·max(0, tilt − `tilt_free`) (defaults 0.5, 0, 0.35 rad):
+//! `walk_distance` = distance − P(drift, tilt_max), and `walk_time` = (target − P at the target) / time_to_target,
+//! the speed over the set distance less the penalties (m/s); both are 0 when the robot fell (`walk_time` also
+//! when it never reached the target).
 //!
 //! ```yaml
 //! replay:
@@ -66,6 +77,9 @@ pub struct Params {
     /// Re-run the motion in perturbed worlds and report how often it still succeeds (default: no check).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robustness: Option<Robustness>,
+    /// How a walk is scored (target distance of `walk_time`, drift and tilt penalties).
+    #[serde(default, skip_serializing_if = "WalkScoring::is_default")]
+    pub walk_score: WalkScoring,
     #[serde(default = "crate::pca::default_width")]
     pub panel_width: u32,
     #[serde(default = "crate::pca::default_height")]
@@ -80,7 +94,7 @@ pub struct Params {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Robustness {
-    /// `rollover` or `standup`.
+    /// `rollover`, `standup`, `walk_distance` or `walk_time`.
     pub score: crate::fitness::SimScore,
     /// The score a world must reach to count as a success.
     pub success: f64,
@@ -94,6 +108,77 @@ pub struct Robustness {
     pub gains: f64,
     #[serde(default = "d_ten")]
     pub masses: f64,
+    /// Largest slope of the ground (degrees, default 0: level): each world's ground rises by an angle drawn in
+    /// [½, 1] × this, toward a direction drawn uniformly.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub slope_deg: f64,
+}
+
+/// How walks are scored: `walk_distance` = forward travel − P, `walk_time` = (target − P) / time to the
+/// target, with the penalty P = `drift_penalty`·|sideways travel| + `tilt_penalty`·max(0, largest tilt −
+/// `tilt_free`); both 0 after a fall.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WalkScoring {
+    /// The set distance `walk_time` times (m, default 1).
+    #[serde(default = "d_target")]
+    pub target: f64,
+    /// Score lost per metre of sideways travel (default 0.5).
+    #[serde(default = "d_drift")]
+    pub drift_penalty: f64,
+    /// Tilt from upright that costs nothing (rad, default 0.35, about 20°).
+    #[serde(default = "d_tilt_free")]
+    pub tilt_free: f64,
+    /// Score lost per radian of largest tilt beyond `tilt_free` (default 0).
+    #[serde(default)]
+    pub tilt_penalty: f64,
+}
+
+fn d_target() -> f64 {
+    1.0
+}
+fn d_drift() -> f64 {
+    0.5
+}
+fn d_tilt_free() -> f64 {
+    0.35
+}
+
+impl Default for WalkScoring {
+    fn default() -> Self {
+        Self { target: d_target(), drift_penalty: d_drift(), tilt_free: d_tilt_free(), tilt_penalty: 0.0 }
+    }
+}
+
+impl WalkScoring {
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    fn penalty(&self, drift: f64, tilt: f64) -> f64 {
+        self.drift_penalty * drift + self.tilt_penalty * (tilt - self.tilt_free).max(0.0)
+    }
+
+    pub(crate) fn check(&self, at: &[&str]) -> Vec<ParamError> {
+        let mut e = Vec::new();
+        for (k, v, lo, hi) in [
+            ("target", self.target, 1e-3, 1e3),
+            ("drift_penalty", self.drift_penalty, 0.0, 1e3),
+            ("tilt_free", self.tilt_free, 0.0, std::f64::consts::FRAC_PI_3),
+            ("tilt_penalty", self.tilt_penalty, 0.0, 1e3),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                let path: Vec<&str> = at.iter().copied().chain([k]).collect();
+                e.push(ParamError::new(&path, format!("`{k}` must be in [{lo}, {hi}], got {v}")));
+            }
+        }
+        e
+    }
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 fn d_worlds() -> usize {
@@ -189,7 +274,12 @@ impl Params {
             if !r.success.is_finite() {
                 e.push(ParamError::new(&path("robustness"), "`robustness.success` must be finite"));
             }
+            if !(r.slope_deg.is_finite() && (0.0..=30.0).contains(&r.slope_deg)) {
+                e.push(ParamError::new(&path("robustness"), format!("`robustness.slope_deg` must be in [0, 30], got {}", r.slope_deg)));
+            }
         }
+        let walk_at: Vec<&str> = at.iter().copied().chain(["walk_score"]).collect();
+        e.extend(self.walk_score.check(&walk_at));
         if self.robot.is_empty() {
             e.push(ParamError::new(&path("robot"), "`robot` names no URDF file"));
         }
@@ -200,7 +290,7 @@ impl Params {
 impl TypedStage for Simulate {
     type Params = Params;
     const KIND: &'static str = "simulate";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str = "Plays a servo trajectory on the robot in a physics simulation (rapier3d)";
     const INPUTS: &'static [Port] = &[
         Port::new::<ServoTrajectory>("trajectory", "servo angles over time (from `control_points` or `servo_trajectory`)").optional(),
@@ -241,7 +331,7 @@ impl TypedStage for Simulate {
         };
         let urdf = urdf_text(ctx.files, &p.robot)?;
         let run = simulate(&urdf, &trajectory, p.initial, &p.settings()).map_err(|e| sim_error(&e, &p.robot))?;
-        let mut metrics = metrics(&run, p.initial);
+        let mut metrics = metrics(&run, p.initial, &p.walk_score);
         if let Some(r) = &p.robustness {
             let seed = ctx.seed()?;
             let worlds: Vec<u64> = (0..r.worlds as u64).collect();
@@ -252,13 +342,16 @@ impl TypedStage for Simulate {
                 }
                 let settings = perturbed(&p.settings(), r, links, seed, w);
                 let run = simulate(&urdf, &trajectory, p.initial, &settings).map_err(|e| sim_error(&e, &p.robot))?;
-                Ok(crate::fitness::sim_score(r.score, &run))
+                Ok(crate::fitness::sim_score(r.score, &run, &p.walk_score))
             });
             let scores: Vec<f64> = scores.into_iter().collect::<Result<_, _>>()?;
             let ok = scores.iter().filter(|s| **s >= r.success).count();
             metrics.values.insert("robust.success_rate".to_owned(), ok as f64 / scores.len() as f64);
             metrics.values.insert("robust.worst".to_owned(), scores.iter().copied().fold(f64::INFINITY, f64::min));
+            metrics.values.insert("robust.p25".to_owned(), quantile(&scores, 0.25));
             metrics.values.insert("robust.median".to_owned(), median(&scores));
+            metrics.values.insert("robust.p75".to_owned(), quantile(&scores, 0.75));
+            metrics.values.insert("robust.best".to_owned(), scores.iter().copied().fold(f64::NEG_INFINITY, f64::max));
         }
         let svg = figure(&run, (p.panel_width, p.panel_height)).svg()?;
         ctx.output("figure_png", &FigurePng(rasterize(&svg, p.dpi)?))?;
@@ -280,13 +373,34 @@ fn perturbed(base: &Settings, r: &Robustness, links: usize, seed: u64, w: u64) -
     let friction = factor(r.friction);
     let gains = factor(r.gains);
     let mass_scales = (0..links).map(|_| factor(r.masses)).collect();
+    // Drawn after the others, and only when asked, so that worlds without a slope stay as they were.
+    let slope = if r.slope_deg > 0.0 {
+        let angle = r.slope_deg.to_radians() * (0.5 + 0.5 * rng.random::<f64>());
+        let toward = std::f64::consts::TAU * rng.random::<f64>();
+        [angle.tan() * toward.cos(), angle.tan() * toward.sin()]
+    } else {
+        base.slope
+    };
     Settings {
         friction: base.friction * friction,
         stiffness: base.stiffness * gains,
         damping: base.damping * gains,
         mass_scales,
+        slope,
         ..base.clone()
     }
+}
+
+/// The `q` quantile of `v`, linear between order statistics (numpy's default).
+fn quantile(v: &[f64], q: f64) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return 0.0;
+    }
+    let h = (v.len() - 1) as f64 * q;
+    let (i, f) = (h.floor() as usize, h - h.floor());
+    if i + 1 < v.len() { v[i] + f * (v[i + 1] - v[i]) } else { v[i] }
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -340,7 +454,7 @@ pub(crate) fn standup_score(run: &Run) -> f64 {
     if run.up_z.last().copied().unwrap_or(0.0) > 0.5 { run.head_height.last().copied().unwrap_or(0.0) } else { 0.0 }
 }
 
-fn metrics(run: &Run, initial: InitialPose) -> Metrics {
+fn metrics(run: &Run, initial: InitialPose, scoring: &WalkScoring) -> Metrics {
     let last = |v: &[f64]| v.last().copied().unwrap_or(0.0);
     let mut values = BTreeMap::new();
     values.insert("front_z_end".to_owned(), last(&run.front_z));
@@ -355,44 +469,102 @@ fn metrics(run: &Run, initial: InitialPose) -> Metrics {
     values.insert("rollover".to_owned(), rollover_score(run));
     values.insert("standup".to_owned(), standup_score(run));
     if initial == InitialPose::Standing
-        && let Some(w) = walk(run)
+        && let Some(w) = walk(run, scoring)
     {
         values.insert("walk.distance".to_owned(), w.distance);
         values.insert("walk.drift".to_owned(), w.drift);
         values.insert("walk.tilt_max".to_owned(), w.tilt_max);
         values.insert("walk.fell".to_owned(), f64::from(u8::from(w.fell)));
-        values.insert("walk_distance".to_owned(), w.score());
+        values.insert("walk.heading".to_owned(), w.heading);
+        values.insert("walk.reached".to_owned(), f64::from(u8::from(w.at_target.is_some())));
+        if let Some(t) = w.at_target {
+            values.insert("walk.time_to_target".to_owned(), t.time);
+        }
+        values.insert("walk_distance".to_owned(), w.distance_score(scoring));
+        values.insert("walk_time".to_owned(), w.time_score(scoring));
     }
     Metrics { values }
 }
 
 /// How a run from standing walked: the torso's forward (world x) and sideways (|y|) travel from the trajectory's
-/// start to the end, its largest tilt from upright (rad), and whether it fell (tilted more than 60° at any time).
+/// start to the end, its largest tilt from upright (rad), whether it fell (tilted more than 60° at any time), and
+/// when (if ever) the forward travel reached the scoring's target.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WalkOutcome {
     pub distance: f64,
     pub drift: f64,
     pub tilt_max: f64,
     pub fell: bool,
+    pub at_target: Option<AtTarget>,
+    /// How far the torso turned about the vertical (rad, positive to the left), counted through full turns.
+    pub heading: f64,
+}
+
+/// The walk when its forward travel first reached the target: the time (s, interpolated between recorded states),
+/// the sideways travel then and the largest tilt so far.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AtTarget {
+    pub time: f64,
+    pub drift: f64,
+    pub tilt_max: f64,
 }
 
 impl WalkOutcome {
-    /// The `walk_distance` score: forward distance less half the sideways drift, 0 when the robot fell.
-    pub fn score(&self) -> f64 {
-        if self.fell { 0.0 } else { self.distance - 0.5 * self.drift }
+    /// The `walk_distance` score: forward distance less the penalties, 0 when the robot fell.
+    pub fn distance_score(&self, s: &WalkScoring) -> f64 {
+        if self.fell { 0.0 } else { self.distance - s.penalty(self.drift, self.tilt_max) }
+    }
+
+    /// The `walk_time` score: (target − penalties at the target) / time to the target, 0 when the robot fell or
+    /// never got there.
+    pub fn time_score(&self, s: &WalkScoring) -> f64 {
+        match self.at_target {
+            Some(a) if !self.fell && a.time > 0.0 => (s.target - s.penalty(a.drift, a.tilt_max)) / a.time,
+            _ => 0.0,
+        }
     }
 }
 
-pub fn walk(run: &Run) -> Option<WalkOutcome> {
+pub fn walk(run: &Run, s: &WalkScoring) -> Option<WalkOutcome> {
     let torso = run.link_names.iter().position(|n| n == "torso")?;
     let start = run.time_secs.iter().position(|t| *t >= 0.0)?;
     let (a, b) = (run.poses.get(start)?[torso], run.poses.last()?[torso]);
-    let tilt_max = run.up_z[start..].iter().map(|z| z.clamp(-1.0, 1.0).acos()).fold(0.0, f64::max);
+    let tilt = |i: usize| run.up_z[i].clamp(-1.0, 1.0).acos();
+    let tilt_max = (start..run.up_z.len()).map(tilt).fold(0.0, f64::max);
+    let mut at_target = None;
+    let mut tilt_so_far: f64 = 0.0;
+    for i in start..run.poses.len() {
+        tilt_so_far = tilt_so_far.max(tilt(i));
+        let x = run.poses[i][torso][0] - a[0];
+        if x >= s.target {
+            // Between the previous state (short of the target) and this one.
+            let (t1, x1) = (run.time_secs[i], x);
+            let (t0, x0) = if i > start { (run.time_secs[i - 1], run.poses[i - 1][torso][0] - a[0]) } else { (t1, x1) };
+            let f = if x1 > x0 { (s.target - x0) / (x1 - x0) } else { 1.0 };
+            let y = |k: usize| run.poses[k][torso][1] - a[1];
+            let dy = if i > start { y(i - 1) + f * (y(i) - y(i - 1)) } else { y(i) };
+            at_target = Some(AtTarget { time: t0 + f * (t1 - t0) - run.time_secs[start], drift: dy.abs(), tilt_max: tilt_so_far });
+            break;
+        }
+    }
+    // The torso's yaw, unwrapped over the recorded states.
+    let yaw = |i: usize| {
+        let [_, _, _, w, x, y, z] = run.poses[i][torso];
+        (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+    };
+    let heading = (start + 1..run.poses.len())
+        .map(|i| {
+            let d = yaw(i) - yaw(i - 1);
+            (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+        })
+        .sum();
     Some(WalkOutcome {
         distance: b[0] - a[0],
         drift: (b[1] - a[1]).abs(),
         tilt_max,
         fell: tilt_max > std::f64::consts::FRAC_PI_3,
+        at_target,
+        heading,
     })
 }
 
@@ -437,6 +609,7 @@ mod tests {
             friction: 0.2,
             gains: 0.2,
             masses: 0.1,
+            slope_deg: 0.0,
         };
         let worlds: Vec<Settings> = (0..8).map(|w| perturbed(&base, &r, 30, 7, w)).collect();
         for s in &worlds {
@@ -451,6 +624,67 @@ mod tests {
         assert!(worlds.windows(2).all(|w| w[0] != w[1]));
         assert_eq!(worlds[3], perturbed(&base, &r, 30, 7, 3));
         assert_ne!(worlds[3], perturbed(&base, &r, 30, 8, 3));
+        assert!(worlds.iter().all(|w| w.slope == [0.0, 0.0]));
+        // With a slope: the other factors are drawn as before, and the ground's slope lies in [1°, 2°].
+        let sloped = Robustness { slope_deg: 2.0, ..r };
+        for (w, level) in worlds.iter().enumerate() {
+            let s = perturbed(&base, &sloped, 30, 7, w as u64);
+            assert_eq!((s.friction, &s.mass_scales), (level.friction, &level.mass_scales));
+            let angle = s.slope[0].hypot(s.slope[1]).atan().to_degrees();
+            assert!((1.0 - 1e-9..=2.0 + 1e-9).contains(&angle), "{angle}");
+        }
+    }
+
+    /// A run whose torso moves at (0.2, 0.05) m/s for 10 s after 0.5 s of settling, tilted by `tilt(t)`.
+    fn straight_run(tilt: impl Fn(f64) -> f64) -> Run {
+        let times: Vec<f64> = (-25..=500).map(|i| f64::from(i) / 50.0).collect();
+        let moved = |t: f64| t.max(0.0);
+        Run {
+            link_names: vec!["torso".into()],
+            shapes: vec![Vec::new()],
+            poses: times.iter().map(|&t| vec![[0.2 * moved(t), 0.05 * moved(t), 0.3, 1.0, 0.0, 0.0, 0.0]]).collect(),
+            head_height: vec![0.5; times.len()],
+            front_z: vec![0.0; times.len()],
+            up_z: times.iter().map(|&t| tilt(t).cos()).collect(),
+            ground_contacts: vec![2; times.len()],
+            tracking_rms: 0.0,
+            tracking_max: 0.0,
+            tracking_worst: None,
+            time_secs: times,
+        }
+    }
+
+    #[test]
+    fn walk_scores_against_their_closed_forms() {
+        let s = WalkScoring::default();
+        let w = walk(&straight_run(|_| 0.1), &s).unwrap();
+        assert!((w.distance - 2.0).abs() < 1e-12 && (w.drift - 0.5).abs() < 1e-12);
+        // 1 m after 5 s, 0.25 m to the side by then.
+        let at = w.at_target.unwrap();
+        assert!((at.time - 5.0).abs() < 1e-9 && (at.drift - 0.25).abs() < 1e-9, "{at:?}");
+        assert!((w.distance_score(&s) - (2.0 - 0.5 * 0.5)).abs() < 1e-12);
+        assert!((w.time_score(&s) - (1.0 - 0.5 * 0.25) / 5.0).abs() < 1e-9);
+        // A target beyond the walk is never reached: walk_time 0.
+        let far = WalkScoring { target: 3.0, ..WalkScoring::default() };
+        assert_eq!(walk(&straight_run(|_| 0.1), &far).unwrap().time_score(&far), 0.0);
+        // The tilt penalty: 2 per rad beyond 0.35; the tilt rises to 0.55 rad at t = 7 s, after the target.
+        let tilted = straight_run(|t| if t < 7.0 { 0.1 } else { 0.55 });
+        let p = WalkScoring { tilt_penalty: 2.0, ..WalkScoring::default() };
+        let w = walk(&tilted, &p).unwrap();
+        assert!((w.distance_score(&p) - (2.0 - 0.25 - 2.0 * 0.2)).abs() < 1e-9, "{}", w.distance_score(&p));
+        assert!((w.time_score(&p) - (1.0 - 0.125) / 5.0).abs() < 1e-9);
+        assert_eq!(w.heading, 0.0);
+        // A fall (70°) zeroes both.
+        let fallen = walk(&straight_run(|t| if t < 9.0 { 0.1 } else { 1.22 }), &s).unwrap();
+        assert!(fallen.fell);
+        assert_eq!((fallen.distance_score(&s), fallen.time_score(&s)), (0.0, 0.0));
+    }
+
+    #[test]
+    fn quantiles_interpolate_between_order_statistics() {
+        let v = [5.0, 1.0, 4.0, 2.0, 3.0];
+        assert_eq!((quantile(&v, 0.0), quantile(&v, 0.25), quantile(&v, 0.5), quantile(&v, 1.0)), (1.0, 2.0, 3.0, 5.0));
+        assert_eq!(quantile(&[1.0, 2.0], 0.25), 1.25);
     }
 
     #[test]

@@ -55,6 +55,9 @@ pub struct Settings {
     pub self_contacts: bool,
     /// Factor on every joint's effort limit (1: the URDF's).
     pub effort_scale: f64,
+    /// The ground's rise along world x and y (tangents of the slope angles; 0: level). The ground stays the plane
+    /// z = 0 and gravity tilts instead, which is the same physics: with x > 0 walking along +x climbs.
+    pub slope: [f64; 2],
 }
 
 impl Default for Settings {
@@ -71,6 +74,7 @@ impl Default for Settings {
             force_based: false,
             self_contacts: true,
             effort_scale: 1.0,
+            slope: [0.0, 0.0],
         }
     }
 }
@@ -112,6 +116,16 @@ pub enum SimError {
     NonFiniteTrajectory { joint: String, time: f64 },
     #[error("the simulation became unstable at t = {time:.3} s: {what}")]
     Unstable { time: f64, what: String },
+}
+
+/// Gravity in the ground's frame for a ground that rises by `slope` (tangents along x and y): 9.81 m/s² along
+/// −(rise_x, rise_y, 1), the downhill normal of the plane z = rise_x·x + rise_y·y turned onto z = 0.
+fn gravity(slope: [f64; 2]) -> Vector {
+    if slope == [0.0, 0.0] {
+        return Vector::new(0.0, 0.0, -9.81);
+    }
+    let n = (slope[0] * slope[0] + slope[1] * slope[1] + 1.0).sqrt();
+    Vector::new((-9.81 * slope[0] / n) as f32, (-9.81 * slope[1] / n) as f32, (-9.81 / n) as f32)
 }
 
 /// Fastest a link may move before the state counts as blown up (m/s).
@@ -191,7 +205,7 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
         }
     }
     let mut world = PhysicsWorld::new();
-    world.gravity = Vector::new(0.0, 0.0, -9.81);
+    world.gravity = gravity(s.slope);
     world.integration_parameters.dt = (1.0 / s.step_hz) as f32;
     let ground = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.1)));
     world.insert_collider(ColliderBuilder::cuboid(20.0, 20.0, 0.1).friction(s.friction as f32), Some(ground));
@@ -507,6 +521,31 @@ mod tests {
             let t = n * dt;
             // A first-order integrator is within g·dt·t of the closed form (plus f32 rounding at 10 m).
             assert!((z - (10.0 - 9.81 * t * t / 2.0)).abs() <= 9.81 * dt * t + 1e-5, "step {n}: {z}");
+        }
+    }
+
+    #[test]
+    fn on_a_slope_a_box_holds_with_friction_and_slides_without() {
+        // 10° rise along x: a box resting on the ground slides down at g (sin α − μ cos α) when μ < tan α (here
+        // μ = 0) and stays when μ > tan α (μ = 0.8).
+        let alpha = 10f64.to_radians();
+        let g = gravity([alpha.tan(), 0.0]);
+        assert!((f64::from(g.length()) - 9.81).abs() < 1e-5);
+        for (mu, slides) in [(0.0, true), (0.8, false)] {
+            let mut world = PhysicsWorld::new();
+            world.gravity = g;
+            world.integration_parameters.dt = 1.0 / 200.0;
+            let ground = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.1)));
+            world.insert_collider(ColliderBuilder::cuboid(20.0, 20.0, 0.1).friction(mu), Some(ground));
+            let b = world.insert_body(RigidBodyBuilder::dynamic().translation(Vector::new(0.0, 0.0, 0.05)));
+            world.insert_collider(ColliderBuilder::cuboid(0.05, 0.05, 0.05).friction(mu), Some(b));
+            for _ in 0..200 {
+                world.step();
+            }
+            let x = f64::from(world.bodies[b].translation().x);
+            let want = if slides { -9.81 * alpha.sin() / 2.0 } else { 0.0 };
+            // One second: x = −g sin α t²/2 when sliding; a first-order integrator is within g·dt of it.
+            assert!((x - want).abs() < 9.81 * alpha.sin() / 200.0 + 2e-3, "mu {mu}: x {x}, want {want}");
         }
     }
 

@@ -1,5 +1,5 @@
 //! The `sim` fitness: each candidate's servo trajectory played on the simulated robot (`algo::sim`), scored by
-//! `rollover` or `standup` (formulas in the `simulate` stage's documentation). One world per evaluation, so
+//! `rollover`, `standup`, `walk_distance` or `walk_time` (formulas in the `simulate` stage's documentation). One world per evaluation, so
 //! evaluations run in parallel and never share state.
 
 use super::{Candidate, Failure, Fitness};
@@ -15,9 +15,12 @@ pub enum Score {
     Rollover,
     /// The head height at the end (m), 0 when the torso ends tilted more than 60°.
     Standup,
-    /// From standing: the torso's forward travel less half its sideways drift (m), 0 when it tilted more than 60°
-    /// at any time.
+    /// From standing: the torso's forward travel less the drift and tilt penalties (m), 0 when it tilted more
+    /// than 60° at any time (formula in the `simulate` stage's documentation).
     WalkDistance,
+    /// From standing: (the set distance − the penalties when it was reached) / the time to reach it (m/s), 0 when
+    /// the robot fell or never got there.
+    WalkTime,
 }
 
 /// A walk searched by `pso`: the baseline gait and which of its parameters the candidate vector sets, in order.
@@ -29,6 +32,9 @@ pub struct WalkSearch {
     pub baseline: crate::algo::gait::Walk,
     /// The parameters searched, in the order of `lower` and `upper`.
     pub search: Vec<crate::algo::gait::WalkParam>,
+    /// How the walk is scored (target distance, drift and tilt penalties; `simulate`'s `walk_score`).
+    #[serde(default, skip_serializing_if = "crate::simulate::WalkScoring::is_default")]
+    pub score: crate::simulate::WalkScoring,
 }
 
 impl WalkSearch {
@@ -76,8 +82,9 @@ impl Fitness for SimFitness {
                 ));
             }
         };
+        let scoring = self.gait.as_ref().map(|g| g.search.score.clone()).unwrap_or_default();
         match simulate(&self.urdf, t, self.initial, &self.settings) {
-            Ok(run) => Ok(score(self.score, &run)),
+            Ok(run) => Ok(score(self.score, &run, &scoring)),
             Err(e @ SimError::Unstable { .. }) => Err(Failure::Candidate(e.to_string())),
             Err(e) => Err(Failure::Fatal(crate::simulate::sim_error(&e, &self.robot))),
         }
@@ -88,11 +95,12 @@ impl Fitness for SimFitness {
 }
 
 /// A run's score.
-pub(crate) fn score(s: Score, run: &crate::algo::sim::Run) -> f64 {
+pub(crate) fn score(s: Score, run: &crate::algo::sim::Run, walk: &crate::simulate::WalkScoring) -> f64 {
     match s {
         Score::Rollover => crate::simulate::rollover_score(run),
         Score::Standup => crate::simulate::standup_score(run),
-        Score::WalkDistance => crate::simulate::walk(run).map_or(0.0, |w| w.score()),
+        Score::WalkDistance => crate::simulate::walk(run, walk).map_or(0.0, |w| w.distance_score(walk)),
+        Score::WalkTime => crate::simulate::walk(run, walk).map_or(0.0, |w| w.time_score(walk)),
     }
 }
 
@@ -106,6 +114,7 @@ mod tests {
         let s = WalkSearch {
             baseline: crate::algo::gait::Walk::default(),
             search: vec![WalkParam::StepPeriod, WalkParam::Sway],
+            score: crate::simulate::WalkScoring::default(),
         };
         assert_eq!(s.start(), vec![0.5, 0.01]);
         let w = s.walk(&[0.3, 0.02]);
