@@ -3,7 +3,7 @@
 //! kinematics), as a servo trajectory of the leg joints with the arms held down, within the robot's joint limits.
 //! `simulate` with `initial: standing` plays it and measures how far the robot walked. With a `pso` result as
 //! `best` (a search over walk parameters), the parameters named in `from_pso` take its best values: the optimized
-//! walk, ready to replay. Pure.
+//! walk, ready to replay; its parameters, as built, are the stage's metrics (in the report). Pure.
 //!
 //! ```yaml
 //! walk:
@@ -14,7 +14,8 @@
 
 use crate::algo::gait::{Legs, Walk, trajectory};
 use crate::typed::TypedStage;
-use crate::types::{JointCsv, PsoResult, RobotModel, ServoTrajectory};
+use crate::algo::gait::WalkParam;
+use crate::types::{JointCsv, Metrics, PsoResult, RobotModel, ServoTrajectory};
 use pipeline::{ParamError, Port, StageContext, StageError};
 
 pub struct Gait;
@@ -22,7 +23,7 @@ pub struct Gait;
 impl TypedStage for Gait {
     type Params = Walk;
     const KIND: &'static str = "gait";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str = "An open-loop walk for the Nao's legs from walk parameters, by leg inverse kinematics";
     const INPUTS: &'static [Port] = &[
         Port::new::<RobotModel>("robot", "the robot (the Nao), for its legs and joint limits"),
@@ -31,6 +32,7 @@ impl TypedStage for Gait {
     const OUTPUTS: &'static [Port] = &[
         Port::new::<ServoTrajectory>("trajectory", "servo angles over time"),
         Port::new::<JointCsv>("csv", "the trajectory as CSV (`t`, `j.NAME` in rad)"),
+        Port::new::<Metrics>("metrics", "the walk parameters the trajectory was built from (after `best`)"),
     ];
 
     fn validate(w: &Walk) -> Vec<ParamError> {
@@ -79,6 +81,19 @@ impl TypedStage for Gait {
         let t = trajectory(w, &legs, &limits).map_err(|e| {
             StageError::invalid(e.to_string()).with_hint("a shorter step, a lower step or a higher `hip_height` keeps the legs within reach and limits")
         })?;
+        let all = [
+            (WalkParam::StepLength, "step_length"),
+            (WalkParam::StepHeight, "step_height"),
+            (WalkParam::StepPeriod, "step_period"),
+            (WalkParam::StepTurn, "step_turn"),
+            (WalkParam::HipRoll, "hip_roll"),
+            (WalkParam::TorsoOffset, "torso_offset"),
+            (WalkParam::Sway, "sway"),
+            (WalkParam::HipHeight, "hip_height"),
+        ];
+        let values = w.values(&all.map(|(p, _)| p));
+        let metrics = Metrics { values: all.iter().zip(values).map(|((_, name), v)| ((*name).to_owned(), v)).collect() };
+        ctx.output("metrics", &metrics)?;
         ctx.output("csv", &JointCsv(crate::control_points::servo_csv(&t).into_bytes()))?;
         ctx.output("trajectory", &t)
     }
