@@ -237,9 +237,31 @@ pub enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Draw demonstrations in the browser and see what lfd learns from them (a local page; Ctrl-C stops).
+    #[command(after_help = "Example:\n  lfd record mouse --out experiments/data/my-demos")]
+    Record {
+        #[arg(value_enum)]
+        task: RecordTask,
+        /// Folder for the demos (`demo-NN.csv`) and the experiment that learns from them (`learn.yaml`).
+        #[arg(long)]
+        out: PathBuf,
+        /// Port on 127.0.0.1 (default: a free one, printed).
+        #[arg(long, default_value_t = 0)]
+        port: u16,
+        /// Worker threads for learning (default: number of cores).
+        #[arg(short = 'j', long = "jobs")]
+        jobs: Option<usize>,
+    },
     /// Print the JSON Schema of experiment files (kept in `experiments/schema.json`).
     #[command(after_help = "Example:\n  lfd schema > experiments/schema.json")]
     Schema,
+}
+
+/// What the recorder records.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum RecordTask {
+    /// The 2-D mouse task: start, file and bin.
+    Mouse,
 }
 
 /// Chunk compression of written MCAP logs.
@@ -269,6 +291,7 @@ fn artifacts_dir(cli: &Cli) -> PathBuf {
         Command::Show { target, .. } => Some(target.clone()).filter(|t| is_yaml(t)),
         Command::Diff { a, .. } => Some(a.clone()).filter(|t| is_yaml(t)),
         Command::Clean { experiment } => Some(experiment.clone()),
+        Command::Record { out, .. } => Some(out.join("learn.yaml")),
         _ => None,
     };
     let root = experiment.and_then(|e| pipeline::paths::project_root(&e)).or_else(pipeline::paths::current_root);
@@ -369,6 +392,17 @@ pub fn run() -> anyhow::Result<Code> {
                 force,
             })
         }
+        Command::Record { task: RecordTask::Mouse, out, port, jobs } => crate::commands::record::run(
+            &registry,
+            &ws,
+            &crate::commands::record::Options {
+                out: &out,
+                port,
+                jobs: jobs
+                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, std::num::NonZero::get))
+                    .max(1),
+            },
+        ),
         Command::Schema => crate::commands::schema::run(&registry),
     }
 }

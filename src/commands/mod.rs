@@ -10,6 +10,7 @@ pub mod diff;
 pub mod gc;
 pub mod generate;
 pub mod html;
+pub mod record;
 pub mod report;
 pub mod run;
 pub mod runs;
