@@ -65,6 +65,7 @@ fn every_report_replay_and_diff_page_loads_without_an_error() {
     pages.sort();
     assert!(pages.iter().any(|p| p.ends_with("report.html")), "no report.html under {}", dir.display());
     let mut problems = Vec::new();
+    let mut figures = 0;
     for page in &pages {
         let tab = browser.new_tab().unwrap();
         let errors = browser::errors(&tab);
@@ -74,13 +75,17 @@ fn every_report_replay_and_diff_page_loads_without_an_error() {
             &tab,
             "Array.from(document.images).filter((i) => !i.complete || i.naturalWidth === 0).map((i) => (i.alt || i.src).slice(0, 80))",
         );
-        let figures = browser::eval(&tab, "document.images.length + document.querySelectorAll('svg, canvas').length");
+        // A report of stages without figures (load and align only) has none; most pages have several.
+        figures += browser::eval(&tab, "document.images.length + document.querySelectorAll('svg, canvas').length")
+            .as_u64()
+            .unwrap_or(0);
         let errors = errors.lock().unwrap().clone();
-        if !errors.is_empty() || broken.as_array().is_some_and(|b| !b.is_empty()) || figures.as_u64() == Some(0) {
-            problems.push(format!("{}: errors {errors:?}, broken images {broken}, figures {figures}", page.display()));
+        if !errors.is_empty() || broken.as_array().is_some_and(|b| !b.is_empty()) {
+            problems.push(format!("{}: errors {errors:?}, broken images {broken}", page.display()));
         }
         let _ = tab.close(true);
     }
     assert!(problems.is_empty(), "{} of {} pages have problems:\n{}", problems.len(), pages.len(), problems.join("\n"));
-    eprintln!("{} pages loaded without an error", pages.len());
+    assert!(figures >= pages.len() as u64, "only {figures} figures in {} pages", pages.len());
+    eprintln!("{} pages with {figures} figures loaded without an error", pages.len());
 }

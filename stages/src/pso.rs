@@ -113,8 +113,8 @@ pub struct FitnessSpec {
     /// `docs/fitness-command.md`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub command: Option<Vec<String>>,
-    /// A simulated score of the candidate's motion: `rollover` or `standup` (needs `robot` and `initial`, and
-    /// control points to optimize).
+    /// A simulated score of the candidate's motion: `rollover`, `standup`, `walk_distance`, `walk_time` or `reach`
+    /// (needs `robot` and `initial`, and control points or a `walk` to optimize).
     #[cfg(feature = "sim")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sim: Option<crate::fitness::SimScore>,
@@ -126,6 +126,10 @@ pub struct FitnessSpec {
     #[cfg(feature = "sim")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub walk: Option<crate::fitness::WalkSearch>,
+    /// With `sim: reach`: the link and the world point it should reach.
+    #[cfg(feature = "sim")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reach: Option<crate::simulate::ReachTarget>,
     /// Where a `sim` motion starts: `back`, `front` or `standing`.
     #[cfg(feature = "sim")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -267,6 +271,15 @@ impl TypedStage for Pso {
         if let Some(w) = &f.walk {
             e.extend(w.score.check(&["fitness", "walk", "score"]));
         }
+        #[cfg(feature = "sim")]
+        {
+            if let Some(r) = &f.reach {
+                e.extend(r.check(&["fitness"]));
+            }
+            if (f.sim == Some(crate::fitness::SimScore::Reach)) != f.reach.is_some() {
+                e.push(ParamError::new(&["fitness"], "`sim: reach` needs `reach: { link, target }`, and only it takes one"));
+            }
+        }
         if f.command.as_ref().is_some_and(|c| c.is_empty() || c[0].is_empty()) {
             e.push(ParamError::new(&["fitness", "command"], "`command` needs a program").with_hint("`command: [python3, score.py]`"));
         }
@@ -362,6 +375,7 @@ impl TypedStage for Pso {
                     score: p.fitness.sim.unwrap_or(crate::fitness::SimScore::Rollover),
                     settings: crate::algo::sim::Settings::default(),
                     gait,
+                    reach: p.fitness.reach.clone(),
                     urdf,
                 })
             }

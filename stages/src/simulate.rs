@@ -24,6 +24,11 @@
 //! the speed over the set distance less the penalties (m/s); both are 0 when the robot fell (`walk_time` also
 //! when it never reached the target).
 //!
+//! **Reaching** (with `reach: { link: r_gripper, target: [x, y, z] }`, a point in the world): `reach.distance_end`
+//! is the distance from the link's origin to the target at the end of the run, `reach.distance_min` the smallest
+//! while the trajectory played, and the score `reach` = −`reach.distance_end` (m; 0 is a perfect reach), which
+//! `pso` maximizes with `sim: reach`.
+//!
 //! ```yaml
 //! replay:
 //!   kind: simulate
@@ -80,6 +85,9 @@ pub struct Params {
     /// How a walk is scored (target distance of `walk_time`, drift and tilt penalties).
     #[serde(default, skip_serializing_if = "WalkScoring::is_default")]
     pub walk_score: WalkScoring,
+    /// A point for a link to reach (the `reach` score) (default none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reach: Option<ReachTarget>,
     #[serde(default = "crate::pca::default_width")]
     pub panel_width: u32,
     #[serde(default = "crate::pca::default_height")]
@@ -112,6 +120,46 @@ pub struct Robustness {
     /// [½, 1] × this, toward a direction drawn uniformly.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub slope_deg: f64,
+}
+
+/// A link and the world point it should reach.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ReachTarget {
+    /// The link whose origin reaches (e.g. `r_gripper`).
+    pub link: String,
+    /// The point in the world (m; the robot stands at the origin, facing +x).
+    pub target: [f64; 3],
+}
+
+impl ReachTarget {
+    pub(crate) fn check(&self, at: &[&str]) -> Vec<ParamError> {
+        let path: Vec<&str> = at.iter().copied().chain(["reach"]).collect();
+        let mut e = Vec::new();
+        if self.link.is_empty() {
+            e.push(ParamError::new(&path, "`reach.link` names no link"));
+        }
+        if !self.target.iter().all(|v| v.is_finite() && v.abs() <= 100.0) {
+            e.push(ParamError::new(&path, format!("`reach.target` must be finite and within 100 m, got {:?}", self.target)));
+        }
+        e
+    }
+
+    /// The distance from the link to the target at the end of `run` and the smallest from the trajectory's start
+    /// on; an error naming the links there are when the run has no such link.
+    pub(crate) fn distances(&self, run: &Run) -> Result<(f64, f64), StageError> {
+        let Some(k) = run.link_names.iter().position(|n| *n == self.link) else {
+            return Err(StageError::invalid(format!("the robot has no link `{}` to reach with", self.link))
+                .with_hint(format!("its links are: {}", run.link_names.join(", "))));
+        };
+        let d = |i: usize| {
+            let p = run.poses[i][k];
+            ((p[0] - self.target[0]).powi(2) + (p[1] - self.target[1]).powi(2) + (p[2] - self.target[2]).powi(2)).sqrt()
+        };
+        let start = run.time_secs.iter().position(|t| *t >= 0.0).unwrap_or(0);
+        let end = run.poses.len().saturating_sub(1);
+        Ok((d(end), (start..run.poses.len()).map(d).fold(f64::INFINITY, f64::min)))
+    }
 }
 
 /// How walks are scored: `walk_distance` = forward travel − P, `walk_time` = (target − P) / time to the
@@ -280,6 +328,12 @@ impl Params {
         }
         let walk_at: Vec<&str> = at.iter().copied().chain(["walk_score"]).collect();
         e.extend(self.walk_score.check(&walk_at));
+        if let Some(r) = &self.reach {
+            e.extend(r.check(at));
+        }
+        if self.robustness.as_ref().is_some_and(|r| r.score == crate::fitness::SimScore::Reach) && self.reach.is_none() {
+            e.push(ParamError::new(&path("robustness"), "a `reach` robustness score needs `reach: { link, target }`"));
+        }
         if self.robot.is_empty() {
             e.push(ParamError::new(&path("robot"), "`robot` names no URDF file"));
         }
@@ -332,6 +386,13 @@ impl TypedStage for Simulate {
         let urdf = urdf_text(ctx.files, &p.robot)?;
         let run = simulate(&urdf, &trajectory, p.initial, &p.settings()).map_err(|e| sim_error(&e, &p.robot))?;
         let mut metrics = metrics(&run, p.initial, &p.walk_score);
+        if let Some(r) = &p.reach {
+            let (end, min) = r.distances(&run)?;
+            metrics.values.insert("reach.distance_end".to_owned(), end);
+            metrics.values.insert("reach.distance_min".to_owned(), min);
+            metrics.values.insert("reach".to_owned(), -end);
+        }
+        let scoring = crate::fitness::Scoring { walk: &p.walk_score, reach: p.reach.as_ref() };
         if let Some(r) = &p.robustness {
             let seed = ctx.seed()?;
             let worlds: Vec<u64> = (0..r.worlds as u64).collect();
@@ -342,7 +403,7 @@ impl TypedStage for Simulate {
                 }
                 let settings = perturbed(&p.settings(), r, links, seed, w);
                 let run = simulate(&urdf, &trajectory, p.initial, &settings).map_err(|e| sim_error(&e, &p.robot))?;
-                Ok(crate::fitness::sim_score(r.score, &run, &p.walk_score))
+                crate::fitness::sim_score(r.score, &run, &scoring)
             });
             let scores: Vec<f64> = scores.into_iter().collect::<Result<_, _>>()?;
             let ok = scores.iter().filter(|s| **s >= r.success).count();
@@ -678,6 +739,44 @@ mod tests {
         let fallen = walk(&straight_run(|t| if t < 9.0 { 0.1 } else { 1.22 }), &s).unwrap();
         assert!(fallen.fell);
         assert_eq!((fallen.distance_score(&s), fallen.time_score(&s)), (0.0, 0.0));
+    }
+
+    #[test]
+    fn the_reach_score_agrees_with_the_arms_forward_kinematics() {
+        // The standing Nao moves its right arm forward (shoulder pitch 0, i.e. horizontal); where the simulation puts
+        // r_gripper at the end matches forward kinematics of the URDF on the torso's final pose within the motors'
+        // tracking error, so a target there scores about 0 and one 0.1 m further about −0.1.
+        const NAO: &str = include_str!("../../experiments/robots/nao.urdf");
+        let names = ["RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw"];
+        let q = [0.0, -0.1, 1.2, 0.3, 0.0];
+        let t = ServoTrajectory {
+            time_secs: vec![0.0, 1.0, 2.0],
+            joint_names: names.iter().map(|n| (*n).to_owned()).collect(),
+            positions: vec![vec![1.4, -0.1, 1.2, 0.3, 0.0], q.to_vec(), q.to_vec()],
+        };
+        let run = simulate(NAO, &t, InitialPose::Standing, &Settings::default()).unwrap();
+        let robot = crate::algo::robot::parse_urdf(NAO).unwrap();
+        let chain = robot.chain("torso", "r_gripper", &[("RHand", 0.0)]).unwrap();
+        let torso = run.link_names.iter().position(|n| n == "torso").unwrap();
+        let p = run.poses.last().unwrap()[torso];
+        let torso_pose = nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(p[0], p[1], p[2]),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(p[3], p[4], p[5], p[6])),
+        );
+        let hand = (torso_pose * chain.pose(&q)).translation.vector;
+        let at = ReachTarget { link: "r_gripper".into(), target: [hand.x, hand.y, hand.z] };
+        let (end, min) = at.distances(&run).unwrap();
+        // Measured: 1.1 mm.
+        assert!(end < 0.003 && min <= end, "end {end}, min {min}");
+        let far = ReachTarget { target: [hand.x + 0.1, hand.y, hand.z], ..at.clone() };
+        let walk = WalkScoring::default();
+        let scoring = crate::fitness::Scoring { walk: &walk, reach: Some(&far) };
+        let score = crate::fitness::sim_score(crate::fitness::SimScore::Reach, &run, &scoring).unwrap();
+        assert!((score + 0.1).abs() < 0.01, "{score}");
+        // A link the robot lacks names the ones it has.
+        let e = ReachTarget { link: "r_hand".into(), ..at }.distances(&run).unwrap_err();
+        assert_eq!(e.to_string(), "the robot has no link `r_hand` to reach with");
+        assert!(e.hint.unwrap().contains("r_gripper"));
     }
 
     #[test]

@@ -21,6 +21,15 @@ pub enum Score {
     /// From standing: (the set distance − the penalties when it was reached) / the time to reach it (m/s), 0 when
     /// the robot fell or never got there.
     WalkTime,
+    /// −(the distance from `reach.link` to `reach.target` at the end) (m).
+    Reach,
+}
+
+/// What the scores need besides the run: how walks are scored, and the point to reach.
+#[derive(Clone, Copy)]
+pub(crate) struct Scoring<'a> {
+    pub walk: &'a crate::simulate::WalkScoring,
+    pub reach: Option<&'a crate::simulate::ReachTarget>,
 }
 
 /// A walk searched by `pso`: the baseline gait and which of its parameters the candidate vector sets, in order.
@@ -60,6 +69,8 @@ pub(crate) struct SimFitness {
     pub settings: Settings,
     /// When set, a candidate is a vector of walk parameters, not control points.
     pub gait: Option<GaitSpace>,
+    /// The point to reach, for `reach`.
+    pub reach: Option<crate::simulate::ReachTarget>,
 }
 
 impl Fitness for SimFitness {
@@ -82,9 +93,10 @@ impl Fitness for SimFitness {
                 ));
             }
         };
-        let scoring = self.gait.as_ref().map(|g| g.search.score.clone()).unwrap_or_default();
+        let walk = self.gait.as_ref().map(|g| g.search.score.clone()).unwrap_or_default();
+        let scoring = Scoring { walk: &walk, reach: self.reach.as_ref() };
         match simulate(&self.urdf, t, self.initial, &self.settings) {
-            Ok(run) => Ok(score(self.score, &run, &scoring)),
+            Ok(run) => score(self.score, &run, &scoring).map_err(Failure::Fatal),
             Err(e @ SimError::Unstable { .. }) => Err(Failure::Candidate(e.to_string())),
             Err(e) => Err(Failure::Fatal(crate::simulate::sim_error(&e, &self.robot))),
         }
@@ -95,13 +107,21 @@ impl Fitness for SimFitness {
 }
 
 /// A run's score.
-pub(crate) fn score(s: Score, run: &crate::algo::sim::Run, walk: &crate::simulate::WalkScoring) -> f64 {
-    match s {
+pub(crate) fn score(s: Score, run: &crate::algo::sim::Run, scoring: &Scoring<'_>) -> Result<f64, StageError> {
+    let walk = scoring.walk;
+    Ok(match s {
         Score::Rollover => crate::simulate::rollover_score(run),
         Score::Standup => crate::simulate::standup_score(run),
         Score::WalkDistance => crate::simulate::walk(run, walk).map_or(0.0, |w| w.distance_score(walk)),
         Score::WalkTime => crate::simulate::walk(run, walk).map_or(0.0, |w| w.time_score(walk)),
-    }
+        Score::Reach => {
+            let target = scoring.reach.ok_or_else(|| {
+                StageError::invalid("the `reach` score needs a point to reach")
+                    .with_hint("add `reach: { link: r_gripper, target: [x, y, z] }`")
+            })?;
+            -target.distances(run)?.0
+        }
+    })
 }
 
 #[cfg(test)]
