@@ -1,6 +1,9 @@
 //! Every example in every `--help` runs, in order, on a copy of the shipped experiments (a git repository, so
 //! that `diff --rev` has a revision to read).
 
+mod common;
+
+use common::copy_dir;
 use std::path::Path;
 use std::process::Command;
 
@@ -15,19 +18,6 @@ fn help_examples(args: &[&str]) -> Vec<String> {
     let text = String::from_utf8(out.stdout).unwrap();
     let Some((_, examples)) = text.split_once("Example:\n") else { return Vec::new() };
     examples.lines().map_while(|l| l.strip_prefix("  lfd ")).map(str::to_owned).collect()
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let target = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &target);
-        } else {
-            std::fs::copy(e.path(), target).unwrap();
-        }
-    }
 }
 
 fn git(dir: &Path, args: &[&str]) {

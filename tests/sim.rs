@@ -1,6 +1,7 @@
 //! The simulator end to end: a trajectory naming a joint the robot lacks is an exit-2 error naming it, and a swarm
 //! scored by simulation is bit-identical at -j 1 and -j 2.
 
+mod browser;
 mod common;
 
 use common::{lfd, stderr};
@@ -50,13 +51,6 @@ fn a_swarm_scored_by_simulation_is_identical_at_j1_and_j2() {
     assert!((0.0..=1.0).contains(&best), "{best}");
 }
 
-fn chromium() -> Option<std::path::PathBuf> {
-    let candidates = ["chromium", "chromium-browser", "google-chrome"];
-    std::env::var_os("PATH").and_then(|paths| {
-        std::env::split_paths(&paths).flat_map(|d| candidates.iter().map(move |c| d.join(c))).find(|p| p.is_file())
-    })
-}
-
 /// Runs the browser headless on `url` with `args`; gives back stdout and stderr.
 fn browse(browser: &Path, profile: &Path, args: &[&str], url: &str) -> (String, String) {
     let out = std::process::Command::new(browser)
@@ -86,7 +80,7 @@ fn the_replay_page_is_self_contained_and_draws_in_a_real_browser() {
     assert!(data["time"].as_array().unwrap().len() > 100);
     assert!(std::fs::metadata(dir.path().join("artifacts/sim/replay/filmstrip_png.png")).unwrap().len() > 10_000);
 
-    let Some(browser) = chromium() else {
+    let Some(browser) = browser::chromium() else {
         assert!(
             std::env::var_os("LFD_REQUIRE_BROWSER").is_none(),
             "LFD_REQUIRE_BROWSER is set but no chromium is on PATH"

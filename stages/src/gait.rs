@@ -81,18 +81,8 @@ impl TypedStage for Gait {
         let t = trajectory(w, &legs, &limits).map_err(|e| {
             StageError::invalid(e.to_string()).with_hint("a shorter step, a lower step or a higher `hip_height` keeps the legs within reach and limits")
         })?;
-        let all = [
-            (WalkParam::StepLength, "step_length"),
-            (WalkParam::StepHeight, "step_height"),
-            (WalkParam::StepPeriod, "step_period"),
-            (WalkParam::StepTurn, "step_turn"),
-            (WalkParam::HipRoll, "hip_roll"),
-            (WalkParam::TorsoOffset, "torso_offset"),
-            (WalkParam::Sway, "sway"),
-            (WalkParam::HipHeight, "hip_height"),
-        ];
-        let values = w.values(&all.map(|(p, _)| p));
-        let metrics = Metrics { values: all.iter().zip(values).map(|((_, name), v)| ((*name).to_owned(), v)).collect() };
+        let values = w.values(&WalkParam::ALL);
+        let metrics = Metrics { values: WalkParam::ALL.iter().map(|p| p.name().to_owned()).zip(values).collect() };
         ctx.output("metrics", &metrics)?;
         ctx.output("csv", &JointCsv(crate::control_points::servo_csv(&t).into_bytes()))?;
         ctx.output("trajectory", &t)

@@ -257,23 +257,26 @@ impl Track {
     }
 
     /// Sorts by time; a repeated time keeps the later message.
-    fn sorted(mut samples: Vec<(Nanos, u64, Pose)>) -> Self {
-        samples.sort_by_key(|s| s.0);
-        let mut t = Self::default();
-        for (time, logged, pose) in samples {
-            if t.times.last() == Some(&time)
-                && let (Some(last), Some(last_logged)) = (t.poses.last_mut(), t.logged.last_mut())
-            {
-                *last = pose;
-                *last_logged = logged;
-            } else {
-                t.times.push(time);
-                t.logged.push(logged);
-                t.poses.push(pose);
-            }
+    fn sorted(mut samples: Vec<(Nanos, (u64, Pose))>) -> Self {
+        last_per_time(&mut samples);
+        Self {
+            times: samples.iter().map(|s| s.0).collect(),
+            logged: samples.iter().map(|s| s.1.0).collect(),
+            poses: samples.iter().map(|s| s.1.1).collect(),
         }
-        t
     }
+}
+
+/// Sorts samples by time (stably) and keeps, of samples with the same time, the later one.
+fn last_per_time<T: Copy>(samples: &mut Vec<(Nanos, T)>) {
+    samples.sort_by_key(|s| s.0);
+    samples.dedup_by(|later, earlier| {
+        let same = later.0 == earlier.0;
+        if same {
+            earlier.1 = later.1;
+        }
+        same
+    });
 }
 
 /// A scalar over time (one joint).
@@ -474,7 +477,7 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
             expect(m, MessageType::PoseStamped)?;
             let ps = decode(m, ros::decode_pose_stamped, ros_json::decode_pose_stamped, MessageType::PoseStamped)?;
             check_pose(&ps.pose).map_err(|what| FileError::new(format!("topic `{topic}`, {}: {what}", m.place())))?;
-            samples.push((stamp(m, &ps.header), m.log_time, ps.pose));
+            samples.push((stamp(m, &ps.header), (m.log_time, ps.pose)));
         }
         tracks.insert(topic.clone(), Track::sorted(samples));
     }
@@ -495,7 +498,7 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
         }
     }
     for (track, _) in tree.edges.values_mut() {
-        let samples = (0..track.times.len()).map(|i| (track.times[i], track.logged[i], track.poses[i])).collect();
+        let samples = (0..track.times.len()).map(|i| (track.times[i], (track.logged[i], track.poses[i]))).collect();
         *track = Track::sorted(samples);
     }
     let pose_track = |s: &PoseSource| -> Result<Track, FileError> {
@@ -537,14 +540,7 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
         }
         for s in joints.values_mut() {
             let mut pairs: Vec<(Nanos, f64)> = s.times.iter().copied().zip(s.values.iter().copied()).collect();
-            pairs.sort_by_key(|p| p.0);
-            pairs.dedup_by(|later, earlier| {
-                let same = later.0 == earlier.0;
-                if same {
-                    earlier.1 = later.1;
-                }
-                same
-            });
+            last_per_time(&mut pairs);
             *s = Scalar { times: pairs.iter().map(|p| p.0).collect(), values: pairs.iter().map(|p| p.1).collect() };
         }
         if let Some(names) = &j.names {
@@ -555,14 +551,7 @@ fn read_file(path: &str, bytes: &[u8], p: &Params, orientation: Orientation) -> 
             joint_names.clone_from(names);
         }
         // One base sample per stamp (the last logged).
-        joint_times.sort_unstable();
-        joint_times.dedup_by(|later, earlier| {
-            let same = later.0 == earlier.0;
-            if same {
-                earlier.1 = later.1;
-            }
-            same
-        });
+        last_per_time(&mut joint_times);
     }
 
     // The time base, then every stream on it.

@@ -8,7 +8,8 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-fn chromium() -> Option<PathBuf> {
+/// The first Chromium (or Chrome) on `PATH`.
+pub fn chromium() -> Option<PathBuf> {
     let candidates = ["chromium", "chromium-browser", "google-chrome"];
     std::env::var_os("PATH").and_then(|paths| {
         std::env::split_paths(&paths).flat_map(|d| candidates.iter().map(move |c| d.join(c))).find(|p| p.is_file())

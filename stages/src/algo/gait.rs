@@ -140,6 +140,33 @@ pub enum WalkParam {
     StepTurn,
 }
 
+impl WalkParam {
+    pub const ALL: [Self; 8] = [
+        Self::StepLength,
+        Self::StepHeight,
+        Self::StepPeriod,
+        Self::StepTurn,
+        Self::HipRoll,
+        Self::TorsoOffset,
+        Self::Sway,
+        Self::HipHeight,
+    ];
+
+    /// The parameter's name in an experiment file (and as a metric).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::StepLength => "step_length",
+            Self::StepHeight => "step_height",
+            Self::StepPeriod => "step_period",
+            Self::StepTurn => "step_turn",
+            Self::HipRoll => "hip_roll",
+            Self::TorsoOffset => "torso_offset",
+            Self::Sway => "sway",
+            Self::HipHeight => "hip_height",
+        }
+    }
+}
+
 impl Walk {
     /// The values of parameters `names`.
     pub fn values(&self, names: &[WalkParam]) -> Vec<f64> {
@@ -504,6 +531,13 @@ mod tests {
             }
         }
         assert!(leg_angles(&Legs::NAO, [0.0, 0.0, -0.25]).is_err());
+    }
+
+    #[test]
+    fn each_walk_parameter_is_named_as_the_experiment_file_names_it() {
+        for p in WalkParam::ALL {
+            assert_eq!(serde_json::to_value(p).unwrap(), serde_json::json!(p.name()));
+        }
     }
 
     #[test]
