@@ -1,10 +1,12 @@
-//! Benchmark: the simulated Nao (`algo::sim`, rapier3d multibody, 200 Hz): steps per second and the real-time
-//! factor on one core, standing still and playing the roll-over demo; and the report's 30-simulation PSO
-//! (`experiments/rollover-pso.yaml`) as the engine runs it at -j 1 and -j 2. Run with `cargo bench --bench sim`.
+//! Benchmark: the simulated Nao (`algo::sim`, 200 Hz): steps per second and the real-time factor on one core,
+//! standing still and playing the roll-over demo, with multibody joints (what lfd uses) and with impulse joints
+//! (for comparison: their speed, how far their joints open, how well they track); and the report's 30-simulation
+//! PSO (`experiments/rollover-pso.yaml`) and a 12-particle swarm of the same search as the engine runs them at
+//! -j 1 and -j 2. Run with `cargo bench --bench sim`.
 
 use pipeline::Registry;
 use pipeline::exec::{Outcome, Quiet, RunOptions, Workspace, execute};
-use stages::algo::sim::{InitialPose, Settings, simulate};
+use stages::algo::sim::{InitialPose, Joints, Settings, simulate};
 use stages::types::ServoTrajectory;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -31,42 +33,62 @@ fn main() {
         joint_names: header[1..].iter().map(|h| h.trim_start_matches("j.").to_owned()).collect(),
         positions: rows.iter().map(|r| r[1..].to_vec()).collect(),
     };
-    let s = Settings::default();
-    for (name, traj, initial) in [
-        ("standing still", &standing, InitialPose::Standing),
-        ("roll-over demo from the back", &rollover, InitialPose::Back),
-    ] {
-        let times: Vec<Duration> = (0..5)
-            .map(|_| {
-                let t = Instant::now();
-                simulate(&urdf, traj, initial, &s).expect("simulates");
-                t.elapsed()
-            })
-            .collect();
-        let secs = traj.time_secs.last().copied().unwrap_or(0.0) + s.settle_secs + s.hold_secs;
-        let steps = secs * s.step_hz;
-        let m = median(times).as_secs_f64();
-        println!(
-            "{name}: {secs:.2} s simulated ({steps:.0} steps) in {:.1} ms: {:.0} steps/s, {:.1}x real time",
-            m * 1e3,
-            steps / m,
-            secs / m
-        );
+    for joints in [Joints::Multibody, Joints::Impulse] {
+        let s = Settings { joints, ..Settings::default() };
+        for (name, traj, initial) in [
+            ("standing still", &standing, InitialPose::Standing),
+            ("roll-over demo from the back", &rollover, InitialPose::Back),
+        ] {
+            let mut last = None;
+            let times: Vec<Duration> = (0..5)
+                .map(|_| {
+                    let t = Instant::now();
+                    last = Some(simulate(&urdf, traj, initial, &s).expect("simulates"));
+                    t.elapsed()
+                })
+                .collect();
+            let run = last.expect("ran");
+            let secs = traj.time_secs.last().copied().unwrap_or(0.0) + s.settle_secs + s.hold_secs;
+            let steps = secs * s.step_hz;
+            let m = median(times).as_secs_f64();
+            println!(
+                "{joints:?}, {name}: {secs:.2} s simulated ({steps:.0} steps) in {:.1} ms: {:.0} steps/s, {:.1}x real \
+                 time; joints open by up to {:.2} mm, tracking RMS {:.4} rad, head at {:.3} m at the end",
+                m * 1e3,
+                steps / m,
+                secs / m,
+                run.joint_gap_max * 1e3,
+                run.tracking_rms,
+                run.head_height.last().copied().unwrap_or(0.0)
+            );
+        }
     }
     let registry = Registry::new(stages::all());
-    let plan = pipeline::load(std::path::Path::new("experiments/rollover-pso.yaml"), &[], &registry).expect("valid");
     let dir = tempfile::tempdir().expect("temp dir");
-    for jobs in [1, 2] {
-        let ws = Workspace::new(dir.path().join(format!("j{jobs}")));
-        let t = Instant::now();
-        let report = execute(&plan, &ws, &RunOptions::new(jobs, Arc::new(AtomicBool::new(false))), &Quiet);
-        let wall = t.elapsed();
-        let pso = plan.order().into_iter().find(|&n| plan.graph[n].stage_id == "pso").expect("pso stage");
-        let Outcome::Done(d) = &report.outcomes[pso.index()] else { panic!("{:?}", report.outcomes[pso.index()]) };
-        println!(
-            "rollover-pso (30 simulations) at -j {jobs}: pso stage {:.2} s, whole run {:.2} s",
-            d.duration.as_secs_f64(),
-            wall.as_secs_f64()
-        );
+    for (label, overrides) in [
+        ("rollover-pso (30 simulations)", vec![]),
+        (
+            "rollover-pso with 12 particles x 3 iterations (36 simulations)",
+            vec!["pso.particles=12".to_owned(), "pso.iterations=3".to_owned()],
+        ),
+    ] {
+        let plan = pipeline::load(std::path::Path::new("experiments/rollover-pso.yaml"), &overrides, &registry)
+            .expect("valid");
+        let mut secs = Vec::new();
+        for jobs in [1, 2] {
+            let ws = Workspace::new(dir.path().join(format!("{}-j{jobs}", overrides.len())));
+            let t = Instant::now();
+            let report = execute(&plan, &ws, &RunOptions::new(jobs, Arc::new(AtomicBool::new(false))), &Quiet);
+            let wall = t.elapsed();
+            let pso = plan.order().into_iter().find(|&n| plan.graph[n].stage_id == "pso").expect("pso stage");
+            let Outcome::Done(d) = &report.outcomes[pso.index()] else { panic!("{:?}", report.outcomes[pso.index()]) };
+            secs.push(d.duration.as_secs_f64());
+            println!(
+                "{label} at -j {jobs}: pso stage {:.2} s, whole run {:.2} s",
+                d.duration.as_secs_f64(),
+                wall.as_secs_f64()
+            );
+        }
+        println!("{label}: -j 2 gives {:.2}x the throughput of -j 1", secs[0] / secs[1]);
     }
 }

@@ -191,6 +191,8 @@ fn cases() -> Vec<Case> {
         base_with("bad stage id", "  aligned:", "  ali/gned:", "exp.yaml:7:3"),
         base_with("reserved name", "name: demo", "name: runs", "exp.yaml:1:7"),
         base_with("name not an id", "name: demo", "name: \"a b\"", "exp.yaml:1:7"),
+        base_with("name read as a boolean", "name: demo", "name: y", "YAML read this one as a boolean"),
+        base_with("name read as a number", "name: demo", "name: 1e3", "YAML read this one as a number"),
         base_with("unknown params reference", "samples: 40", "samples: \"${params.sample}\"", "exp.yaml:10:"),
         base_with("description not a string", "seed: 5", "seed: 5\ndescription: [1]", "exp.yaml:3:"),
         base_with("empty matrix", "seed: 5", "seed: 5\nmatrix: { gmm.components: [] }", "exp.yaml:3:"),

@@ -711,6 +711,7 @@ mod tests {
             tracking_rms: 0.0,
             tracking_max: 0.0,
             tracking_worst: None,
+            joint_gap_max: 0.0,
             time_secs: times,
         }
     }

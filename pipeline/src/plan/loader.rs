@@ -29,17 +29,29 @@ impl<'r> Loader<'r> {
         self.unknown_keys(entries, &known_keys::<ExperimentSpec>(), "experiment");
 
         let name = match root.get("name") {
-            Some(n) => match n.as_str() {
-                Some(s) if valid_id(s) => s.to_owned(),
-                _ => {
-                    self.error(
+            Some(n) => {
+                match n.as_str() {
+                    Some(s) if valid_id(s) => s.to_owned(),
+                    None if !matches!(n.value, Value::Map(_) | Value::Seq(_)) => {
+                        self.error(
                         Some(n.span),
-                        "`name` must be an id (letters, digits, `_`, `-`)",
-                        Some("e.g. `name: mouse-3-demos`".into()),
+                        format!("`name` must be an id (letters, digits, `_`, `-`), and YAML read this one as {}", n.type_name()),
+                        Some("YAML reads some plain words and numbers (`y`, `no`, `on`, `null`, `1e3`) as booleans, \
+                              numbers or null: quote the name, e.g. `name: \"y\"`"
+                            .into()),
                     );
-                    String::new()
+                        String::new()
+                    }
+                    _ => {
+                        self.error(
+                            Some(n.span),
+                            "`name` must be an id (letters, digits, `_`, `-`)",
+                            Some("e.g. `name: mouse-3-demos`".into()),
+                        );
+                        String::new()
+                    }
                 }
-            },
+            }
             None => {
                 let stem = file.file_stem().map(|s| s.to_string_lossy().replace('.', "-")).unwrap_or_default();
                 if !valid_id(&stem) {

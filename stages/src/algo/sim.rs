@@ -3,8 +3,10 @@
 //! the trajectory arrive as arguments; no IO, no threads, no clock. Deterministic: one world per call, stepped
 //! sequentially, so the same inputs give the same bits.
 //!
-//! **Model.** Multibody joints (reduced coordinates), not impulse joints: a multibody cannot violate its joints, which
-//! is what a servo-driven robot does, at the price of speed (rapier's docs recommend it for robotics). The links keep
+//! **Model.** Multibody joints (reduced coordinates) by default: a multibody cannot violate its joints, which is what a
+//! servo-driven robot does (rapier's docs recommend it for robotics). Impulse joints ([`Joints::Impulse`]) are there
+//! to compare: on the Nao they were not faster, opened by millimetres under load and let the standing robot fall
+//! (`cargo bench --bench sim`). The links keep
 //! the URDF's masses and inertias and its collision shapes; adjacent links do not collide, nor do pairs whose
 //! shapes already touch in the zero pose (a shoulder inside the torso's box, the soles side by side); other pairs
 //! of links do (the arms against the torso and the legs). A joint's motor drives it to its target with `stiffness` and `damping` (rapier's
@@ -20,7 +22,7 @@
 use crate::types::ServoTrajectory;
 use rapier3d::math::{Pose, Vector};
 use rapier3d::prelude::*;
-use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
+use rapier3d_urdf::{UrdfLinkHandle, UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
 use serde::{Deserialize, Serialize};
 
 /// How the robot starts.
@@ -33,6 +35,16 @@ pub enum InitialPose {
     Front,
     /// Standing upright on its soles.
     Standing,
+}
+
+/// How the links are joined.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Joints {
+    /// One multibody in reduced coordinates: the joints hold exactly (the default).
+    #[default]
+    Multibody,
+    /// Free bodies held together by impulse constraints, which the solver meets only approximately (for comparison).
+    Impulse,
 }
 
 /// Simulation settings.
@@ -58,6 +70,8 @@ pub struct Settings {
     /// The ground's rise along world x and y (tangents of the slope angles; 0: level). The ground stays the plane
     /// z = 0 and gravity tilts instead, which is the same physics: with x > 0 walking along +x climbs.
     pub slope: [f64; 2],
+    /// Multibody (default) or impulse joints.
+    pub joints: Joints,
 }
 
 impl Default for Settings {
@@ -75,6 +89,7 @@ impl Default for Settings {
             self_contacts: true,
             effort_scale: 1.0,
             slope: [0.0, 0.0],
+            joints: Joints::Multibody,
         }
     }
 }
@@ -101,6 +116,15 @@ pub struct Run {
     pub tracking_max: f64,
     /// The joint where the largest difference occurred, and when (s).
     pub tracking_worst: Option<(String, f64)>,
+    /// Largest distance between the two sides of a joint's anchor over the run (m): 0 for a multibody, the
+    /// constraint error of impulse joints.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub joint_gap_max: f64,
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde passes a reference
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// Why a simulation has no result.
@@ -209,13 +233,28 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
     world.integration_parameters.dt = (1.0 / s.step_hz) as f32;
     let ground = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.1)));
     world.insert_collider(ColliderBuilder::cuboid(20.0, 20.0, 0.1).friction(s.friction as f32), Some(ground));
-    let handles = robot.insert_using_multibody_joints(
-        &mut world.bodies,
-        &mut world.colliders,
-        &mut world.multibody_joints,
-        if s.self_contacts { UrdfMultibodyOptions::empty() } else { UrdfMultibodyOptions::DISABLE_SELF_CONTACTS },
-    );
-    for h in &handles.links {
+    let (links, joints): (Vec<UrdfLinkHandle>, Vec<Joint>) = match s.joints {
+        Joints::Multibody => {
+            let h = robot.insert_using_multibody_joints(
+                &mut world.bodies,
+                &mut world.colliders,
+                &mut world.multibody_joints,
+                if s.self_contacts {
+                    UrdfMultibodyOptions::empty()
+                } else {
+                    UrdfMultibodyOptions::DISABLE_SELF_CONTACTS
+                },
+            );
+            (h.links, h.joints.iter().map(|j| Joint::Multibody(j.joint)).collect())
+        }
+        Joints::Impulse => {
+            let h =
+                robot.insert_using_impulse_joints(&mut world.bodies, &mut world.colliders, &mut world.impulse_joints);
+            let joints = h.joints.iter().map(|j| Joint::Impulse(j.joint, j.link1, j.link2)).collect();
+            (h.links, joints)
+        }
+    };
+    for h in &links {
         for c in &h.colliders {
             if let Some(co) = world.colliders.get_mut(c.handle) {
                 co.set_friction(s.friction as f32);
@@ -223,7 +262,7 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
             }
         }
     }
-    let hooks = Overlapping::at_rest(&world, &handles);
+    let hooks = Overlapping::at_rest(&world, &links, &joints, s.self_contacts);
 
     let dt = 1.0 / s.step_hz;
     let start = -s.settle_secs;
@@ -231,9 +270,8 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
     let steps = ((end - start) * s.step_hz).round() as usize;
     let record_every = ((s.step_hz / s.record_hz).round() as usize).max(1);
     let mut targets: Vec<f32> =
-        (0..handles.joints.len()).map(|i| drive[i].map_or(0.0, |c| sample(trajectory, c, 0.0) as f32)).collect();
-    let shapes = handles
-        .links
+        (0..joints.len()).map(|i| drive[i].map_or(0.0, |c| sample(trajectory, c, 0.0) as f32)).collect();
+    let shapes = links
         .iter()
         .map(|h| h.colliders.iter().filter_map(|c| world.colliders.get(c.handle).map(surface_points)).collect())
         .collect();
@@ -249,43 +287,45 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
         tracking_rms: 0.0,
         tracking_max: 0.0,
         tracking_worst: None,
+        joint_gap_max: 0.0,
     };
     let (mut sq, mut count) = (0.0f64, 0usize);
+    let mut applied: Vec<Option<f32>> = vec![None; joints.len()];
     for k in 0..=steps {
         let t = start + k as f64 * dt;
         // Command: each target moves towards the trajectory at no more than the joint's speed limit.
-        for (i, jh) in handles.joints.iter().enumerate() {
-            let Some(jh) = jh.joint else { continue };
+        for (i, joint) in joints.iter().enumerate() {
             let want = drive[i].map_or(targets[i], |c| sample(trajectory, c, t.max(0.0)) as f32);
             let (effort, speed) = limits[i];
             let step = speed * dt as f32;
             targets[i] += (want - targets[i]).clamp(-step, step);
-            if let Some((mb, link)) = world.multibody_joints.get_mut(jh)
-                && let Some(l) = mb.link_mut(link)
-            {
+            // An impulse joint's mutable access marks it modified (the solver rebuilds its joint graph): only
+            // when its target moves.
+            if matches!(joint, Joint::Impulse(..)) && applied[i] == Some(targets[i]) {
+                continue;
+            }
+            applied[i] = Some(targets[i]);
+            if let Some(data) = joint.data_mut(&mut world) {
                 if s.force_based {
-                    l.joint.data.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
+                    data.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
                 }
-                l.joint.data.set_motor_position(JointAxis::AngX, targets[i], s.stiffness as f32, s.damping as f32);
-                l.joint.data.set_motor_max_force(JointAxis::AngX, effort * s.effort_scale as f32);
+                data.set_motor_position(JointAxis::AngX, targets[i], s.stiffness as f32, s.damping as f32);
+                data.set_motor_max_force(JointAxis::AngX, effort * s.effort_scale as f32);
             }
         }
         if k % record_every == 0 {
-            record(&mut run, &world, &handles, t, torso, head, ground);
+            record(&mut run, &world, &links, t, torso, head, ground);
             if t >= 0.0 && t <= end - s.hold_secs {
-                for (i, jh) in handles.joints.iter().enumerate() {
-                    let (Some(jh), Some(c)) = (jh.joint, drive[i]) else { continue };
-                    if let Some((mb, link)) = world.multibody_joints.get(jh)
-                        && let Some(l) = mb.link(link)
-                    {
-                        let q = f64::from(l.joint.coords()[3]);
-                        let e = (q - sample(trajectory, c, t)).abs();
-                        sq += e * e;
-                        count += 1;
-                        if e > run.tracking_max {
-                            run.tracking_max = e;
-                            run.tracking_worst = Some((joint_names[i].clone(), t));
-                        }
+                for (i, joint) in joints.iter().enumerate() {
+                    let Some(c) = drive[i] else { continue };
+                    let Some((q, gap)) = joint.angle_and_gap(&world) else { continue };
+                    run.joint_gap_max = run.joint_gap_max.max(gap);
+                    let e = (q - sample(trajectory, c, t)).abs();
+                    sq += e * e;
+                    count += 1;
+                    if e > run.tracking_max {
+                        run.tracking_max = e;
+                        run.tracking_worst = Some((joint_names[i].clone(), t));
                     }
                 }
             }
@@ -295,14 +335,14 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
             if !world.quarantine().is_empty() {
                 return Err(SimError::Unstable { time: t, what: "a body's state became non-finite".into() });
             }
-            for h in &handles.links {
+            for h in &links {
                 let b = &world.bodies[h.body];
                 if !(b.linvel().length() < MAX_SPEED) {
                     return Err(SimError::Unstable {
                         time: t,
                         what: format!(
                             "link `{}` moves at {} m/s",
-                            link_names[handles.links.iter().position(|x| x.body == h.body).unwrap_or(0)],
+                            link_names[links.iter().position(|x| x.body == h.body).unwrap_or(0)],
                             b.linvel().length()
                         ),
                     });
@@ -320,20 +360,30 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
 struct Overlapping(std::collections::BTreeSet<[(u32, u32); 2]>);
 
 impl Overlapping {
-    fn at_rest(world: &PhysicsWorld, handles: &rapier3d_urdf::UrdfRobotHandles<Option<MultibodyJointHandle>>) -> Self {
-        let colliders: Vec<(usize, ColliderHandle)> = handles
-            .links
+    fn at_rest(world: &PhysicsWorld, links: &[UrdfLinkHandle], joints: &[Joint], self_contacts: bool) -> Self {
+        let colliders: Vec<(usize, ColliderHandle)> =
+            links.iter().enumerate().flat_map(|(l, h)| h.colliders.iter().map(move |c| (l, c.handle))).collect();
+        // Impulse joints leave their links free bodies: the pairs a multibody skips (adjacent links, and every
+        // pair without self-contacts) are filtered here instead.
+        let link_of = |body: RigidBodyHandle| links.iter().position(|h| h.body == body);
+        let adjacent: std::collections::BTreeSet<(usize, usize)> = joints
             .iter()
-            .enumerate()
-            .flat_map(|(l, h)| h.colliders.iter().map(move |c| (l, c.handle)))
+            .filter_map(|j| match j {
+                Joint::Impulse(_, a, b) => Some((link_of(*a)?, link_of(*b)?)),
+                Joint::Multibody(_) => None,
+            })
+            .flat_map(|(a, b)| [(a, b), (b, a)])
             .collect();
+        let impulse = joints.iter().any(|j| matches!(j, Joint::Impulse(..)));
         let mut pairs = std::collections::BTreeSet::new();
         for (i, &(la, a)) in colliders.iter().enumerate() {
             for &(lb, b) in &colliders[i + 1..] {
                 let (ca, cb) = (&world.colliders[a], &world.colliders[b]);
+                let skip = impulse && (!self_contacts || adjacent.contains(&(la, lb)));
                 if la != lb
-                    && rapier3d::parry::query::distance(ca.position(), ca.shape(), cb.position(), cb.shape())
-                        .is_ok_and(|d| d.distance < 1e-3)
+                    && (skip
+                        || rapier3d::parry::query::distance(ca.position(), ca.shape(), cb.position(), cb.shape())
+                            .is_ok_and(|d| d.distance < 1e-3))
                 {
                     pairs.insert(Self::key(a, b));
                 }
@@ -354,6 +404,45 @@ impl PhysicsHooks for Overlapping {
             None
         } else {
             Some(SolverFlags::default())
+        }
+    }
+}
+
+/// A joint of the robot in the world, as it was inserted.
+enum Joint {
+    /// A multibody link's joint (`None` for a fixed joint the loader merged).
+    Multibody(Option<MultibodyJointHandle>),
+    /// An impulse joint and the bodies it joins.
+    Impulse(ImpulseJointHandle, RigidBodyHandle, RigidBodyHandle),
+}
+
+impl Joint {
+    fn data_mut<'w>(&self, world: &'w mut PhysicsWorld) -> Option<&'w mut GenericJoint> {
+        match *self {
+            Joint::Multibody(h) => {
+                let (mb, link) = world.multibody_joints.get_mut(h?)?;
+                Some(&mut mb.link_mut(link)?.joint.data)
+            }
+            Joint::Impulse(h, ..) => world.impulse_joints.get_mut(h, true).map(|j| &mut j.data),
+        }
+    }
+
+    /// The joint's angle (rad) and the distance between its anchor as seen from either body (m).
+    fn angle_and_gap(&self, world: &PhysicsWorld) -> Option<(f64, f64)> {
+        match *self {
+            Joint::Multibody(h) => {
+                let (mb, link) = world.multibody_joints.get(h?)?;
+                Some((f64::from(mb.link(link)?.joint.coords()[3]), 0.0))
+            }
+            Joint::Impulse(h, a, b) => {
+                let j = world.impulse_joints.get(h)?;
+                let f1 = *world.bodies[a].position() * j.data.local_frame1;
+                let f2 = *world.bodies[b].position() * j.data.local_frame2;
+                let rel = f1.inverse() * f2;
+                let angle = 2.0 * f64::from(rel.rotation.x).atan2(f64::from(rel.rotation.w));
+                let gap = f64::from((f1.translation - f2.translation).length());
+                Some((angle, gap))
+            }
         }
     }
 }
@@ -445,14 +534,13 @@ fn sample(traj: &ServoTrajectory, c: usize, t: f64) -> f64 {
 fn record(
     run: &mut Run,
     world: &PhysicsWorld,
-    handles: &rapier3d_urdf::UrdfRobotHandles<Option<MultibodyJointHandle>>,
+    links: &[UrdfLinkHandle],
     t: f64,
     torso: usize,
     head: usize,
     ground: RigidBodyHandle,
 ) {
-    let poses: Vec<[f64; 7]> = handles
-        .links
+    let poses: Vec<[f64; 7]> = links
         .iter()
         .map(|h| {
             let p = world.bodies[h.body].position();
@@ -468,12 +556,11 @@ fn record(
             ]
         })
         .collect();
-    let rot = world.bodies[handles.links[torso].body].position().rotation;
+    let rot = world.bodies[links[torso].body].position().rotation;
     run.front_z.push(f64::from((rot * Vector::X).z));
     run.up_z.push(f64::from((rot * Vector::Z).z));
     run.head_height.push(poses[head][2]);
-    let touching = handles
-        .links
+    let touching = links
         .iter()
         .filter(|h| {
             h.colliders.iter().any(|c| {
@@ -566,6 +653,32 @@ mod tests {
         });
         assert_eq!(a, again.0);
         assert_eq!(a, again.1);
+    }
+
+    #[test]
+    fn impulse_joints_open_under_load_where_a_multibody_holds() {
+        // Knees and hips bent: the joints carry the body's weight.
+        let names = ["LHipPitch", "RHipPitch", "LKneePitch", "RKneePitch", "LAnklePitch", "RAnklePitch"];
+        let bent = |q: [f64; 6]| ServoTrajectory {
+            time_secs: vec![0.0, 1.0, 2.0],
+            joint_names: names.iter().map(|n| (*n).to_owned()).collect(),
+            positions: vec![vec![0.0; 6], q.to_vec(), q.to_vec()],
+        };
+        let t = bent([-0.4, -0.4, 0.8, 0.8, -0.4, -0.4]);
+        let multibody = simulate(NAO, &t, InitialPose::Standing, &Settings::default()).unwrap();
+        let impulse =
+            simulate(NAO, &t, InitialPose::Standing, &Settings { joints: Joints::Impulse, ..Settings::default() })
+                .unwrap();
+        let lowest = |r: &Run| r.up_z.iter().copied().fold(1.0, f64::min);
+        assert!(lowest(&multibody) > 0.95, "tilted: {}", lowest(&multibody));
+        assert!(impulse.tracking_rms.is_finite() && lowest(&impulse).is_finite());
+        assert_eq!(multibody.joint_gap_max, 0.0);
+        assert!(impulse.joint_gap_max > 0.0 && impulse.joint_gap_max < 0.01, "gap {}", impulse.joint_gap_max);
+        // Both repeat bit for bit.
+        let again =
+            simulate(NAO, &t, InitialPose::Standing, &Settings { joints: Joints::Impulse, ..Settings::default() })
+                .unwrap();
+        assert_eq!(impulse, again);
     }
 
     #[test]
