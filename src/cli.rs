@@ -61,6 +61,20 @@ pub struct ExpArgs {
     pub allow_read: Vec<PathBuf>,
 }
 
+#[derive(Subcommand, Clone, Debug)]
+pub enum CacheAction {
+    /// Copy this project's cache entries that verify, and their blobs, into DIR (made if missing).
+    Push {
+        /// The mirror folder.
+        dir: PathBuf,
+    },
+    /// Copy DIR's cache entries that verify, and their blobs, into this project's cache.
+    Pull {
+        /// The mirror folder.
+        dir: PathBuf,
+    },
+}
+
 #[derive(Subcommand)]
 pub enum Command {
     /// Run an experiment: stages in dependency order, cached by content, independent ones in parallel.
@@ -183,6 +197,12 @@ pub enum Command {
         /// Only list what would be deleted.
         #[arg(long)]
         dry_run: bool,
+    },
+    /// Copy verified cache entries to or from a mirror folder (a shared drive, CI's results), checked on both sides.
+    #[command(after_help = "Example:\n  lfd cache push /mnt/team/lfd-cache\n  lfd cache pull /mnt/team/lfd-cache")]
+    Cache {
+        #[command(subcommand)]
+        action: CacheAction,
     },
     /// List stage kinds with their inputs, outputs and params.
     #[command(after_help = "Example:\n  lfd stages align\n  lfd stages --markdown")]
@@ -367,6 +387,7 @@ pub fn run() -> anyhow::Result<Code> {
         ),
         Command::Clean { experiment } => crate::commands::clean::run(&registry, &ws, &experiment),
         Command::Gc { dry_run } => crate::commands::gc::run(&ws, dry_run),
+        Command::Cache { action } => crate::commands::cache::run(&ws, &action),
         Command::Stages { kind, markdown } => crate::commands::stages::run(&registry, kind.as_deref(), markdown),
         Command::Generate { task, demos, seed, height, robot, tilt, out, force } => {
             crate::commands::generate::run(&crate::commands::generate::Options {

@@ -209,6 +209,106 @@ fn concurrent_runs_agree() {
 }
 
 #[test]
+fn machines_sharing_a_cache_agree_and_leave_each_others_temp_files() {
+    // Four writers at once on one project and cache, as if on four machines of a cluster (`LFD_HOST` names the
+    // machine in temp names), while a fifth machine is half-way through writing a blob.
+    let dir = project();
+    let shard = dir.path().join("artifacts/.cache/objects/00");
+    std::fs::create_dir_all(&shard).unwrap();
+    let foreign = shard.join(format!(".lfd-tmp-h00000000-{}-0-blob", u32::MAX));
+    std::fs::write(&foreign, "half a blob").unwrap();
+    // A writer of this machine that was killed: its temp file goes.
+    let dead = shard.join(pipeline::fsutil::temp_name(u32::MAX, 0, "blob"));
+    std::fs::write(&dead, "killed").unwrap();
+    let children: Vec<_> = ["node-a", "node-b", "node-c", "node-d"]
+        .iter()
+        .map(|host| {
+            Command::new(env!("CARGO_BIN_EXE_lfd"))
+                .args(["run", "exp.yaml", "--set", "params.samples=350"])
+                .env("LFD_HOST", host)
+                .current_dir(dir.path())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for child in children {
+        let out = child.wait_with_output().unwrap();
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        assert!(!stderr(&out).contains("corrupt"), "{}", stderr(&out));
+    }
+    let shared = outputs(dir.path());
+    let other = project();
+    assert_eq!(lfd(other.path(), &["run", "exp.yaml", "--set", "params.samples=350"]).status.code(), Some(0));
+    assert_eq!(outputs(other.path()), shared);
+    // `gc` on this machine removes its own dead writer's temp file, not the other machine's fresh one.
+    let gc = lfd(dir.path(), &["gc"]);
+    assert_eq!(gc.status.code(), Some(0), "{}", stderr(&gc));
+    assert!(foreign.exists(), "another machine's temp file was removed");
+    assert!(!dead.exists(), "this machine's dead writer's temp file was kept");
+    // And every cache entry still verifies: a rerun is all cache hits.
+    let again = lfd(dir.path(), &["run", "exp.yaml", "--set", "params.samples=350"]);
+    assert_eq!(again.status.code(), Some(0), "{}", stderr(&again));
+    assert!(!stderr(&again).contains("  ran "), "{}", stderr(&again));
+}
+
+#[test]
+fn a_pushed_cache_pulled_elsewhere_makes_every_stage_a_hit_and_a_damaged_mirror_is_refused() {
+    let a = project();
+    assert_eq!(lfd(a.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let mirror = tempfile::tempdir().unwrap();
+    let dir = mirror.path().join("lfd-cache");
+    let push = lfd(a.path(), &["cache", "push", dir.to_str().unwrap()]);
+    assert_eq!(push.status.code(), Some(0), "{}", stderr(&push));
+    let entries = |o: &Output| stderr(o).split_whitespace().nth(1).unwrap_or("").parse::<usize>().unwrap_or(0);
+    let pushed = entries(&push);
+    assert!(pushed >= 3, "{}", stderr(&push));
+    // Pushing again copies nothing.
+    let again = lfd(a.path(), &["cache", "push", dir.to_str().unwrap()]);
+    assert!(
+        stderr(&again).starts_with(&format!("pushed 0 entries into `{}` ({pushed} there already)", dir.display())),
+        "{}",
+        stderr(&again)
+    );
+
+    let b = project();
+    let pull = lfd(b.path(), &["cache", "pull", dir.to_str().unwrap()]);
+    assert_eq!(pull.status.code(), Some(0), "{}", stderr(&pull));
+    assert_eq!(entries(&pull), pushed);
+    let run = lfd(b.path(), &["run", "exp.yaml"]);
+    assert_eq!(run.status.code(), Some(0), "{}", stderr(&run));
+    assert!(!stderr(&run).contains("  ran "), "every stage comes from the pulled cache: {}", stderr(&run));
+    assert_eq!(outputs(b.path()), outputs(a.path()));
+
+    // One blob of the mirror damaged: its entry is refused and named, the rest arrive, and the run recomputes
+    // only what is missing and agrees.
+    let blob = std::fs::read_dir(dir.join("objects"))
+        .unwrap()
+        .flatten()
+        .flat_map(|shard| std::fs::read_dir(shard.path()).unwrap().flatten())
+        .map(|e| e.path())
+        .max()
+        .unwrap();
+    // The mirror's blobs may be hard links to the pushing project's: replace the file instead of writing into it.
+    let mut bytes = std::fs::read(&blob).unwrap();
+    std::fs::remove_file(&blob).unwrap();
+    bytes[0] ^= 1;
+    std::fs::write(&blob, &bytes).unwrap();
+    let c = project();
+    let pull = lfd(c.path(), &["cache", "pull", dir.to_str().unwrap()]);
+    assert_eq!(pull.status.code(), Some(1), "{}", stderr(&pull));
+    assert!(stderr(&pull).contains("warning: not copied: entry "), "{}", stderr(&pull));
+    assert!(stderr(&pull).contains("does not match its hash"), "{}", stderr(&pull));
+    assert!(entries(&pull) < pushed);
+    let run = lfd(c.path(), &["run", "exp.yaml"]);
+    assert_eq!(run.status.code(), Some(0), "{}", stderr(&run));
+    assert!(stderr(&run).contains("  ran "), "{}", stderr(&run));
+    assert!(!stderr(&run).contains("corrupt"), "{}", stderr(&run));
+    assert_eq!(outputs(c.path()), outputs(a.path()));
+    assert_eq!(lfd(c.path(), &["cache", "pull", "no/such/folder"]).status.code(), Some(2));
+}
+
+#[test]
 fn thread_count_does_not_change_outputs() {
     let (one, two) = (project(), project());
     assert_eq!(lfd(one.path(), &["run", "exp.yaml", "-j", "1"]).status.code(), Some(0));

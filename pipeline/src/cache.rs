@@ -202,6 +202,39 @@ impl Cache {
         self.put_entry(Entry { checksum: ContentHash([0; 32]), ..entry.clone() })
     }
 
+    /// Copies every entry of `from` that verifies (the entry and each blob it names) and that this cache lacks
+    /// (blobs hard-linked where the filesystem allows, else copied), then verifies it again here: `lfd cache push`
+    /// and `pull` to a mirror folder. An entry that fails either check is not taken (a bad copy is removed) and is
+    /// named in [`Transfer::refused`]. Memo entries and checkpoints stay: they are recomputed where needed.
+    pub fn copy_verified(&self, from: &Cache) -> io::Result<Transfer> {
+        let mut t = Transfer::default();
+        for item in from.scan()?.entries {
+            let Ok(key) = item.hex.parse::<ContentHash>() else { continue };
+            if matches!(self.get(&key), Lookup::Hit(_)) {
+                t.present += 1;
+                continue;
+            }
+            match from.get(&key) {
+                Lookup::Hit(entry) => {
+                    self.adopt(from, &entry)?;
+                    match self.get(&key) {
+                        Lookup::Hit(_) => t.copied += 1,
+                        Lookup::Miss => t.refused.push(format!("entry {} vanished while copied", key.short())),
+                        Lookup::Corrupt(why) => {
+                            let _ = fs::remove_file(self.entry_path(&key));
+                            t.refused.push(format!("entry {} changed while copied: {why}", key.short()));
+                        }
+                    }
+                }
+                Lookup::Miss => {}
+                Lookup::Corrupt(why) => {
+                    t.refused.push(format!("entry {} ({}): {why}", key.short(), entry_stage(&item)));
+                }
+            }
+        }
+        Ok(t)
+    }
+
     fn store_path(&self, key: &ContentHash) -> PathBuf {
         let hex = key.to_string();
         self.root.join("store").join(&hex[..2]).join(hex)
@@ -331,6 +364,25 @@ impl Store for Cache {
             let _ = fs::remove_file(path);
         }
     }
+}
+
+/// What [`Cache::copy_verified`] did.
+#[derive(Debug, Default)]
+pub struct Transfer {
+    /// Entries copied (and verified after the copy).
+    pub copied: usize,
+    /// Entries the destination already held, verified.
+    pub present: usize,
+    /// Entries not taken, each with the reason.
+    pub refused: Vec<String>,
+}
+
+/// The stage an entry file names, for messages (`?` when it does not parse).
+fn entry_stage(item: &Item) -> String {
+    fs::read(&item.path)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<Entry>(&b).ok())
+        .map_or_else(|| "?".to_owned(), |e| format!("stage `{}`, {}", e.stage_id, e.kind))
 }
 
 /// A cache-shaped file found by [`Cache::scan`].

@@ -9,8 +9,28 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
-/// Prefix of temp files: `.lfd-tmp-PID-N-NAME`, where `NAME` is the file being written.
+/// Prefix of temp files: `.lfd-tmp-HOST-PID-N-NAME`, where `HOST` names the machine (`h` and 8 hex digits of the
+/// host name's hash), so that machines sharing a cache over a network filesystem tell their own temp files from
+/// each other's, and `NAME` is the file being written. Names without `HOST` (`.lfd-tmp-PID-N-NAME`, written
+/// before hosts were named) count as this machine's.
 pub const TEMP_PREFIX: &str = ".lfd-tmp-";
+
+/// This machine's token in temp names: from `LFD_HOST` when set (machines that share a cache and a host name, such
+/// as containers, set it apart), else the kernel's host name, else `localhost`.
+pub fn host_token() -> &'static str {
+    static TOKEN: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    TOKEN.get_or_init(|| {
+        let name = std::env::var("LFD_HOST")
+            .ok()
+            .filter(|h| !h.trim().is_empty())
+            .or_else(|| fs::read_to_string("/proc/sys/kernel/hostname").ok())
+            .or_else(|| fs::read_to_string("/etc/hostname").ok())
+            .map(|h| h.trim().to_owned())
+            .filter(|h| !h.is_empty())
+            .unwrap_or_else(|| "localhost".to_owned());
+        format!("h{}", &blake3::hash(name.as_bytes()).to_hex()[..8])
+    })
+}
 
 /// A write or delete refused because a folder or file on its path is a symbolic link (or not a folder).
 #[derive(Debug)]
@@ -196,9 +216,9 @@ fn link_or_copy_once(root: &Path, src: &Path, dst: &Path) -> io::Result<()> {
     commit_temp(root, &tmp, dst)
 }
 
-/// The temp file name that a writer with `pid` uses for its `n`-th write of `target`.
+/// The temp file name that a writer on this machine with `pid` uses for its `n`-th write of `target`.
 pub fn temp_name(pid: u32, n: u64, target: &str) -> String {
-    format!("{TEMP_PREFIX}{pid}-{n}-{target}")
+    format!("{TEMP_PREFIX}{}-{pid}-{n}-{target}", host_token())
 }
 
 /// Whether `path` is named like one of lfd's temp files.
@@ -208,34 +228,48 @@ pub fn is_temp(path: &Path) -> bool {
 
 /// The file a temp file stands for, and its writer's PID, when `name` has lfd's temp pattern exactly.
 pub fn parse_temp_name(name: &str) -> Option<(u32, &str)> {
+    parse_temp(name).map(|(_, pid, target)| (pid, target))
+}
+
+/// A temp name's host token (`None` for the older names without one), writer's PID and target.
+fn parse_temp(name: &str) -> Option<(Option<&str>, u32, &str)> {
     let rest = name.strip_prefix(TEMP_PREFIX)?;
+    let (host, rest) = match rest.split_once('-') {
+        Some((h, rest)) if h.len() == 9 && h.starts_with('h') && h[1..].bytes().all(|b| b.is_ascii_hexdigit()) => {
+            (Some(h), rest)
+        }
+        _ => (None, rest),
+    };
     let (pid, rest) = rest.split_once('-')?;
     let (n, target) = rest.split_once('-')?;
     let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
     if !digits(pid) || !digits(n) || target.is_empty() {
         return None;
     }
-    Some((pid.parse().ok()?, target))
+    Some((host, pid.parse().ok()?, target))
 }
 
-/// Whether a path is a temp file of a writer that is no longer running: a regular file (not a link) named
-/// `.lfd-tmp-PID-N-NAME` with no such process in `/proc`; where there is no `/proc`, one older than an hour
-/// (no writer takes that long between write and rename). Callers decide whether the folder is lfd's own.
+/// How long a temp file of another machine (or of any writer where there is no `/proc`) must sit unchanged before
+/// it counts as left by a killed writer: no writer takes that long between its last write and the rename.
+const FOREIGN_TEMP_AGE: std::time::Duration = std::time::Duration::from_secs(3600);
+
+/// Whether a path is a temp file of a writer that is no longer running: a regular file (not a link) named like
+/// lfd's temp files whose writer, on this machine, has no process in `/proc`; a temp file of another machine
+/// sharing the folder, or any where there is no `/proc`, once it is older than an hour. Callers decide whether
+/// the folder is lfd's own.
 pub fn is_stale_temp(path: &Path) -> bool {
-    let Some((pid, _)) = path.file_name().and_then(|n| n.to_str()).and_then(parse_temp_name) else {
+    let Some((host, pid, _)) = path.file_name().and_then(|n| n.to_str()).and_then(parse_temp) else {
         return false;
     };
     let Ok(meta) = fs::symlink_metadata(path) else { return false };
     if !meta.file_type().is_file() {
         return false;
     }
-    if Path::new("/proc/self").exists() {
+    let ours = host.is_none_or(|h| h == host_token());
+    if ours && Path::new("/proc/self").exists() {
         !Path::new(&format!("/proc/{pid}")).exists()
     } else {
-        meta.modified()
-            .ok()
-            .and_then(|t| t.elapsed().ok())
-            .is_some_and(|age| age > std::time::Duration::from_secs(3600))
+        meta.modified().ok().and_then(|t| t.elapsed().ok()).is_some_and(|age| age > FOREIGN_TEMP_AGE)
     }
 }
 
@@ -314,7 +348,33 @@ mod tests {
     }
 
     #[test]
+    #[cfg(target_os = "linux")]
+    fn another_machines_temp_is_stale_only_once_it_is_an_hour_old() {
+        let dir = tempfile::tempdir().unwrap();
+        let other = if host_token() == "h00000000" { "h00000001" } else { "h00000000" };
+        // A PID that no process here has: on its own machine the writer may well be running.
+        let path = dir.path().join(format!("{TEMP_PREFIX}{other}-{}-0-x.json", u32::MAX));
+        let file = File::create(&path).unwrap();
+        assert!(!is_stale_temp(&path), "a fresh temp of another machine is left alone");
+        assert_eq!(remove_stale_temps(dir.path(), |_| true), 0);
+        file.set_modified(std::time::SystemTime::now() - 2 * FOREIGN_TEMP_AGE).unwrap();
+        assert!(is_stale_temp(&path));
+        assert_eq!(remove_stale_temps(dir.path(), |_| true), 1);
+        // This machine's own temp of a dead writer is stale at once, in the old and the new form.
+        for name in [temp_name(u32::MAX, 0, "y.json"), format!("{TEMP_PREFIX}{}-0-y.json", u32::MAX)] {
+            let path = dir.path().join(name);
+            File::create(&path).unwrap();
+            assert!(is_stale_temp(&path), "{}", path.display());
+        }
+    }
+
+    #[test]
     fn temp_names_parse_strictly() {
+        assert_eq!(parse_temp_name(&temp_name(12, 3, "a-b.json")), Some((12, "a-b.json")));
+        assert_eq!(parse_temp_name(".lfd-tmp-h0123abcd-12-3-a-b.json"), Some((12, "a-b.json")));
+        assert_eq!(parse_temp(".lfd-tmp-h0123abcd-12-3-a"), Some((Some("h0123abcd"), 12, "a")));
+        assert_eq!(parse_temp(".lfd-tmp-12-3-a"), Some((None, 12, "a")));
+        assert_eq!(parse_temp_name(".lfd-tmp-hxyz-12-3-a"), None);
         assert_eq!(parse_temp_name(".lfd-tmp-12-3-a-b.json"), Some((12, "a-b.json")));
         assert_eq!(parse_temp_name(".lfd-tmp-12-x-a.json"), None);
         assert_eq!(parse_temp_name(".lfd-tmp-12-3-"), None);

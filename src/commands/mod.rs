@@ -2,6 +2,7 @@
 // Every command returns `anyhow::Result<Code>` so that the dispatcher in `cli.rs` is uniform.
 #![allow(clippy::unnecessary_wraps)]
 
+pub mod cache;
 pub mod check;
 pub mod clean;
 pub mod convert;

@@ -1,0 +1,40 @@
+//! `lfd cache push|pull DIR`: copies the cache entries that verify (the entry and every blob it names) between this
+//! project's cache and a mirror folder, verifying each again after the copy. What fails either check is named and
+//! not taken, so a damaged or half-copied mirror never enters a cache. Memo entries and checkpoints are not copied.
+
+use crate::cli::{CacheAction, Code};
+use pipeline::cache::Cache;
+use pipeline::exec::Workspace;
+use pipeline::fsutil::is_refusal;
+
+pub fn run(ws: &Workspace, action: &CacheAction) -> anyhow::Result<Code> {
+    let (from, to, verb) = match action {
+        CacheAction::Push { dir } => (ws.cache.clone(), Cache::new(dir), "pushed"),
+        CacheAction::Pull { dir } => {
+            if !dir.is_dir() {
+                say!("error: `{}` is not a folder", dir.display());
+                say!("  = hint: pull from a folder that `lfd cache push` wrote");
+                return Ok(Code::Invalid);
+            }
+            (Cache::new(dir), ws.cache.clone(), "pulled")
+        }
+    };
+    let t = match to.copy_verified(&from) {
+        Ok(t) => t,
+        Err(e) => {
+            say!("error: cannot copy from `{}` to `{}`: {e}", from.root().display(), to.root().display());
+            return Ok(if is_refusal(&e) { Code::Invalid } else { Code::Io });
+        }
+    };
+    for why in &t.refused {
+        say!("warning: not copied: {why}");
+    }
+    say!(
+        "{verb} {} entries into `{}` ({} there already){}",
+        t.copied,
+        to.root().display(),
+        t.present,
+        if t.refused.is_empty() { String::new() } else { format!("; {} refused", t.refused.len()) }
+    );
+    Ok(if t.refused.is_empty() { Code::Ok } else { Code::Failed })
+}
