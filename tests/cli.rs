@@ -260,7 +260,15 @@ fn a_pushed_cache_pulled_elsewhere_makes_every_stage_a_hit_and_a_damaged_mirror_
     let dir = mirror.path().join("lfd-cache");
     let push = lfd(a.path(), &["cache", "push", dir.to_str().unwrap()]);
     assert_eq!(push.status.code(), Some(0), "{}", stderr(&push));
-    let entries = |o: &Output| stderr(o).split_whitespace().nth(1).unwrap_or("").parse::<usize>().unwrap_or(0);
+    // The count on the summary line (`pushed N entries …`, `pulled N entries …`), after any warnings.
+    let entries = |o: &Output| {
+        let err = stderr(o);
+        let line = err
+            .lines()
+            .find(|l| l.starts_with("pushed ") || l.starts_with("pulled "))
+            .unwrap_or_else(|| panic!("{err}"));
+        line.split_whitespace().nth(1).unwrap().parse::<usize>().unwrap()
+    };
     let pushed = entries(&push);
     assert!(pushed >= 3, "{}", stderr(&push));
     // Pushing again copies nothing.
@@ -299,7 +307,9 @@ fn a_pushed_cache_pulled_elsewhere_makes_every_stage_a_hit_and_a_damaged_mirror_
     assert_eq!(pull.status.code(), Some(1), "{}", stderr(&pull));
     assert!(stderr(&pull).contains("warning: not copied: entry "), "{}", stderr(&pull));
     assert!(stderr(&pull).contains("does not match its hash"), "{}", stderr(&pull));
-    assert!(entries(&pull) < pushed);
+    let refused = stderr(&pull).lines().filter(|l| l.starts_with("warning: not copied: ")).count();
+    assert!(refused >= 1);
+    assert_eq!(entries(&pull) + refused, pushed, "{}", stderr(&pull));
     let run = lfd(c.path(), &["run", "exp.yaml"]);
     assert_eq!(run.status.code(), Some(0), "{}", stderr(&run));
     assert!(stderr(&run).contains("  ran "), "{}", stderr(&run));

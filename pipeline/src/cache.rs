@@ -195,7 +195,10 @@ impl Cache {
     pub fn adopt(&self, other: &Cache, entry: &Entry) -> io::Result<Entry> {
         for out in &entry.outputs {
             let path = self.object_path(&out.hash);
-            if !fs::symlink_metadata(&path).is_ok_and(|m| m.is_file()) {
+            // A blob already here is kept only if it verifies; a damaged one is replaced (atomically).
+            let intact = fs::symlink_metadata(&path).is_ok_and(|m| m.is_file())
+                && fs::File::open(&path).and_then(ContentHash::of_reader).is_ok_and(|h| h == out.hash);
+            if !intact {
                 crate::fsutil::link_or_copy_in(&self.guard, &other.object_path(&out.hash), &path)?;
             }
         }
@@ -216,7 +219,15 @@ impl Cache {
             }
             match from.get(&key) {
                 Lookup::Hit(entry) => {
-                    self.adopt(from, &entry)?;
+                    if let Err(e) = self.adopt(from, &entry) {
+                        // A blob gone from the source meanwhile (its own `gc`) or a failed write: this entry only.
+                        t.refused.push(format!("entry {} ({}): {e}", key.short(), entry_stage(&item)));
+                        t.errors += 1;
+                        if t.errors > 3 {
+                            return Err(e);
+                        }
+                        continue;
+                    }
                     match self.get(&key) {
                         Lookup::Hit(_) => t.copied += 1,
                         Lookup::Miss => t.refused.push(format!("entry {} vanished while copied", key.short())),
@@ -375,6 +386,8 @@ pub struct Transfer {
     pub present: usize,
     /// Entries not taken, each with the reason.
     pub refused: Vec<String>,
+    /// Failed writes among them (more than three stop the transfer with the error).
+    pub errors: usize,
 }
 
 /// The stage an entry file names, for messages (`?` when it does not parse).

@@ -15,8 +15,8 @@ static COUNTER: AtomicU64 = AtomicU64::new(0);
 /// before hosts were named) count as this machine's.
 pub const TEMP_PREFIX: &str = ".lfd-tmp-";
 
-/// This machine's token in temp names: from `LFD_HOST` when set (machines that share a cache and a host name, such
-/// as containers, set it apart), else the kernel's host name, else `localhost`.
+/// This machine's token in temp names: from `LFD_HOST` when set, else the kernel's host name (else `localhost`), with
+/// the PID namespace where there is one, so containers that share a host name but not their process tables differ.
 pub fn host_token() -> &'static str {
     static TOKEN: std::sync::OnceLock<String> = std::sync::OnceLock::new();
     TOKEN.get_or_init(|| {
@@ -28,7 +28,8 @@ pub fn host_token() -> &'static str {
             .map(|h| h.trim().to_owned())
             .filter(|h| !h.is_empty())
             .unwrap_or_else(|| "localhost".to_owned());
-        format!("h{}", &blake3::hash(name.as_bytes()).to_hex()[..8])
+        let pids = fs::read_link("/proc/self/ns/pid").map(|p| p.to_string_lossy().into_owned()).unwrap_or_default();
+        format!("h{}", &blake3::hash(format!("{name}\n{pids}").as_bytes()).to_hex()[..8])
     })
 }
 
@@ -258,6 +259,11 @@ const FOREIGN_TEMP_AGE: std::time::Duration = std::time::Duration::from_secs(360
 /// sharing the folder, or any where there is no `/proc`, once it is older than an hour. Callers decide whether
 /// the folder is lfd's own.
 pub fn is_stale_temp(path: &Path) -> bool {
+    is_stale_temp_at(path, std::time::SystemTime::now())
+}
+
+/// [`is_stale_temp`] as seen at the time `now`.
+fn is_stale_temp_at(path: &Path, now: std::time::SystemTime) -> bool {
     let Some((host, pid, _)) = path.file_name().and_then(|n| n.to_str()).and_then(parse_temp) else {
         return false;
     };
@@ -269,8 +275,22 @@ pub fn is_stale_temp(path: &Path) -> bool {
     if ours && Path::new("/proc/self").exists() {
         !Path::new(&format!("/proc/{pid}")).exists()
     } else {
-        meta.modified().ok().and_then(|t| t.elapsed().ok()).is_some_and(|age| age > FOREIGN_TEMP_AGE)
+        age(&meta, now).is_some_and(|age| age > FOREIGN_TEMP_AGE)
     }
+}
+
+/// Time from a file's last change to `now`: of its content (mtime) or, on Unix, of its inode (ctime), since a temp
+/// file made as a hard link to an old blob keeps the blob's mtime.
+fn age(meta: &fs::Metadata, now: std::time::SystemTime) -> Option<std::time::Duration> {
+    let modified = meta.modified().ok()?;
+    #[cfg(unix)]
+    let modified = {
+        use std::os::unix::fs::MetadataExt;
+        let secs = u64::try_from(meta.ctime()).unwrap_or(0);
+        let nanos = u32::try_from(meta.ctime_nsec()).unwrap_or(0).min(999_999_999);
+        modified.max(std::time::UNIX_EPOCH + std::time::Duration::new(secs, nanos))
+    };
+    now.duration_since(modified).ok()
 }
 
 /// Removes stale temp files directly inside `dir` (left by a killed process) whose target name passes `target`;
@@ -354,12 +374,17 @@ mod tests {
         let other = if host_token() == "h00000000" { "h00000001" } else { "h00000000" };
         // A PID that no process here has: on its own machine the writer may well be running.
         let path = dir.path().join(format!("{TEMP_PREFIX}{other}-{}-0-x.json", u32::MAX));
-        let file = File::create(&path).unwrap();
+        File::create(&path).unwrap();
         assert!(!is_stale_temp(&path), "a fresh temp of another machine is left alone");
         assert_eq!(remove_stale_temps(dir.path(), |_| true), 0);
-        file.set_modified(std::time::SystemTime::now() - 2 * FOREIGN_TEMP_AGE).unwrap();
-        assert!(is_stale_temp(&path));
-        assert_eq!(remove_stale_temps(dir.path(), |_| true), 1);
+        let later = std::time::SystemTime::now() + 2 * FOREIGN_TEMP_AGE;
+        assert!(is_stale_temp_at(&path, later), "two hours on it is a killed writer's");
+        // A hard link made now to an old file is as new as the link (ctime), whatever the old file's mtime.
+        let old = dir.path().join("old-blob");
+        File::create(&old).unwrap().set_modified(std::time::SystemTime::now() - 2 * FOREIGN_TEMP_AGE).unwrap();
+        let linked = dir.path().join(format!("{TEMP_PREFIX}{other}-{}-1-y.json", u32::MAX));
+        fs::hard_link(&old, &linked).unwrap();
+        assert!(!is_stale_temp(&linked), "a temp just linked to an old blob is fresh");
         // This machine's own temp of a dead writer is stale at once, in the old and the new form.
         for name in [temp_name(u32::MAX, 0, "y.json"), format!("{TEMP_PREFIX}{}-0-y.json", u32::MAX)] {
             let path = dir.path().join(name);

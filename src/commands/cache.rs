@@ -6,16 +6,29 @@ use crate::cli::{CacheAction, Code};
 use pipeline::cache::Cache;
 use pipeline::exec::Workspace;
 use pipeline::fsutil::is_refusal;
+use std::path::{Path, PathBuf};
 
 pub fn run(ws: &Workspace, action: &CacheAction) -> anyhow::Result<Code> {
     let (from, to, verb) = match action {
-        CacheAction::Push { dir } => (ws.cache.clone(), Cache::new(dir), "pushed"),
+        CacheAction::Push { dir } => {
+            // The folder the user named may sit behind a link (a mount under the home folder): writes are confined
+            // from its resolved parent down.
+            let parent = dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            let Ok(parent) = parent.canonicalize() else {
+                say!("error: `{}` does not exist", parent.display());
+                say!("  = hint: push into a new or existing folder inside one that exists");
+                return Ok(Code::Invalid);
+            };
+            let name = dir.file_name().map_or_else(|| dir.clone(), PathBuf::from);
+            (ws.cache.clone(), Cache::new(parent.join(name)), "pushed")
+        }
         CacheAction::Pull { dir } => {
-            if !dir.is_dir() {
+            let Ok(dir) = dir.canonicalize().map_err(|_| ()).and_then(|d| if d.is_dir() { Ok(d) } else { Err(()) })
+            else {
                 say!("error: `{}` is not a folder", dir.display());
                 say!("  = hint: pull from a folder that `lfd cache push` wrote");
                 return Ok(Code::Invalid);
-            }
+            };
             (Cache::new(dir), ws.cache.clone(), "pulled")
         }
     };

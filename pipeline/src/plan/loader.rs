@@ -28,14 +28,17 @@ impl<'r> Loader<'r> {
         };
         self.unknown_keys(entries, &known_keys::<ExperimentSpec>(), "experiment");
 
-        let name = match root.get("name") {
-            Some(n) => {
-                match n.as_str() {
+        let name =
+            match root.get("name") {
+                Some(n) => match n.as_str() {
                     Some(s) if valid_id(s) => s.to_owned(),
                     None if !matches!(n.value, Value::Map(_) | Value::Seq(_)) => {
                         self.error(
                         Some(n.span),
-                        format!("`name` must be an id (letters, digits, `_`, `-`), and YAML read this one as {}", n.type_name()),
+                        format!(
+                            "`name` must be an id (letters, digits, `_`, `-`), and YAML read this one as {}",
+                            n.type_name()
+                        ),
                         Some("YAML reads some plain words and numbers (`y`, `no`, `on`, `null`, `1e3`) as booleans, \
                               numbers or null: quote the name, e.g. `name: \"y\"`"
                             .into()),
@@ -50,20 +53,19 @@ impl<'r> Loader<'r> {
                         );
                         String::new()
                     }
+                },
+                None => {
+                    let stem = file.file_stem().map(|s| s.to_string_lossy().replace('.', "-")).unwrap_or_default();
+                    if !valid_id(&stem) {
+                        self.error(
+                            Some(root.span),
+                            format!("the file name `{stem}` is not an id, so it cannot name the experiment"),
+                            Some("add `name: …` (letters, digits, `_`, `-`)".into()),
+                        );
+                    }
+                    stem
                 }
-            }
-            None => {
-                let stem = file.file_stem().map(|s| s.to_string_lossy().replace('.', "-")).unwrap_or_default();
-                if !valid_id(&stem) {
-                    self.error(
-                        Some(root.span),
-                        format!("the file name `{stem}` is not an id, so it cannot name the experiment"),
-                        Some("add `name: …` (letters, digits, `_`, `-`)".into()),
-                    );
-                }
-                stem
-            }
-        };
+            };
         if name == "runs" {
             self.error(
                 root.get("name").map_or(Some(root.span), |n| Some(n.span)),

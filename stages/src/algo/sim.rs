@@ -116,8 +116,8 @@ pub struct Run {
     pub tracking_max: f64,
     /// The joint where the largest difference occurred, and when (s).
     pub tracking_worst: Option<(String, f64)>,
-    /// Largest distance between the two sides of a joint's anchor over the run (m): 0 for a multibody, the
-    /// constraint error of impulse joints.
+    /// Largest distance between the two sides of a joint's anchor over the run (m), the constraint error of impulse
+    /// joints; 0 for a multibody, whose reduced coordinates cannot open a joint (not measured).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub joint_gap_max: f64,
 }
@@ -439,7 +439,13 @@ impl Joint {
                 let f1 = *world.bodies[a].position() * j.data.local_frame1;
                 let f2 = *world.bodies[b].position() * j.data.local_frame2;
                 let rel = f1.inverse() * f2;
-                let angle = 2.0 * f64::from(rel.rotation.x).atan2(f64::from(rel.rotation.w));
+                // q and −q are one rotation: take w ≥ 0 so the angle falls in (−π, π].
+                let (x, w) = if rel.rotation.w < 0.0 {
+                    (-rel.rotation.x, -rel.rotation.w)
+                } else {
+                    (rel.rotation.x, rel.rotation.w)
+                };
+                let angle = 2.0 * f64::from(x).atan2(f64::from(w));
                 let gap = f64::from((f1.translation - f2.translation).length());
                 Some((angle, gap))
             }
@@ -672,7 +678,7 @@ mod tests {
         let lowest = |r: &Run| r.up_z.iter().copied().fold(1.0, f64::min);
         assert!(lowest(&multibody) > 0.95, "tilted: {}", lowest(&multibody));
         assert!(impulse.tracking_rms.is_finite() && lowest(&impulse).is_finite());
-        assert_eq!(multibody.joint_gap_max, 0.0);
+        assert_eq!(multibody.joint_gap_max, 0.0, "reduced coordinates: 0 by construction");
         assert!(impulse.joint_gap_max > 0.0 && impulse.joint_gap_max < 0.01, "gap {}", impulse.joint_gap_max);
         // Both repeat bit for bit.
         let again =
