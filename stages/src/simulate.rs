@@ -118,7 +118,7 @@ pub struct Robustness {
     pub masses: f64,
     /// Largest slope of the ground (degrees, default 0: level): each world's ground rises by an angle drawn in
     /// [½, 1] × this, toward a direction drawn uniformly.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::algo::is_zero")]
     pub slope_deg: f64,
 }
 
@@ -224,10 +224,6 @@ impl WalkScoring {
     }
 }
 
-#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
-fn is_zero(v: &f64) -> bool {
-    *v == 0.0
-}
 
 fn d_worlds() -> usize {
     8

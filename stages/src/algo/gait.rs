@@ -57,7 +57,7 @@ pub struct Walk {
     #[serde(default = "d_sway")]
     pub sway: f64,
     /// Turn of the torso per step about the vertical (rad, default 0; positive turns left).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::algo::is_zero")]
     pub step_turn: f64,
     /// Height of the hip joints above the ankles while walking (m, default 0.18; straight legs are 0.2029).
     #[serde(default = "d_hip_height")]
@@ -75,11 +75,6 @@ pub struct Walk {
     /// `walk.search` of that `pso`) (default none).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub from_pso: Vec<WalkParam>,
-}
-
-#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
-fn is_zero(v: &f64) -> bool {
-    *v == 0.0
 }
 
 fn d_length() -> f64 {

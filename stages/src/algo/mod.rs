@@ -22,3 +22,10 @@ pub mod select;
 pub mod sim;
 pub mod smooth;
 pub mod synth;
+
+/// Whether a number is exactly zero: serde's `skip_serializing_if` for fields that were added later with a zero
+/// default, so artifacts written without them keep their bytes.
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+pub(crate) fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}

@@ -118,13 +118,8 @@ pub struct Run {
     pub tracking_worst: Option<(String, f64)>,
     /// Largest distance between the two sides of a joint's anchor over the run (m), the constraint error of impulse
     /// joints; 0 for a multibody, whose reduced coordinates cannot open a joint (not measured).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::algo::is_zero")]
     pub joint_gap_max: f64,
-}
-
-#[allow(clippy::trivially_copy_pass_by_ref)] // serde passes a reference
-fn is_zero(x: &f64) -> bool {
-    *x == 0.0
 }
 
 /// Why a simulation has no result.
