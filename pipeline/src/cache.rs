@@ -211,6 +211,7 @@ impl Cache {
     /// named in [`Transfer::refused`]. Memo entries and checkpoints stay: they are recomputed where needed.
     pub fn copy_verified(&self, from: &Cache) -> io::Result<Transfer> {
         let mut t = Transfer::default();
+        let mut errors = 0;
         for item in from.scan()?.entries {
             let Ok(key) = item.hex.parse::<ContentHash>() else { continue };
             if matches!(self.get(&key), Lookup::Hit(_)) {
@@ -221,9 +222,14 @@ impl Cache {
                 Lookup::Hit(entry) => {
                     if let Err(e) = self.adopt(from, &entry) {
                         // A blob gone from the source meanwhile (its own `gc`) or a failed write: this entry only.
-                        t.refused.push(format!("entry {} ({}): {e}", key.short(), entry_stage(&item)));
-                        t.errors += 1;
-                        if t.errors > 3 {
+                        t.refused.push(format!(
+                            "entry {} (stage `{}`, {}): {e}",
+                            key.short(),
+                            entry.stage_id,
+                            entry.kind
+                        ));
+                        errors += 1;
+                        if errors > 3 {
                             return Err(e);
                         }
                         continue;
@@ -384,13 +390,11 @@ pub struct Transfer {
     pub copied: usize,
     /// Entries the destination already held, verified.
     pub present: usize,
-    /// Entries not taken, each with the reason.
+    /// Entries not taken, each with the reason (more than three failed writes stop the transfer with the error).
     pub refused: Vec<String>,
-    /// Failed writes among them (more than three stop the transfer with the error).
-    pub errors: usize,
 }
 
-/// The stage an entry file names, for messages (`?` when it does not parse).
+/// The stage an entry file names, for messages about an entry that failed verification (`?` when it does not parse).
 fn entry_stage(item: &Item) -> String {
     fs::read(&item.path)
         .ok()

@@ -22,15 +22,14 @@ pub fn run(ws: &Workspace, action: &CacheAction) -> anyhow::Result<Code> {
             let name = dir.file_name().map_or_else(|| dir.clone(), PathBuf::from);
             (ws.cache.clone(), Cache::new(parent.join(name)), "pushed")
         }
-        CacheAction::Pull { dir } => {
-            let Ok(dir) = dir.canonicalize().map_err(|_| ()).and_then(|d| if d.is_dir() { Ok(d) } else { Err(()) })
-            else {
+        CacheAction::Pull { dir } => match dir.canonicalize() {
+            Ok(real) if real.is_dir() => (Cache::new(real), ws.cache.clone(), "pulled"),
+            _ => {
                 say!("error: `{}` is not a folder", dir.display());
                 say!("  = hint: pull from a folder that `lfd cache push` wrote");
                 return Ok(Code::Invalid);
-            };
-            (Cache::new(dir), ws.cache.clone(), "pulled")
-        }
+            }
+        },
     };
     let t = match to.copy_verified(&from) {
         Ok(t) => t,
