@@ -61,6 +61,31 @@ pub struct ExpArgs {
     pub allow_read: Vec<PathBuf>,
 }
 
+/// Where `lfd run` computes the stages that miss the cache.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Executor {
+    /// This machine, `-j` threads.
+    #[default]
+    Local,
+    /// Slurm jobs (`sbatch`), one per instance, sweep variants as job arrays; the cache must be on a filesystem
+    /// every node sees (docs/slurm.md).
+    Slurm,
+}
+
+/// `lfd run`'s cluster options.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ClusterArgs {
+    /// Where stages that miss the cache are computed.
+    #[arg(long, value_enum, default_value = "local")]
+    pub executor: Executor,
+    /// The Slurm partition to submit to (default: the cluster's).
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// At most this many Slurm tasks of the run queued or running at once (default 64).
+    #[arg(long)]
+    pub max_jobs: Option<usize>,
+}
+
 #[derive(Subcommand, Clone, Debug)]
 pub enum CacheAction {
     /// Copy this project's cache entries that verify, and their blobs, into DIR (made if missing).
@@ -68,9 +93,10 @@ pub enum CacheAction {
         /// The mirror folder.
         dir: PathBuf,
     },
-    /// Copy DIR's cache entries that verify, and their blobs, into this project's cache.
+    /// Copy the cache entries that verify, and their blobs, from a mirror folder or its http(s):// URL (a push
+    /// writes the `index.json` that a pull over HTTP reads) into this project's cache.
     Pull {
-        /// The mirror folder.
+        /// The mirror folder, or the URL it is served at.
         dir: PathBuf,
     },
 }
@@ -91,6 +117,16 @@ pub enum Command {
         /// an experiment from someone else's branch runs nothing but lfd.
         #[arg(long)]
         allow_commands: bool,
+        #[command(flatten)]
+        cluster: ClusterArgs,
+    },
+    /// Serve one task of a job file that `lfd run --executor slurm` submitted (what a Slurm job runs).
+    #[command(hide = true)]
+    Job {
+        /// The job file (`array-N.json` in the run's Slurm folder).
+        file: PathBuf,
+        /// The task: the job array index (default `$SLURM_ARRAY_TASK_ID`).
+        index: Option<usize>,
     },
     /// Check an experiment without running it; reports every problem at once.
     #[command(after_help = "Example:\n  lfd validate experiments/mouse-3.yaml --set gmm.components=4")]
@@ -199,7 +235,9 @@ pub enum Command {
         dry_run: bool,
     },
     /// Copy verified cache entries to or from a mirror folder (a shared drive, CI's results), checked on both sides.
-    #[command(after_help = "Example:\n  lfd cache push /mnt/team/lfd-cache\n  lfd cache pull /mnt/team/lfd-cache")]
+    #[command(
+        after_help = "Example:\n  lfd cache push /mnt/team/lfd-cache\n  lfd cache pull /mnt/team/lfd-cache\n  lfd cache pull https://ci.example.org/lfd-cache/"
+    )]
     Cache {
         #[command(subcommand)]
         action: CacheAction,
@@ -356,9 +394,10 @@ pub fn run() -> anyhow::Result<Code> {
     let registry = stages::registry();
     let ws = pipeline::exec::Workspace::new(artifacts_dir(&cli));
     match cli.command {
-        Command::Run { exp, jobs, allow_commands } => {
-            crate::commands::run::run(&registry, &ws, &exp, jobs, allow_commands)
+        Command::Run { exp, jobs, allow_commands, cluster } => {
+            crate::commands::run::run(&registry, &ws, &exp, jobs, allow_commands, &cluster)
         }
+        Command::Job { file, index } => crate::commands::job::run(&registry, &file, index),
         Command::Validate { exp } => crate::commands::validate::run(&registry, &exp),
         Command::Status { exp } => crate::commands::status::run(&registry, &ws, &exp),
         Command::Dag { exp, format } => crate::commands::dag::run(&registry, &exp, format),

@@ -195,6 +195,38 @@ fn cases() -> Vec<Case> {
         base_with("name read as a number", "name: demo", "name: 1e3", "YAML read this one as a number"),
         base_with("unknown params reference", "samples: 40", "samples: \"${params.sample}\"", "exp.yaml:10:"),
         base_with("description not a string", "seed: 5", "seed: 5\ndescription: [1]", "exp.yaml:3:"),
+        // Cluster resources of a stage.
+        base_with("resources not a map", "components: 2 }", "components: 2 }\n    resources: 4", "exp.yaml:19:16"),
+        base_with(
+            "resources zero cores",
+            "components: 2 }",
+            "components: 2 }\n    resources: { cores: 0 }",
+            "exp.yaml:19:25",
+        ),
+        base_with(
+            "resources bad memory",
+            "components: 2 }",
+            "components: 2 }\n    resources: { memory: 4Q }",
+            "exp.yaml:19:26",
+        ),
+        base_with(
+            "resources zero time",
+            "components: 2 }",
+            "components: 2 }\n    resources: { time: 0m }",
+            "exp.yaml:19:24",
+        ),
+        base_with(
+            "resources bad time",
+            "components: 2 }",
+            "components: 2 }\n    resources: { time: soon }",
+            "exp.yaml:19:24",
+        ),
+        base_with(
+            "resources unknown key",
+            "components: 2 }",
+            "components: 2 }\n    resources: { gpus: 1 }",
+            "exp.yaml:19:18",
+        ),
         base_with("empty matrix", "seed: 5", "seed: 5\nmatrix: { gmm.components: [] }", "exp.yaml:3:"),
         base_with("matrix key malformed", "seed: 5", "seed: 5\nmatrix: { components: [1, 2] }", "exp.yaml:3:"),
         base_with(

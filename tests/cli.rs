@@ -290,18 +290,7 @@ fn a_pushed_cache_pulled_elsewhere_makes_every_stage_a_hit_and_a_damaged_mirror_
 
     // One blob of the mirror damaged: its entry is refused and named, the rest arrive, and the run recomputes
     // only what is missing and agrees.
-    let blob = std::fs::read_dir(dir.join("objects"))
-        .unwrap()
-        .flatten()
-        .flat_map(|shard| std::fs::read_dir(shard.path()).unwrap().flatten())
-        .map(|e| e.path())
-        .max()
-        .unwrap();
-    // The mirror's blobs may be hard links to the pushing project's: replace the file instead of writing into it.
-    let mut bytes = std::fs::read(&blob).unwrap();
-    std::fs::remove_file(&blob).unwrap();
-    bytes[0] ^= 1;
-    std::fs::write(&blob, &bytes).unwrap();
+    flip_a_blob(&dir);
     let c = project();
     let pull = lfd(c.path(), &["cache", "pull", dir.to_str().unwrap()]);
     assert_eq!(pull.status.code(), Some(1), "{}", stderr(&pull));
@@ -520,4 +509,86 @@ fn run_records_without_labels_still_diff_by_stage() {
     let out = lfd(dir.path(), &["diff", "old.json", "artifacts/runs/demo/latest.json"]);
     assert_eq!(out.status.code(), Some(0), "{}", stdout(&out));
     assert!(stdout(&out).contains("every artifact is identical"), "{}", stdout(&out));
+}
+
+/// Flips the first byte of one blob of a mirror folder (the last by name). The mirror's blobs may be hard links to
+/// the pushing project's: the file is replaced instead of written into.
+fn flip_a_blob(mirror: &Path) {
+    let blob = std::fs::read_dir(mirror.join("objects"))
+        .unwrap()
+        .flatten()
+        .flat_map(|shard| std::fs::read_dir(shard.path()).unwrap().flatten())
+        .map(|e| e.path())
+        .max()
+        .unwrap();
+    let mut bytes = std::fs::read(&blob).unwrap();
+    std::fs::remove_file(&blob).unwrap();
+    bytes[0] ^= 1;
+    std::fs::write(&blob, &bytes).unwrap();
+}
+
+/// Serves `root`'s files over HTTP on a free loopback port until the test ends (GET only; 404 for anything else).
+fn serve(root: PathBuf) -> String {
+    let server = tiny_http::Server::http("127.0.0.1:0").unwrap();
+    let port = server.server_addr().to_ip().unwrap().port();
+    std::thread::spawn(move || {
+        for request in server.incoming_requests() {
+            let rel = request.url().trim_start_matches('/').to_owned();
+            let path = root.join(&rel);
+            let inside = !rel.split('/').any(|c| c == "..");
+            match std::fs::read(&path) {
+                Ok(bytes) if inside && path.is_file() => {
+                    let _ = request.respond(tiny_http::Response::from_data(bytes));
+                }
+                _ => {
+                    let _ = request.respond(tiny_http::Response::empty(404));
+                }
+            }
+        }
+    });
+    format!("http://127.0.0.1:{port}/")
+}
+
+#[test]
+fn a_mirror_served_over_http_is_pulled_verified_and_a_tampered_blob_is_refused() {
+    let a = project();
+    assert_eq!(lfd(a.path(), &["run", "exp.yaml"]).status.code(), Some(0));
+    let mirror = tempfile::tempdir().unwrap();
+    let dir = mirror.path().join("lfd-cache");
+    let push = lfd(a.path(), &["cache", "push", dir.to_str().unwrap()]);
+    assert_eq!(push.status.code(), Some(0), "{}", stderr(&push));
+    let index: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("index.json")).unwrap()).unwrap();
+    let listed = index["entries"].as_array().unwrap().len();
+    assert!(listed >= 3, "{index}");
+    let url = serve(dir.clone());
+
+    let b = project();
+    let pull = lfd(b.path(), &["cache", "pull", &url]);
+    assert_eq!(pull.status.code(), Some(0), "{}", stderr(&pull));
+    assert!(stderr(&pull).starts_with(&format!("pulled {listed} entries into ")), "{}", stderr(&pull));
+    let run = lfd(b.path(), &["run", "exp.yaml"]);
+    assert_eq!(run.status.code(), Some(0), "{}", stderr(&run));
+    assert!(!stderr(&run).contains("  ran "), "every stage comes from the pulled cache: {}", stderr(&run));
+    assert_eq!(outputs(b.path()), outputs(a.path()));
+    // Pulling again downloads nothing; no staging folder is left behind.
+    let again = lfd(b.path(), &["cache", "pull", &url]);
+    assert!(stderr(&again).starts_with("pulled 0 entries into "), "{}", stderr(&again));
+    assert!(stderr(&again).contains(&format!("({listed} there already)")), "{}", stderr(&again));
+    let leftovers: Vec<_> = std::fs::read_dir(b.path().join("artifacts"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(".lfd-pull-"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+
+    // A blob changed on the server: its entry is refused and named; the rest arrive.
+    flip_a_blob(&dir);
+    let c = project();
+    let pull = lfd(c.path(), &["cache", "pull", &url]);
+    assert_eq!(pull.status.code(), Some(1), "{}", stderr(&pull));
+    assert!(stderr(&pull).contains("does not match its hash"), "{}", stderr(&pull));
+    // Not a mirror at all: a clear error, exit 2.
+    let nothing = lfd(c.path(), &["cache", "pull", &format!("{url}nowhere/")]);
+    assert_eq!(nothing.status.code(), Some(2), "{}", stderr(&nothing));
+    assert!(stderr(&nothing).contains("index.json"), "{}", stderr(&nothing));
 }

@@ -73,7 +73,8 @@ impl Cache {
         &self.root
     }
 
-    fn entry_path(&self, key: &ContentHash) -> PathBuf {
+    /// Where the entry of that key lives (it may be absent).
+    pub fn entry_path(&self, key: &ContentHash) -> PathBuf {
         let hex = key.to_string();
         self.root.join("entries").join(&hex[..2]).join(format!("{hex}.json"))
     }

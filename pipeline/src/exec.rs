@@ -4,9 +4,11 @@ use crate::cache::{Cache, Entry, Lookup, OutputRef};
 use crate::fsutil::link_or_copy_in;
 use crate::hash::ContentHash;
 use crate::plan::Plan;
-use crate::stage::{Blob, CheckPolicy, ContextParts, FileInput, Input, Reporter, StageContext, StageError};
+use crate::stage::{
+    Blob, CheckPolicy, ContextParts, ErrorKind, Farm, FileInput, Input, Reporter, Resources, StageContext, StageError,
+};
 use petgraph::graph::NodeIndex;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -48,11 +50,13 @@ pub struct RunOptions {
     pub trusted: Option<Cache>,
     /// Stages may start external programs (a `command` fitness); off unless the user asks (`--allow-commands`).
     pub allow_commands: bool,
+    /// A cluster that computes the instances that miss the cache (`--executor slurm`); `None` computes them here.
+    pub remote: Option<Arc<dyn Remote>>,
 }
 
 impl RunOptions {
     pub fn new(jobs: usize, cancel: Arc<AtomicBool>) -> Self {
-        Self { jobs, cancel, trusted: None, allow_commands: false }
+        Self { jobs, cancel, trusted: None, allow_commands: false, remote: None }
     }
 }
 
@@ -420,22 +424,89 @@ fn run_one(shared: &Shared<'_, '_>, node: NodeIndex, inputs: Vec<Option<Input>>,
             Err(e) => Outcome::Failed(StageError::write(format!("cannot copy a trusted cache entry: {e}"), &e)),
         };
     }
-    let relay = Relay { observer, label };
-    let ctx = StageContext::new(ContextParts {
-        stage_id: &n.stage_id,
-        stage: n.stage,
-        params: &n.params,
-        inputs,
-        files: &files,
-        seed: n.randomized.then_some(n.rng_seed),
+    let task = RemoteTask {
+        label: label.to_owned(),
+        stage_id: n.stage_id.clone(),
         key,
-        reporter: &relay,
-        cancel: &shared.options.cancel,
-        sink: &ws.cache,
-        store: Some(&ws.cache),
-        workdir: &plan.base_dir,
-        allow_commands: shared.options.allow_commands,
-    });
+        inputs: inputs.iter().map(|i| i.map(|i| (i.blob.hash, i.blob.size))).collect(),
+        resources: n.resources,
+        request: None,
+    };
+    let relay = Relay { observer, label };
+    let computed = match shared.options.remote.as_deref() {
+        // The cluster computes the instance in a job of its own and stores it in the shared cache.
+        Some(remote) if !n.stage.farms(&n.params) => match remote.compute(&task, &relay) {
+            Ok(result) => result.into_computed(ws, &key, expected, remote.grace()),
+            Err(e) => Computed::Failed(e),
+        },
+        // This instance runs here and sends its expensive requests to the cluster.
+        // Its own pool: the run's pool threads block on other instances' jobs, and a thread of this stage that
+        // helped with the run's queue while waiting for its own parallel work could wait on one of them.
+        Some(remote) => {
+            let farm = remote.farm(&task);
+            let threads = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+            match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+                Ok(pool) => pool.install(|| {
+                    compute(plan, ws, shared.options, &relay, node, inputs, &files, key, Some(farm.as_ref()))
+                }),
+                Err(e) => Computed::Failed(StageError::new(format!("cannot start worker threads: {e}"))),
+            }
+        }
+        None => compute(plan, ws, shared.options, &relay, node, inputs, &files, key, None),
+    };
+    match computed {
+        Computed::Stored(entry, duration) => publish(plan, ws, node, done(&entry, false, false, duration)),
+        Computed::CheckFailed(outputs, e, duration) => {
+            let d = Done {
+                key,
+                hit: false,
+                trusted: false,
+                duration,
+                inputs: input_hashes.clone(),
+                files: file_hashes.clone(),
+                outputs,
+                warnings: Vec::new(),
+            };
+            match publish(plan, ws, node, d) {
+                Outcome::Done(d) => Outcome::CheckFailed(d, e),
+                other => other,
+            }
+        }
+        Computed::Failed(e) => Outcome::Failed(e),
+        Computed::Cancelled => Outcome::Cancelled,
+        Computed::Served(_) => Outcome::Failed(StageError::new("internal error: a request was served for an instance")),
+    }
+}
+
+/// What computing one instance gave.
+pub enum Computed {
+    /// Stored in the cache.
+    Stored(Entry, Duration),
+    /// All outputs written (as blobs), then a check on them failed: never cached.
+    CheckFailed(Vec<OutputRef>, StageError, Duration),
+    Failed(StageError),
+    Cancelled,
+    /// A request of [`Stage::serve`](crate::stage::Stage::serve) was served (its results are in the memo store).
+    Served(Duration),
+}
+
+/// Runs the stage of `node` on its inputs and files and stores the entry under `key`. Runs on the current rayon
+/// pool, which the stage's own parallel work shares.
+#[allow(clippy::too_many_arguments)]
+fn compute(
+    plan: &Plan<'_>,
+    ws: &Workspace,
+    options: &RunOptions,
+    reporter: &dyn Reporter,
+    node: NodeIndex,
+    inputs: Vec<Option<Input>>,
+    files: &[FileInput],
+    key: ContentHash,
+    farm: Option<&dyn Farm>,
+) -> Computed {
+    let started = Instant::now();
+    let n = &plan.graph[node];
+    let ctx = context(plan, ws, options, reporter, node, inputs, files, key, farm);
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| n.stage.run(&ctx)));
     let produced = ctx.produced();
     let complete: Option<Vec<Blob>> = produced.iter().copied().collect();
@@ -447,55 +518,315 @@ fn run_one(shared: &Shared<'_, '_>, node: NodeIndex, inputs: Vec<Option<Input>>,
             .map(|(p, b)| OutputRef { name: p.name.to_owned(), ty: p.ty.name.to_owned(), hash: b.hash, size: b.size })
             .collect()
     };
-    let entry = |blobs: &[Blob], duration: Duration| Entry {
-        key,
-        kind: n.stage.kind().to_owned(),
-        stage_id: n.stage_id.clone(),
-        outputs: outputs(blobs),
-        duration_ms: duration.as_secs_f64() * 1e3,
-        lfd_version: env!("CARGO_PKG_VERSION").to_owned(),
-        warnings: ctx.warnings(),
-        checksum: ContentHash([0; 32]),
-    };
     match result {
         // A stage that finished after Ctrl-C is kept: its result is complete and valid.
         Ok(Ok(())) => {
             let Some(blobs) = complete else {
                 let missing: Vec<&str> =
                     n.stage.outputs().iter().zip(&produced).filter(|(_, b)| b.is_none()).map(|(p, _)| p.name).collect();
-                return Outcome::Failed(StageError::new(format!(
+                return Computed::Failed(StageError::new(format!(
                     "internal error: `{}` did not write output {}",
                     n.stage.kind(),
                     missing.iter().map(|m| format!("`{m}`")).collect::<Vec<_>>().join(", ")
                 )));
             };
             let duration = started.elapsed();
-            let stored = match ws.cache.put_entry(entry(&blobs, duration)) {
-                Ok(e) => e,
-                Err(e) => {
-                    return Outcome::Failed(StageError::write(
-                        format!("cannot write the cache in `{}`: {e}", ws.cache.root().display()),
-                        &e,
-                    ));
-                }
+            let entry = Entry {
+                key,
+                kind: n.stage.kind().to_owned(),
+                stage_id: n.stage_id.clone(),
+                outputs: outputs(&blobs),
+                duration_ms: duration.as_secs_f64() * 1e3,
+                lfd_version: env!("CARGO_PKG_VERSION").to_owned(),
+                warnings: ctx.warnings(),
+                checksum: ContentHash([0; 32]),
             };
-            ctx.clear_checkpoint();
-            publish(plan, ws, node, done(&stored, false, false, duration))
-        }
-        Ok(Err(e)) if e.is_cancelled() => Outcome::Cancelled,
-        Ok(Err(e)) if e.outputs_kept && complete.is_some() => {
-            let blobs = complete.unwrap_or_default();
-            let duration = started.elapsed();
-            match publish(plan, ws, node, done(&entry(&blobs, duration), false, false, duration)) {
-                Outcome::Done(d) => Outcome::CheckFailed(d, e),
-                other => other,
+            match ws.cache.put_entry(entry) {
+                Ok(stored) => {
+                    ctx.clear_checkpoint();
+                    Computed::Stored(stored, duration)
+                }
+                Err(e) => Computed::Failed(StageError::write(
+                    format!("cannot write the cache in `{}`: {e}", ws.cache.root().display()),
+                    &e,
+                )),
             }
         }
-        Ok(Err(e)) => Outcome::Failed(e),
-        Err(panic) => Outcome::Failed(
+        Ok(Err(e)) if e.is_cancelled() => Computed::Cancelled,
+        Ok(Err(e)) if e.outputs_kept && complete.is_some() => {
+            Computed::CheckFailed(outputs(&complete.unwrap_or_default()), e, started.elapsed())
+        }
+        Ok(Err(e)) => Computed::Failed(e),
+        Err(panic) => Computed::Failed(
             StageError::new(format!("internal error in `{}`: {}", n.stage.kind(), panic_text(&*panic)))
                 .with_hint("this is a bug in lfd; please report it with the experiment file"),
         ),
+    }
+}
+
+/// The context an instance runs in: here, or in a job serving one of its requests.
+#[allow(clippy::too_many_arguments)]
+fn context<'a>(
+    plan: &'a Plan<'_>,
+    ws: &'a Workspace,
+    options: &'a RunOptions,
+    reporter: &'a dyn Reporter,
+    node: NodeIndex,
+    inputs: Vec<Option<Input>>,
+    files: &'a [FileInput],
+    key: ContentHash,
+    farm: Option<&'a dyn Farm>,
+) -> StageContext<'a> {
+    let n = &plan.graph[node];
+    StageContext::new(ContextParts {
+        stage_id: &n.stage_id,
+        stage: n.stage,
+        params: &n.params,
+        inputs,
+        files,
+        seed: n.randomized.then_some(n.rng_seed),
+        key,
+        reporter,
+        cancel: &options.cancel,
+        sink: &ws.cache,
+        store: Some(&ws.cache),
+        workdir: &plan.base_dir,
+        allow_commands: options.allow_commands,
+        farm,
+    })
+}
+
+/// A cluster that computes instances in jobs of their own, over the same cache (`--executor slurm`).
+pub trait Remote: Send + Sync {
+    /// Computes the instance in a job and waits for it to end. `Err` when the job itself failed (did not start,
+    /// was killed, ended without a result): the error names the job and its log.
+    fn compute(&self, task: &RemoteTask, reporter: &dyn Reporter) -> Result<TaskResult, StageError>;
+    /// Where a stage that farms out its own requests ([`Stage::farms`](crate::stage::Stage::farms)) sends them; it runs in this process.
+    fn farm<'a>(&'a self, task: &RemoteTask) -> Box<dyn Farm + 'a>;
+    /// How long another machine's new files may take to show here (a network filesystem's caching).
+    fn grace(&self) -> Duration;
+}
+
+/// One instance (or one request of it) as a job receives it: enough to rebuild it from the experiment and
+/// the shared cache, and to check it is the same instance (its key).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteTask {
+    /// The plan's label of the instance (stage id and variants).
+    pub label: String,
+    pub stage_id: String,
+    pub key: ContentHash,
+    /// Per input port: the upstream output's hash and size, `None` for an optional input left unwired.
+    pub inputs: Vec<Option<(ContentHash, u64)>>,
+    pub resources: Resources,
+    /// A request for [`Stage::serve`](crate::stage::Stage::serve) (hex), or `None` to compute the instance.
+    #[serde(default)]
+    pub request: Option<String>,
+}
+
+/// How a job's task ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskStatus {
+    /// Computed and stored (or a request served).
+    Done,
+    /// All outputs written, then a check on them failed (the outputs are in the shared cache, not an entry).
+    CheckFailed,
+    Failed,
+    /// Stopped by a signal (the driver's Ctrl-C, scancel).
+    Cancelled,
+    /// Stopped by Slurm at the job's time limit.
+    TimedOut,
+}
+
+/// How a job ended, as it reports it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskResult {
+    pub status: TaskStatus,
+    #[serde(default)]
+    pub message: String,
+    #[serde(default)]
+    pub hint: Option<String>,
+    /// What kind of failure (it decides the exit code), for `failed` and `check_failed`.
+    #[serde(default)]
+    pub kind: Option<ErrorKind>,
+    /// The outputs of a `check_failed` instance (blobs in the shared cache).
+    #[serde(default)]
+    pub outputs: Vec<OutputRef>,
+    #[serde(default)]
+    pub duration_ms: f64,
+}
+
+impl TaskResult {
+    /// A task that ended with `status` and nothing else to say.
+    pub fn bare(status: TaskStatus) -> Self {
+        Self { status, message: String::new(), hint: None, kind: None, outputs: Vec::new(), duration_ms: 0.0 }
+    }
+
+    /// A task that failed with `e`.
+    pub fn failed(e: &StageError) -> Self {
+        Self {
+            message: e.message.clone(),
+            hint: e.hint.clone(),
+            kind: Some(e.kind),
+            ..Self::bare(if e.outputs_kept { TaskStatus::CheckFailed } else { TaskStatus::Failed })
+        }
+    }
+
+    fn of(computed: &Computed) -> Self {
+        match computed {
+            Computed::Stored(_, d) | Computed::Served(d) => {
+                Self { duration_ms: d.as_secs_f64() * 1e3, ..Self::bare(TaskStatus::Done) }
+            }
+            Computed::CheckFailed(outputs, e, d) => Self {
+                outputs: outputs.clone(),
+                duration_ms: d.as_secs_f64() * 1e3,
+                status: TaskStatus::CheckFailed,
+                ..Self::failed(e)
+            },
+            Computed::Failed(e) => Self { status: TaskStatus::Failed, ..Self::failed(e) },
+            Computed::Cancelled => Self::bare(TaskStatus::Cancelled),
+        }
+    }
+
+    /// The error a failed job reported.
+    pub fn error(&self) -> StageError {
+        StageError {
+            message: self.message.clone(),
+            hint: self.hint.clone(),
+            kind: self.kind.unwrap_or(ErrorKind::Compute),
+            outputs_kept: false,
+        }
+    }
+
+    /// What the driver makes of a job's report: the entry it stored, read back from the shared cache and verified.
+    /// A shared filesystem may show another machine's new files late: a missing entry is looked for a while.
+    fn into_computed(self, ws: &Workspace, key: &ContentHash, expected: usize, grace: Duration) -> Computed {
+        let duration = Duration::from_secs_f64(self.duration_ms.max(0.0) / 1e3);
+        match self.status {
+            TaskStatus::Done => {
+                let since = Instant::now();
+                loop {
+                    match ws.cache.get(key) {
+                        Lookup::Hit(entry) if entry.outputs.len() == expected => {
+                            return Computed::Stored(entry, duration);
+                        }
+                        Lookup::Corrupt(why) if !why.ends_with("is missing") || since.elapsed() >= grace => {
+                            return Computed::Failed(StageError::io(format!(
+                                "the job's cache entry {} is corrupt ({why})",
+                                key.short()
+                            )));
+                        }
+                        // Not there yet, or a blob of it not yet (a blob may show later than its entry).
+                        _ if since.elapsed() < grace => std::thread::sleep(Duration::from_millis(500)),
+                        _ => {
+                            return Computed::Failed(
+                                StageError::io(format!(
+                                    "the job reported success but its cache entry {} is not in `{}`",
+                                    key.short(),
+                                    ws.cache.root().display()
+                                ))
+                                .with_hint(
+                                    "every node of the cluster must see the same cache folder (a shared filesystem)",
+                                ),
+                            );
+                        }
+                    }
+                }
+            }
+            TaskStatus::CheckFailed if self.outputs.len() == expected => {
+                let mut e = self.error();
+                e.outputs_kept = true;
+                Computed::CheckFailed(self.outputs, e, duration)
+            }
+            TaskStatus::Cancelled => Computed::Cancelled,
+            TaskStatus::CheckFailed | TaskStatus::Failed | TaskStatus::TimedOut => Computed::Failed(self.error()),
+        }
+    }
+}
+
+/// Serves one task in a job: rebuilds the instance from the plan, checks it is the one the driver planned (same
+/// key from the same inputs and files), then computes and stores it, or serves its request. Uses the current
+/// rayon pool.
+pub fn serve_task(
+    plan: &Plan<'_>,
+    ws: &Workspace,
+    options: &RunOptions,
+    task: &RemoteTask,
+    reporter: &dyn Reporter,
+) -> TaskResult {
+    TaskResult::of(&serve_inner(plan, ws, options, task, reporter))
+}
+
+fn serve_inner(
+    plan: &Plan<'_>,
+    ws: &Workspace,
+    options: &RunOptions,
+    task: &RemoteTask,
+    reporter: &dyn Reporter,
+) -> Computed {
+    let Some(node) = plan.graph.node_indices().find(|&i| plan.label(i) == task.label) else {
+        return Computed::Failed(StageError::invalid(format!(
+            "the experiment has no stage instance `{}` (it changed since the run was submitted)",
+            task.label
+        )));
+    };
+    let n = &plan.graph[node];
+    if n.stage.inputs().len() != task.inputs.len() {
+        return Computed::Failed(StageError::invalid(format!(
+            "stage `{}` changed since the run was submitted",
+            task.label
+        )));
+    }
+    let files = match read_files(plan, node) {
+        Ok(f) => f,
+        Err(e) => return Computed::Failed(e),
+    };
+    let file_hashes: Vec<(String, ContentHash)> = files.iter().map(|f| (f.path.clone(), f.hash)).collect();
+    let input_hashes: Vec<ContentHash> = task.inputs.iter().map(|i| i.map_or(ContentHash::ABSENT, |i| i.0)).collect();
+    let key = cache_key(plan, node, &input_hashes, &file_hashes);
+    if key != task.key {
+        return Computed::Failed(
+            StageError::invalid(format!(
+                "stage `{}` is not the instance the run submitted (key {} here, {} there): the experiment, its files or lfd changed meanwhile",
+                task.label,
+                key.short(),
+                task.key.short()
+            ))
+            .with_hint("every job must run the same lfd on the same project; run again"),
+        );
+    }
+    let inputs: Vec<Option<Input>> =
+        task.inputs.iter().map(|i| i.map(|(hash, size)| Input { blob: Blob { hash, size } })).collect();
+    match &task.request {
+        Some(hex) => {
+            let Some(request) = crate::hash::bytes_from_hex(hex) else {
+                return Computed::Failed(StageError::invalid("a job's request is not hex"));
+            };
+            let ctx = context(plan, ws, options, reporter, node, inputs, &files, key, None);
+            let started = Instant::now();
+            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| n.stage.serve(&ctx, &request))) {
+                Ok(Ok(())) => Computed::Served(started.elapsed()),
+                Ok(Err(e)) if e.is_cancelled() => Computed::Cancelled,
+                Ok(Err(e)) => Computed::Failed(e),
+                Err(panic) => Computed::Failed(StageError::new(format!(
+                    "internal error in `{}`: {}",
+                    n.stage.kind(),
+                    panic_text(&*panic)
+                ))),
+            }
+        }
+        None => {
+            let expected = n.stage.outputs().len();
+            // Another job (or a run beside this one) may have stored it meanwhile.
+            if let Lookup::Hit(entry) = ws.cache.get(&key)
+                && entry.outputs.len() == expected
+            {
+                return Computed::Stored(entry, Duration::ZERO);
+            }
+            compute(plan, ws, options, reporter, node, inputs, &files, key, None)
+        }
     }
 }
 

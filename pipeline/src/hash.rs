@@ -38,6 +38,24 @@ impl ContentHash {
     }
 }
 
+/// Bytes as lowercase hex.
+pub fn bytes_to_hex(bytes: &[u8]) -> String {
+    use fmt::Write as _;
+    let mut out = String::with_capacity(bytes.len() * 2);
+    for b in bytes {
+        let _ = write!(out, "{b:02x}");
+    }
+    out
+}
+
+/// The bytes of a hex string; `None` when it is not an even number of hex digits.
+pub fn bytes_from_hex(text: &str) -> Option<Vec<u8>> {
+    if !text.len().is_multiple_of(2) || !text.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return None;
+    }
+    (0..text.len() / 2).map(|i| u8::from_str_radix(&text[2 * i..2 * i + 2], 16).ok()).collect()
+}
+
 impl fmt::Display for ContentHash {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         for b in self.0 {
@@ -83,6 +101,17 @@ impl<'de> Deserialize<'de> for ContentHash {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn byte_hex_round_trips_and_refuses_odd_or_foreign_text() {
+        let bytes = [0u8, 1, 0xab, 0xff, 0x10];
+        assert_eq!(bytes_to_hex(&bytes), "0001abff10");
+        assert_eq!(bytes_from_hex("0001abff10").as_deref(), Some(&bytes[..]));
+        assert_eq!(bytes_from_hex("0001ABFF10").as_deref(), Some(&bytes[..]));
+        assert_eq!(bytes_from_hex("abc"), None);
+        assert_eq!(bytes_from_hex("zz"), None);
+        assert_eq!(bytes_from_hex("").as_deref(), Some(&[][..]));
+    }
 
     #[test]
     fn hex_round_trips_and_matches_blake3() {

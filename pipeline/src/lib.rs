@@ -12,6 +12,7 @@ pub mod paths;
 pub mod plan;
 pub mod record;
 pub mod session;
+pub mod slurm;
 pub mod spec;
 pub mod stage;
 pub mod yaml;
@@ -19,4 +20,6 @@ pub mod yaml;
 pub use artifact::{Artifact, ArtifactType, Codec, Facts, Requirement, Role};
 pub use diag::{Diagnostic, Diagnostics};
 pub use plan::{Plan, load, load_with};
-pub use stage::{CheckPolicy, Checked, FileInput, ParamError, Port, Registry, Stage, StageContext, StageError};
+pub use stage::{
+    CheckPolicy, Checked, FileInput, ParamError, Port, Registry, Resources, Stage, StageContext, StageError,
+};

@@ -130,7 +130,8 @@ pub struct StageError {
 }
 
 /// What kind of failure a [`StageError`] is; it decides the exit code.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum ErrorKind {
     /// The computation failed (exit code 1).
     Compute,
@@ -336,6 +337,7 @@ pub struct StageContext<'a> {
     store: Option<&'a dyn Store>,
     workdir: &'a std::path::Path,
     allow_commands: bool,
+    farm: Option<&'a dyn Farm>,
     produced: Mutex<Vec<Option<Blob>>>,
     warnings: Mutex<Vec<String>>,
 }
@@ -364,6 +366,32 @@ pub struct ContextParts<'a> {
     pub workdir: &'a std::path::Path,
     /// Whether the run allows stages to start external programs (`--allow-commands`).
     pub allow_commands: bool,
+    /// Where [`StageContext::farm_out`] sends work: a cluster's job array; `None` runs everything here.
+    pub farm: Option<&'a dyn Farm>,
+}
+
+/// Runs requests of one stage instance elsewhere (a Slurm job array), each by [`Stage::serve`] in another lfd
+/// process that rebuilds the same instance. What a request computes comes back through the shared store (memo
+/// entries), never as a return value, so the stage reads it exactly as it would read its own.
+pub trait Farm: Sync {
+    /// Serves every request, one job each; returns when all have ended, with why each request failed (`None`
+    /// for one that succeeded). A request that failed is not an error here: the stage computes it itself.
+    fn run(&self, requests: &[Vec<u8>]) -> Result<Vec<Option<String>>, StageError>;
+}
+
+/// What one instance asks of a cluster: cores, memory and wall time. Chosen by the stage kind from its params
+/// ([`Stage::resources`]) and overridable per stage in the experiment (`resources:`). Never part of a cache key.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Resources {
+    pub cores: u32,
+    pub memory_mb: u64,
+    pub time_minutes: u64,
+}
+
+impl Default for Resources {
+    fn default() -> Self {
+        Self { cores: 1, memory_mb: 1024, time_minutes: 30 }
+    }
 }
 
 impl<'a> StageContext<'a> {
@@ -386,6 +414,7 @@ impl<'a> StageContext<'a> {
             store: p.store,
             workdir: p.workdir,
             allow_commands: p.allow_commands,
+            farm: p.farm,
             produced: Mutex::new(vec![None; outputs.len()]),
             warnings: Mutex::new(Vec::new()),
         }
@@ -547,6 +576,21 @@ impl<'a> StageContext<'a> {
         items.par_iter().map(f).collect()
     }
 
+    /// Whether [`Self::farm_out`] sends work to a cluster in this run (`lfd run --executor slurm`).
+    pub fn farmed(&self) -> bool {
+        self.farm.is_some()
+    }
+
+    /// Sends `requests` to the cluster, each served by [`Stage::serve`] of this instance in its own job, and
+    /// waits for them; without a cluster it does nothing. The stage then reads what they stored (memo entries).
+    /// Returns why each request failed (`None` for one that was served, and for every one without a cluster).
+    pub fn farm_out(&self, requests: &[Vec<u8>]) -> Result<Vec<Option<String>>, StageError> {
+        match self.farm {
+            Some(f) if !requests.is_empty() => f.run(requests),
+            _ => Ok(vec![None; requests.len()]),
+        }
+    }
+
     fn memo_key(&self, key: &[u8]) -> ContentHash {
         let mut h = blake3::Hasher::new();
         h.update(b"lfd-memo-v1\0");
@@ -669,6 +713,20 @@ pub trait Stage: Send + Sync {
     }
     /// Computes the outputs from the inputs, writing each with [`StageContext::output`].
     fn run(&self, ctx: &StageContext<'_>) -> Result<(), StageError>;
+    /// What one instance asks of a cluster (`--executor slurm`), from its params.
+    fn resources(&self, _params: &Checked) -> Resources {
+        Resources::default()
+    }
+    /// Whether the instance sends its expensive parts to the cluster itself ([`StageContext::farm_out`]) rather
+    /// than running as one job: then the driver runs it and the cluster runs its requests.
+    fn farms(&self, _params: &Checked) -> bool {
+        false
+    }
+    /// Serves one request of [`StageContext::farm_out`] in a cluster job: the context is the instance's own
+    /// (same params, inputs and files); what it computes goes to the memo store.
+    fn serve(&self, _ctx: &StageContext<'_>, _request: &[u8]) -> Result<(), StageError> {
+        Err(StageError::new(format!("internal error: `{}` serves no requests", self.kind())))
+    }
 }
 
 /// The set of stage kinds an engine knows, in one list.

@@ -11,6 +11,7 @@ pub mod diff;
 pub mod gc;
 pub mod generate;
 pub mod html;
+pub mod job;
 pub mod record;
 pub mod report;
 pub mod run;

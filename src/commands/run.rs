@@ -1,8 +1,9 @@
 //! `lfd run`: executes an experiment and writes its run record.
 
-use crate::cli::{Code, ExpArgs};
+use crate::cli::{ClusterArgs, Code, Executor, ExpArgs};
 use crate::ui::{Progress, format_duration};
 use pipeline::exec::{Outcome, RunOptions, Workspace};
+use pipeline::slurm::{JobContext, Slurm, SlurmOptions};
 use pipeline::{Registry, record, session};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -13,9 +14,15 @@ pub fn run(
     exp: &ExpArgs,
     jobs: Option<usize>,
     allow_commands: bool,
+    cluster: &ClusterArgs,
 ) -> anyhow::Result<Code> {
     let plan = match super::load(registry, exp) {
         Ok(p) => p,
+        Err(code) => return Ok(code),
+    };
+    let cancel = Arc::new(AtomicBool::new(false));
+    let slurm = match cluster_executor(ws, &plan, exp, allow_commands, cluster, &cancel) {
+        Ok(s) => s,
         Err(code) => return Ok(code),
     };
     let jobs = match jobs {
@@ -26,19 +33,29 @@ pub fn run(
         Some(j) => j,
         None => std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
     };
-    let cancel = Arc::new(AtomicBool::new(false));
+    // With Slurm, each waiting job holds a driver thread; the driver's own work is light.
+    let max_jobs = cluster.max_jobs.unwrap_or(DEFAULT_MAX_JOBS);
+    let jobs = if slurm.is_some() { jobs.max(max_jobs) } else { jobs };
     {
         let cancel = Arc::clone(&cancel);
+        let slurm = slurm.clone();
         // A second Ctrl-C exits at once; writes are atomic, so nothing is left half-written.
         let _ = ctrlc::set_handler(move || {
             if cancel.swap(true, Ordering::SeqCst) {
+                if let Some(s) = &slurm {
+                    s.cancel_all();
+                }
                 std::process::exit(Code::Interrupted as i32);
             }
-            say!("stopping after the running stages finish (Ctrl-C again to stop now)");
+            match &slurm {
+                Some(_) => say!("cancelling this run's Slurm jobs (scancel); Ctrl-C again to stop now"),
+                None => say!("stopping after the running stages finish (Ctrl-C again to stop now)"),
+            }
         });
     }
     let variants = if plan.variants.len() > 1 { format!(", {} variants", plan.variants.len()) } else { String::new() };
-    say!("running `{}` ({} stages{variants}, -j {jobs})", plan.name, plan.graph.node_count());
+    let on = if slurm.is_some() { format!("on Slurm, at most {max_jobs} jobs") } else { format!("-j {jobs}") };
+    say!("running `{}` ({} stages{variants}, {on})", plan.name, plan.graph.node_count());
     // Outputs live under the experiment's `name:`: say so when another file with the same name wrote them.
     if let Ok(Some(prev)) = record::latest(ws, &plan.output_name())
         && let (Ok(a), Ok(b)) = (std::fs::canonicalize(&prev.file), std::fs::canonicalize(&exp.experiment))
@@ -54,9 +71,19 @@ pub fn run(
     let session::Run { report, record: mut rec } = session::run(
         &plan,
         ws,
-        &RunOptions { allow_commands, ..RunOptions::new(jobs, Arc::clone(&cancel)) },
+        &RunOptions {
+            allow_commands,
+            remote: slurm.clone().map(|s| s as Arc<dyn pipeline::exec::Remote>),
+            ..RunOptions::new(jobs, Arc::clone(&cancel))
+        },
         &progress,
     );
+    if let Some(s) = &slurm {
+        // Whatever of this run is still queued or running has nobody waiting for it (Ctrl-C, a failed stage
+        // that left the rest of its array): it goes.
+        s.cancel_all();
+        report_jobs(s);
+    }
     rec.git_commit = git_head(&exp.experiment);
     let saved = record::save(ws, &plan.output_name(), &rec);
     super::print_failures(&session::failures(&plan, &report));
@@ -93,6 +120,105 @@ pub fn run(
         return Ok(if pipeline::fsutil::is_refusal(&e) { Code::Invalid } else { Code::Io });
     }
     Ok(Code::from(session::exit_of(&report)))
+}
+
+/// Slurm tasks of one run queued or running at once, unless `--max-jobs` says otherwise.
+const DEFAULT_MAX_JOBS: usize = 64;
+
+/// The folder of this run's Slurm job files, results and logs (under the run records, on the shared filesystem).
+fn cluster_dir(ws: &Workspace, plan: &pipeline::Plan<'_>) -> std::path::PathBuf {
+    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    ws.runs_dir(&plan.output_name()).join("slurm").join(format!("{stamp}-{}", std::process::id()))
+}
+
+/// The Slurm executor when the user asked for one, checked: Slurm's commands present, paths made absolute.
+fn cluster_executor(
+    ws: &Workspace,
+    plan: &pipeline::Plan<'_>,
+    exp: &ExpArgs,
+    allow_commands: bool,
+    cluster: &ClusterArgs,
+    cancel: &Arc<AtomicBool>,
+) -> Result<Option<Arc<Slurm>>, Code> {
+    if cluster.executor == Executor::Local {
+        for (given, flag) in [(cluster.partition.is_some(), "--partition"), (cluster.max_jobs.is_some(), "--max-jobs")]
+        {
+            if given {
+                say!("error: `{flag}` needs `--executor slurm`");
+                return Err(Code::Invalid);
+            }
+        }
+        return Ok(None);
+    }
+    let max_jobs = cluster.max_jobs.unwrap_or(DEFAULT_MAX_JOBS);
+    if max_jobs == 0 {
+        say!("error: `--max-jobs` must be at least 1");
+        return Err(Code::Invalid);
+    }
+    if std::process::Command::new("sbatch").arg("--version").output().map_or(true, |o| !o.status.success()) {
+        say!("error: `--executor slurm` needs Slurm's `sbatch`, and none runs here");
+        say!("  = hint: run on a Slurm login node (or drop `--executor slurm` to run here)");
+        return Err(Code::Invalid);
+    }
+    let absolute = |p: &std::path::Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    if let Err(e) = std::fs::create_dir_all(&ws.root) {
+        say!("error: cannot make `{}`: {e}", ws.root.display());
+        return Err(Code::Io);
+    }
+    let program = match std::env::current_exe() {
+        Ok(p) => p,
+        Err(e) => {
+            say!("error: cannot tell where this lfd binary is (the jobs run it): {e}");
+            return Err(Code::Io);
+        }
+    };
+    let options = SlurmOptions {
+        program,
+        context: JobContext {
+            experiment: absolute(&exp.experiment),
+            set: exp.set.clone(),
+            allow_read: exp.allow_read.iter().map(|p| absolute(p)).collect(),
+            artifacts: absolute(&ws.root),
+            allow_commands,
+        },
+        partition: cluster.partition.clone(),
+        max_jobs,
+        dir: absolute(&cluster_dir(ws, plan)),
+        poll: std::time::Duration::from_millis(env_ms("LFD_SLURM_POLL_MS", 1000)),
+        batch_window: std::time::Duration::from_millis(env_ms("LFD_SLURM_BATCH_MS", 300)),
+        grace: std::time::Duration::from_millis(env_ms("LFD_SLURM_GRACE_MS", 60_000)),
+    };
+    // Killed as a job itself, or by a shutdown: cancel what was submitted, as on Ctrl-C.
+    // A second SIGTERM ends the process at once (exit 1).
+    let _ = signal_hook::flag::register_conditional_shutdown(signal_hook::consts::SIGTERM, 1, Arc::clone(cancel));
+    let _ = signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(cancel));
+    Ok(Some(Arc::new(Slurm::new(options, Arc::clone(cancel)))))
+}
+
+/// Milliseconds from an environment variable (tuning for tests and slow filesystems), else `default`.
+fn env_ms(name: &str, default: u64) -> u64 {
+    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+/// Says how many jobs ran and what each cost beyond its stage's own time (queueing, start, loading the plan).
+fn report_jobs(slurm: &Slurm) {
+    let timings = slurm.timings();
+    if timings.is_empty() {
+        return;
+    }
+    let mut overhead: Vec<f64> = timings.iter().map(|t| (t.wall_ms - t.stage_ms).max(0.0) / 1e3).collect();
+    overhead.sort_by(f64::total_cmp);
+    let median = overhead[overhead.len() / 2];
+    let worst = overhead[overhead.len() - 1];
+    say!(
+        "slurm: {} job(s) (job name `{}`); time beyond the stage's own per job: median {median:.2} s, worst {worst:.2} s; logs in {}",
+        timings.len(),
+        slurm.job_name(),
+        slurm.dir().join("logs").display()
+    );
+    if let Ok(bytes) = serde_json::to_vec_pretty(&timings) {
+        let _ = pipeline::fsutil::write_atomic(&slurm.dir().join("timings.json"), &bytes);
+    }
 }
 
 /// The commit checked out in the experiment's git work tree, if it is in one (for the run history). Read from

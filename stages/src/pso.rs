@@ -32,7 +32,7 @@ use crate::figures::{Figure, PALETTE, rasterize};
 use crate::fitness::{Candidate, CommandFitness, Failure, Fitness};
 use crate::typed::TypedStage;
 use crate::types::{ControlPoints, FigurePng, FigureSvg, Metrics, PsoEvaluation, PsoIteration, PsoResult, ServoTrajectory};
-use pipeline::{ParamError, Port, StageContext, StageError};
+use pipeline::{ParamError, Port, Resources, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -343,6 +343,55 @@ impl TypedStage for Pso {
     }
 
     fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let (problem, fitness) = setup(p, ctx)?;
+        let result = optimize(p, &problem, fitness.as_ref(), ctx)?;
+        let svg = convergence_figure(&result, &problem, p).svg()?;
+        ctx.output("figure_png", &FigurePng(rasterize(&svg, p.dpi)?))?;
+        ctx.output("figure", &FigureSvg(svg.into_bytes()))?;
+        ctx.output("metrics", &metrics(&result))?;
+        ctx.output("result", &result)
+    }
+
+    /// A simulated or external fitness is worth a job per candidate; a closed-form benchmark is not.
+    fn farms(p: &Params) -> bool {
+        p.fitness.benchmark.is_none()
+    }
+
+    /// The swarm itself is light: it runs beside the driver while its candidates run as jobs.
+    fn resources(p: &Params) -> Resources {
+        let simulated = p.fitness.is_sim();
+        Resources { cores: 1, memory_mb: if simulated { 2048 } else { 1024 }, time_minutes: if simulated { 60 } else { 30 } }
+    }
+
+    /// Scores one farmed candidate exactly as the swarm would have, into the memo the swarm reads.
+    fn serve(p: &Params, ctx: &StageContext<'_>, request: &[u8]) -> Result<(), StageError> {
+        let r: FarmRequest = serde_json::from_slice(request).map_err(|e| StageError::invalid(format!("not a pso request: {e}")))?;
+        let (problem, fitness) = setup(p, ctx)?;
+        let x: Vec<f64> = r.x.iter().map(|&b| f64::from_bits(b)).collect();
+        if x.len() != problem.lower.len() {
+            return Err(StageError::invalid(format!("a pso request has {} numbers, the search {}", x.len(), problem.lower.len())));
+        }
+        let prefix = memo_prefix(p, &problem, ctx);
+        let cancelled = || ctx.cancelled();
+        let candidate = Candidate { id: r.iteration * p.particles + r.particle, iteration: r.iteration, particle: r.particle, x: &x, trajectory: None };
+        match evaluate(fitness.as_ref(), &problem, &prefix, candidate, &cancelled, ctx) {
+            Ok(_) => Ok(()),
+            Err(Failure::Candidate(why)) => Err(StageError::new(why)),
+            Err(Failure::Fatal(e)) => Err(e),
+        }
+    }
+}
+
+/// One candidate sent to a cluster job: its place in the swarm and its position, as exact bits.
+#[derive(Serialize, Deserialize)]
+struct FarmRequest {
+    iteration: usize,
+    particle: usize,
+    x: Vec<u64>,
+}
+
+/// What a run of the stage searches and scores against, from its params, inputs and files.
+fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness>), StageError> {
         let start: Option<ControlPoints> = ctx.input_opt("start")?;
         let problem = Problem::new(p, start)?;
         let fitness: Box<dyn Fitness> = match (&p.fitness.benchmark, &p.fitness.command) {
@@ -381,13 +430,7 @@ impl TypedStage for Pso {
             }
             (None, None) => return Err(StageError::invalid("`fitness` names no function")),
         };
-        let result = optimize(p, &problem, fitness.as_ref(), ctx)?;
-        let svg = convergence_figure(&result, &problem, p).svg()?;
-        ctx.output("figure_png", &FigurePng(rasterize(&svg, p.dpi)?))?;
-        ctx.output("figure", &FigureSvg(svg.into_bytes()))?;
-        ctx.output("metrics", &metrics(&result))?;
-        ctx.output("result", &result)
-    }
+    Ok((problem, fitness))
 }
 
 /// What is searched: a box, or control points around their demo values.
@@ -500,6 +543,9 @@ fn optimize(p: &Params, problem: &Problem, fitness: &dyn Fitness, ctx: &StageCon
         ctx.check_cancel()?;
         let iteration = state.swarm.iteration;
         let jobs: Vec<(usize, Vec<f64>)> = state.swarm.x.iter().cloned().enumerate().collect();
+        if ctx.farmed() && fitness.expensive() {
+            farm_out(&jobs, iteration, &memo_prefix, ctx)?;
+        }
         let cancelled = || ctx.cancelled();
         let answers = ctx.par_map(&jobs, |(particle, x)| {
             let id = iteration * p.particles + particle;
@@ -566,6 +612,45 @@ fn optimize(p: &Params, problem: &Problem, fitness: &dyn Fitness, ctx: &StageCon
     })
 }
 
+/// Sends this iteration's candidates that the memo does not hold to the cluster, one job each; they leave their
+/// fitness in the memo, where [`evaluate`] finds it. A candidate whose job failed is scored here, so the outcome
+/// (a fitness or the same failure) is what a local run gives.
+fn farm_out(jobs: &[(usize, Vec<f64>)], iteration: usize, prefix: &[u8], ctx: &StageContext<'_>) -> Result<(), StageError> {
+    let mut requests = Vec::new();
+    let mut keys: Vec<Vec<u8>> = Vec::new();
+    for (particle, x) in jobs {
+        let key = memo_key(prefix, x);
+        // Two particles on the same spot (clamped to a corner) are one job.
+        if keys.contains(&key) || ctx.memo_get(&key).is_some() {
+            continue;
+        }
+        let r = FarmRequest { iteration, particle: *particle, x: x.iter().map(|v| v.to_bits()).collect() };
+        requests.push(serde_json::to_vec(&r).map_err(|e| StageError::new(format!("cannot encode a pso request: {e}")))?);
+        keys.push(key);
+    }
+    let failures = ctx.farm_out(&requests)?;
+    let failed: Vec<&String> = failures.iter().flatten().collect();
+    if let Some(first) = failed.first() {
+        ctx.warn(format!("iteration {}: {} of {} candidate job(s) failed and are scored here; the first: {first}", iteration + 1, failed.len(), requests.len()));
+    }
+    // A job that succeeded left its fitness in the memo; one that is not there means this machine does not see
+    // the cluster's cache, and the swarm would score everything here.
+    let unseen = keys.iter().zip(&failures).filter(|(k, f)| f.is_none() && ctx.memo_get(k).is_none()).count();
+    if unseen > 0 {
+        ctx.warn(format!("iteration {}: {unseen} candidate(s) scored on the cluster are not in this machine's cache; scoring them here (is the cache folder shared?)", iteration + 1));
+    }
+    Ok(())
+}
+
+/// The memo key of a candidate: the shared prefix and the position's bytes.
+fn memo_key(prefix: &[u8], x: &[f64]) -> Vec<u8> {
+    let mut k = prefix.to_vec();
+    for v in x {
+        k.extend_from_slice(&v.to_le_bytes());
+    }
+    k
+}
+
 /// The part of a memo key every candidate shares: the stage version, the fitness definition, the content of its
 /// files and, for control points, what turns a candidate into a trajectory.
 fn memo_prefix(p: &Params, problem: &Problem, ctx: &StageContext<'_>) -> Vec<u8> {
@@ -591,13 +676,7 @@ fn evaluate(
     cancelled: &(dyn Fn() -> bool + Sync),
     ctx: &StageContext<'_>,
 ) -> Result<f64, Failure> {
-    let key = fitness.expensive().then(|| {
-        let mut k = prefix.to_vec();
-        for v in candidate.x {
-            k.extend_from_slice(&v.to_le_bytes());
-        }
-        k
-    });
+    let key = fitness.expensive().then(|| memo_key(prefix, candidate.x));
     if let Some(k) = &key
         && let Some(b) = ctx.memo_get(k)
         && let Ok(bytes) = <[u8; 8]>::try_from(b.as_slice())

@@ -41,7 +41,7 @@ use crate::charts::{Charts, Panel, Series};
 use crate::figures::{Figure, PALETTE, rasterize};
 use crate::typed::TypedStage;
 use crate::types::{Demos, FigurePng, FigureSvg, Metrics, PageHtml, ServoTrajectory, SimRun};
-use pipeline::{FileInput, ParamError, Port, StageContext, StageError};
+use pipeline::{FileInput, ParamError, Port, Resources, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -355,6 +355,12 @@ impl TypedStage for Simulate {
         Port::new::<FigurePng>("filmstrip_png", "the filmstrip (PNG)"),
         Port::new::<PageHtml>("replay", "a self-contained page that replays the run in 3-D with a time slider"),
     ];
+
+    /// The perturbed worlds run in parallel: a core each, up to 8; a rapier world of the Nao needs well under 1 GiB.
+    fn resources(p: &Params) -> Resources {
+        let worlds = p.robustness.as_ref().map_or(1, |r| r.worlds);
+        Resources { cores: u32::try_from(worlds.clamp(1, 8)).unwrap_or(8), memory_mb: 2048, time_minutes: 60 }
+    }
 
     fn files(p: &Params) -> Vec<String> {
         vec![p.robot.clone()]

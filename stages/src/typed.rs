@@ -1,7 +1,7 @@
 //! Adapts a stage written against typed params to the engine's untyped [`pipeline::Stage`] trait: params are
 //! decoded and validated once, in `check`, and the run receives the checked value.
 
-use pipeline::{CheckPolicy, Checked, Facts, ParamError, Port, Stage, StageContext, StageError};
+use pipeline::{CheckPolicy, Checked, Facts, ParamError, Port, Resources, Stage, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -47,6 +47,21 @@ pub trait TypedStage: Send + Sync + 'static {
 
     /// Reads inputs with `ctx.input::<T>("name")` and writes every output with `ctx.output("name", &value)`.
     fn compute(params: &Self::Params, ctx: &StageContext<'_>) -> Result<(), StageError>;
+
+    /// What one instance asks of a cluster (see [`Stage::resources`]).
+    fn resources(_params: &Self::Params) -> Resources {
+        Resources::default()
+    }
+
+    /// Whether the instance farms its expensive requests out (see [`Stage::farms`]).
+    fn farms(_params: &Self::Params) -> bool {
+        false
+    }
+
+    /// Serves one farmed request (see [`Stage::serve`]).
+    fn serve(_params: &Self::Params, _ctx: &StageContext<'_>, _request: &[u8]) -> Result<(), StageError> {
+        Err(StageError::new(format!("internal error: `{}` serves no requests", Self::KIND)))
+    }
 }
 
 struct Typed<T>(PhantomData<T>);
@@ -107,5 +122,14 @@ impl<T: TypedStage> Stage for Typed<T> {
     }
     fn run(&self, ctx: &StageContext<'_>) -> Result<(), StageError> {
         T::compute(ctx.params::<T::Params>()?, ctx)
+    }
+    fn resources(&self, params: &Checked) -> Resources {
+        T::resources(Self::typed(params))
+    }
+    fn farms(&self, params: &Checked) -> bool {
+        T::farms(Self::typed(params))
+    }
+    fn serve(&self, ctx: &StageContext<'_>, request: &[u8]) -> Result<(), StageError> {
+        T::serve(ctx.params::<T::Params>()?, ctx, request)
     }
 }

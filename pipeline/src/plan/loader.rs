@@ -263,6 +263,7 @@ impl<'r> Loader<'r> {
                 };
                 // Randomized instances with different seeds are different instances; deterministic ones are shared.
                 let randomized = stage.randomized(&checked);
+                let resources = rs.resources.over(stage.resources(&checked));
                 let seed_part = if randomized { Some(vseed) } else { None };
                 let ident = (rs.id.name.clone(), checked.json.to_string(), inputs.clone(), seed_part);
                 let index = match interned.get(&ident) {
@@ -280,6 +281,7 @@ impl<'r> Loader<'r> {
                             rng_seed: rng_seed(vseed, &rs.id.name),
                             seed: vseed,
                             variants: Vec::new(),
+                            resources,
                         });
                         for &(up, _) in inputs.iter().flatten() {
                             plan.graph.update_edge(up, i, ());

@@ -65,6 +65,8 @@ pub struct PlanNode<'r> {
     pub seed: u64,
     /// Indices into [`Plan::variants`] that use this instance.
     pub variants: Vec<usize>,
+    /// What the instance asks of a cluster (the kind's default, then the stage's `resources:`).
+    pub resources: crate::stage::Resources,
 }
 
 impl Plan<'_> {
@@ -208,6 +210,25 @@ struct RawStage {
     params: Node,
     description: Option<String>,
     check: Option<CheckPolicy>,
+    resources: ResourcesOverride,
+}
+
+/// The fields of a stage's `resources:` that the experiment sets.
+#[derive(Clone, Copy, Debug, Default)]
+struct ResourcesOverride {
+    cores: Option<u32>,
+    memory_mb: Option<u64>,
+    time_minutes: Option<u64>,
+}
+
+impl ResourcesOverride {
+    fn over(self, base: crate::stage::Resources) -> crate::stage::Resources {
+        crate::stage::Resources {
+            cores: self.cores.unwrap_or(base.cores),
+            memory_mb: self.memory_mb.unwrap_or(base.memory_mb),
+            time_minutes: self.time_minutes.unwrap_or(base.time_minutes),
+        }
+    }
 }
 
 /// A `--set` or matrix assignment: dotted path and value node.

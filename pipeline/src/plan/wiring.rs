@@ -1,9 +1,13 @@
 //! Stages as written, their wires checked by port and type, and the topological order (or the cycle).
 
 use super::{
-    BTreeMap, BTreeSet, CheckPolicy, DiGraph, InputRef, Key, Loader, Node, NodeIndex, RawStage, StageSpec, Value,
-    known_keys, nearest, valid_id,
+    BTreeMap, BTreeSet, CheckPolicy, DiGraph, InputRef, Key, Loader, Node, NodeIndex, RawStage, ResourcesOverride,
+    StageSpec, Value, known_keys, nearest, valid_id,
 };
+use crate::spec::{ResourcesSpec, parse_memory, parse_minutes};
+
+/// Reads a `resources:` amount (memory in megabytes, time in minutes) from its text.
+type ParseAmount = fn(&str) -> Result<u64, String>;
 
 impl Loader<'_> {
     pub(super) fn raw_stages(&mut self, entries: &[(Key, Node)]) -> Vec<RawStage> {
@@ -94,12 +98,59 @@ impl Loader<'_> {
                     }
                 },
             };
+            let resources = body.get("resources").map(|r| self.resources(&id.name, r)).unwrap_or_default();
             let params = body.get("params").cloned().unwrap_or(Node { value: Value::Null, span: id.span });
             if !matches!(params.value, Value::Map(_) | Value::Null) {
                 self.error(Some(params.span), format!("stage `{}`: `params` must be a map", id.name), None);
             }
             let description = body.get("description").and_then(Node::as_str).map(str::to_owned);
-            out.push(RawStage { id: id.clone(), kind, inputs, params, description, check });
+            out.push(RawStage { id: id.clone(), kind, inputs, params, description, check, resources });
+        }
+        out
+    }
+
+    /// A stage's `resources:`: each field checked (a number in range, a memory or time with a unit).
+    fn resources(&mut self, stage: &str, node: &Node) -> ResourcesOverride {
+        let mut out = ResourcesOverride::default();
+        let Value::Map(fields) = &node.value else {
+            self.error(
+                Some(node.span),
+                format!("stage `{stage}`: `resources` must be a map"),
+                Some("e.g. `resources: { cores: 4, memory: 8G, time: 2h }`".into()),
+            );
+            return out;
+        };
+        self.unknown_keys(fields, &known_keys::<ResourcesSpec>(), "resources");
+        // A number, or text with a unit; both go through the same parser so `4` and `"4"` agree.
+        let text = |n: &Node| match &n.value {
+            Value::Int(i) => Some(i.to_string()),
+            Value::Float(f) => Some(f.to_string()),
+            Value::Str(s) => Some(s.clone()),
+            _ => None,
+        };
+        if let Some(c) = node.get("cores") {
+            match text(c).and_then(|t| t.trim().parse::<u32>().ok()) {
+                Some(n) if (1..=4096).contains(&n) => out.cores = Some(n),
+                _ => self.error(
+                    Some(c.span),
+                    format!("stage `{stage}`: `resources.cores` must be a whole number from 1 to 4096"),
+                    None,
+                ),
+            }
+        }
+        let amounts: [(&str, ParseAmount, &str); 2] = [
+            ("memory", parse_memory, "megabytes as a number, or with a unit: `512M`, `4G`"),
+            ("time", parse_minutes, "minutes as a number, or `90m`, `2h`, `1d`, `H:MM:SS`"),
+        ];
+        for (field, parse, hint) in amounts {
+            let Some(v) = node.get(field) else { continue };
+            match text(v).ok_or_else(|| "must be a number or text".to_owned()).and_then(|t| parse(&t)) {
+                Ok(n) if field == "memory" => out.memory_mb = Some(n),
+                Ok(n) => out.time_minutes = Some(n),
+                Err(e) => {
+                    self.error(Some(v.span), format!("stage `{stage}`: `resources.{field}`: {e}"), Some(hint.into()));
+                }
+            }
         }
         out
     }
