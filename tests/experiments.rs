@@ -124,6 +124,44 @@ fn the_seed_table_in_the_readme_is_the_locked_result() {
     }
 }
 
+/// The README's comparison of the 2007 structure with task-parameterized GMM is what `tp-seeds`'s lock holds.
+#[test]
+fn the_structure_comparison_in_the_readme_is_the_locked_result() {
+    let lock = pipeline::lock::read(Path::new("experiments/tp-seeds.lock")).unwrap();
+    let mut worst: BTreeMap<(usize, u32, String), Vec<(f64, u32)>> = BTreeMap::new();
+    let stages = ["reproduction", "file_moved", "bin_moved"];
+    for (label, s) in &lock.stages {
+        // `STAGE [seed=S,demos.mouse.demos=N,gmm.structure=X]`
+        let Some((stage, inner)) = label.split_once(" [") else { continue };
+        let Some(at) = stages.iter().position(|x| *x == stage) else { continue };
+        let vars: BTreeMap<&str, &str> =
+            inner.trim_end_matches(']').split(',').map(|kv| kv.split_once('=').unwrap()).collect();
+        let values = &s.outputs["metrics"].value.as_ref().unwrap()["values"];
+        let w = ["start", "file", "bin"]
+            .iter()
+            .map(|o| values[format!("reach.{o}.distance")].as_f64().unwrap())
+            .fold(0.0, f64::max);
+        let key = (at, vars["demos.mouse.demos"].parse().unwrap(), vars["gmm.structure"].to_owned());
+        worst.entry(key).or_default().push((w, vars["seed"].parse().unwrap()));
+    }
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    assert_eq!(worst.len(), 18);
+    let mut missing = Vec::new();
+    for ((at, demos, structure), mut ws) in worst {
+        assert_eq!(ws.len(), 10);
+        ws.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let median = f64::midpoint(ws[4].0, ws[5].0);
+        let (top, seed) = ws[9];
+        let within = ws.iter().filter(|w| w.0 <= 0.02).count();
+        let row =
+            format!("| `{}` | {demos} | {structure} | {median:.3} | {top:.3} ({seed}) | {within} of 10 |", stages[at]);
+        if !readme.contains(&row) {
+            missing.push(row);
+        }
+    }
+    assert!(missing.is_empty(), "README lacks:\n{}", missing.join("\n"));
+}
+
 /// The README's smoothing numbers for `obstacle` are the locked metrics (CI recomputes the lock).
 #[test]
 fn smoothing_the_obstacle_reproduction_removes_its_jags_and_keeps_to_it() {

@@ -10,6 +10,11 @@
 //! demo, averages over demos, and keeps the K with the best mean held-out log-likelihood per sample; `select: bic`
 //! keeps the lowest BIC. The kept K is then refit on every demo.
 //!
+//! Structure: `per_frame` (default; Calinon, Guenter & Billard 2007) fits every frame alone, so K and the components
+//! differ between frames; `task_parameterized` (Calinon 2016) fits one mixture over time and every frame's
+//! coordinates at once (`algo::tpgmm`), so component k is one phase of the motion seen from every frame; the frames'
+//! models are then its marginals, and `reproduce` takes the product per component before regressing on time.
+//!
 //! ```yaml
 //! gmm:
 //!   kind: gmm
@@ -17,7 +22,7 @@
 //!   params: { components: [2, 3, 4, 5], select: held_out }
 //! ```
 
-use crate::algo::gmm::{GmmFitParams, GmmInit};
+use crate::algo::gmm::{GmmFitParams, GmmInit, GmmModel};
 use crate::algo::select::{Criterion, Env, FitJob, FrameData, JobResult, SelectError, Stop, select};
 use crate::typed::TypedStage;
 use crate::types::{Candidate, Constraints, FrameModel, GmmSet, facts};
@@ -53,6 +58,29 @@ pub struct Params {
     /// Starts per fit with k-means init; the best final log-likelihood is kept (default 3).
     #[serde(default = "default_restarts")]
     pub restarts: usize,
+    /// `per_frame` (default: one mixture per frame, the 2007 structure) or `task_parameterized` (one mixture over
+    /// every frame's coordinates, TP-GMM).
+    #[serde(default, skip_serializing_if = "Structure::is_per_frame")]
+    pub structure: Structure,
+}
+
+/// How the frames share a model.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Structure {
+    /// One GMM per frame, each with its own components (Calinon, Guenter & Billard 2007).
+    #[default]
+    PerFrame,
+    /// One GMM over time and every frame's coordinates; the frames are coupled through shared components
+    /// (task-parameterized GMM, Calinon 2016).
+    TaskParameterized,
+}
+
+impl Structure {
+    #[allow(clippy::trivially_copy_pass_by_ref)] // `skip_serializing_if` passes a reference.
+    fn is_per_frame(&self) -> bool {
+        *self == Self::PerFrame
+    }
 }
 
 /// A number of components, a list of candidates, or an inclusive range `{ min: 2, max: 6 }`.
@@ -270,6 +298,9 @@ pub fn fit_all(c: &Constraints, p: &Params, env: &dyn Env) -> Result<GmmSet, Sta
         }
         return select_by_reproduction(c, p, &ks, env);
     }
+    if p.structure == Structure::TaskParameterized {
+        return fit_coupled(c, p, &ks, env);
+    }
     let data: Vec<FrameData<'_>> =
         c.frames.iter().map(|f| FrameData { time: &c.time_secs, demos: &f.demos }).collect();
     let criterion = match p.select {
@@ -303,20 +334,144 @@ pub fn fit_all(c: &Constraints, p: &Params, env: &dyn Env) -> Result<GmmSet, Sta
                 .collect(),
         })
         .collect();
-    Ok(GmmSet { time_range: time_range(c), frames })
+    Ok(GmmSet { time_range: time_range(c), frames, coupled: None })
 }
 
-/// `select: reproduction`: for every candidate K, each demo in turn is left out, every frame is fit on the others,
-/// and the product of the frames' GMR Gaussians is reproduced for the left-out demo's own objects; the K with the
-/// smallest mean RMS distance to the left-out demos is kept (the first on ties), for every frame.
-fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn Env) -> Result<GmmSet, StageError> {
+/// `structure: task_parameterized`: one mixture over time and every frame's coordinates side by side, K chosen as for
+/// one frame; each frame keeps the coupled model's marginal, with the coupled fit and candidates.
+fn fit_coupled(c: &Constraints, p: &Params, ks: &[usize], env: &dyn Env) -> Result<GmmSet, StageError> {
+    let (model, fit, candidates) = fit_coupled_once(c, None, p, ks, env)?;
+    let frames = c
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(h, f)| FrameModel {
+            name: f.name.clone(),
+            model: crate::algo::tpgmm::marginal(&model, h, c.dims),
+            fit: Some(fit.clone()),
+            candidates: candidates.clone(),
+        })
+        .collect();
+    Ok(GmmSet { time_range: time_range(c), frames, coupled: Some(model) })
+}
+
+/// The coupled fit on every demo but `left_out`: the model, its fit report and the candidates' scores.
+fn fit_coupled_once(
+    c: &Constraints,
+    left_out: Option<usize>,
+    p: &Params,
+    ks: &[usize],
+    env: &dyn Env,
+) -> Result<(crate::algo::gmm::GmmModel, crate::algo::gmm::FitReport, Vec<Candidate>), StageError> {
+    let views: Vec<&[Vec<Vec<f64>>]> = c.frames.iter().map(|f| f.demos.as_slice()).collect();
+    let mut stacked = crate::algo::tpgmm::stack(&views);
+    if let Some(left) = left_out {
+        stacked.remove(left);
+    }
+    let data = [FrameData { time: &c.time_secs, demos: &stacked }];
+    let criterion = match p.select {
+        Select::HeldOut if ks.len() > 1 => Criterion::HeldOut,
+        _ => Criterion::Bic,
+    };
+    let names: Vec<&str> = c.frames.iter().map(|f| f.name.as_str()).collect();
+    let mut selected = select(&data, ks, criterion, &|k| fit_params(p, k), env).map_err(|stop| match stop {
+        Stop::Cancelled => StageError::cancelled(),
+        Stop::Fit(e) => fit_error(&format!("coupled ({})", names.join(", ")), e.k, &e.error),
+    })?;
+    let s = selected.remove(0);
+    let candidates = s
+        .candidates
+        .into_iter()
+        .map(|c| Candidate {
+            components: c.k,
+            log_likelihood: c.report.log_likelihood,
+            bic: c.report.bic,
+            aic: c.report.aic,
+            held_out_ll: c.held_out_ll,
+            held_out_error: None,
+            held_out_errors: Vec::new(),
+        })
+        .collect();
+    Ok((s.model, s.fit, candidates))
+}
+
+/// A fit of every frame on some demos: per frame its model and report, and the coupled model with
+/// `structure: task_parameterized` (the frames' models are then its marginals).
+struct Fitted {
+    frames: Vec<(GmmModel, crate::algo::gmm::FitReport)>,
+    coupled: Option<GmmModel>,
+}
+
+/// Fits K on every demo but `left_out`; `None` where K cannot be fit on those demos.
+fn fit_k(c: &Constraints, p: &Params, k: usize, left_out: Option<usize>, env: &dyn Env) -> Result<Option<Fitted>, StageError> {
+    if p.structure == Structure::TaskParameterized {
+        return match fit_coupled_once(c, left_out, p, &[k], env) {
+            Ok((model, fit, _)) => Ok(Some(Fitted {
+                frames: (0..c.frames.len()).map(|h| (crate::algo::tpgmm::marginal(&model, h, c.dims), fit.clone())).collect(),
+                coupled: Some(model),
+            })),
+            Err(e) if e.kind == pipeline::stage::ErrorKind::Cancelled => Err(e),
+            Err(_) if left_out.is_some() => Ok(None),
+            Err(e) => Err(e),
+        };
+    }
+    let train: Vec<Vec<Vec<Vec<f64>>>> = c
+        .frames
+        .iter()
+        .map(|f| f.demos.iter().enumerate().filter(|(d, _)| Some(*d) != left_out).map(|(_, v)| v.clone()).collect())
+        .collect();
+    let data: Vec<FrameData<'_>> = train.iter().map(|d| FrameData { time: &c.time_secs, demos: d }).collect();
+    match select(&data, &[k], Criterion::Bic, &|k| fit_params(p, k), env) {
+        Ok(fits) => Ok(Some(Fitted { frames: fits.into_iter().map(|s| (s.model, s.fit)).collect(), coupled: None })),
+        Err(Stop::Cancelled) => Err(StageError::cancelled()),
+        Err(Stop::Fit(e)) if left_out.is_none() => Err(fit_error(&c.frames[e.frame].name, e.k, &e.error)),
+        Err(Stop::Fit(_)) => Ok(None),
+    }
+}
+
+/// The reproduction of demo `demo` for its own objects by `fitted`: the product of the frames' GMR Gaussians per step
+/// (per frame), or GMR on the coupled model placed in the world (task-parameterized). `None` where it is undefined.
+fn reproduce_demo(c: &Constraints, fitted: &Fitted, demo: usize, k: usize) -> Result<Option<Vec<Vec<f64>>>, StageError> {
     use crate::algo::frames::{Rotation, WorldFromObject};
     use crate::algo::gmr::{CovarianceConvention, GmrRegressor};
     use crate::algo::reproduce::{FrameTrack, combine};
-    let stop = |s: Stop| match s {
-        Stop::Cancelled => StageError::cancelled(),
-        Stop::Fit(e) => fit_error(&c.frames[e.frame].name, e.k, &e.error),
-    };
+    let n = c.time_secs.len();
+    let queries = DMatrix::from_column_slice(n, 1, &c.time_secs);
+    let outputs: Vec<usize> = (1..=c.dims).collect();
+    let poses: Vec<WorldFromObject> = c
+        .frames
+        .iter()
+        .map(|f| {
+            // A turned 2-D frame's angle follows from its axis; 3-D frames are taken as placed only.
+            let rotation = match f.axes.get(demo) {
+                Some(a) if c.dims == 2 => Rotation::Planar(a[1].atan2(a[0])),
+                _ => Rotation::Identity,
+            };
+            WorldFromObject { origin: f.origins[demo].clone(), rotation }
+        })
+        .collect();
+    if let Some(coupled) = &fitted.coupled {
+        let Ok(world) = crate::algo::tpgmm::world_model(coupled, c.dims, &poses) else { return Ok(None) };
+        let batch = GmrRegressor::new(&world, &[0], &outputs)
+            .and_then(|r| r.predict_batch(&queries, CovarianceConvention::TotalCovariance))
+            .map_err(|e| StageError::new(format!("coupled model, K = {k}: {e}")))?;
+        return Ok(Some(batch.to_rows().0));
+    }
+    let mut tracks = Vec::with_capacity(fitted.frames.len());
+    for (f, (model, _)) in c.frames.iter().zip(&fitted.frames) {
+        let batch = GmrRegressor::new(model, &[0], &outputs)
+            .and_then(|r| r.predict_batch(&queries, CovarianceConvention::TotalCovariance))
+            .map_err(|e| StageError::new(format!("frame `{}`, K = {k}: {e}", f.name)))?;
+        tracks.push(batch.to_rows());
+    }
+    let frames: Vec<FrameTrack<'_>> = tracks.iter().map(|(m, s)| FrameTrack { means: m, covariances: s }).collect();
+    Ok(combine(&frames, n, c.dims, &|h, _| poses[h].clone()).ok().map(|combined| combined.mean))
+}
+
+/// `select: reproduction`: for every candidate K, each demo in turn is left out, the model (every frame, or the
+/// coupled one) is fit on the others and reproduced for the left-out demo's own objects; the K with the smallest mean
+/// RMS distance to the left-out demos is kept (the first on ties).
+fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn Env) -> Result<GmmSet, StageError> {
     let n = c.time_secs.len();
     let demos = c.frames.first().map_or(0, |f| f.demos.len());
     if c.demos_ee.len() != demos
@@ -328,67 +483,23 @@ fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn E
         )
         .with_hint("use `task_constraints` output, or `select: held_out`"));
     }
-    let queries = DMatrix::from_column_slice(n, 1, &c.time_secs);
-    let outputs: Vec<usize> = (1..=c.dims).collect();
     let mut per_k = Vec::with_capacity(ks.len());
     for &k in ks {
-        let data: Vec<FrameData<'_>> =
-            c.frames.iter().map(|f| FrameData { time: &c.time_secs, demos: &f.demos }).collect();
-        let all = select(&data, &[k], Criterion::Bic, &|k| fit_params(p, k), env).map_err(stop)?;
+        let Some(all) = fit_k(c, p, k, None, env)? else { unreachable!("a fit on every demo fails with an error") };
         let mut errors = Vec::with_capacity(demos);
-        // A K that cannot be fit on a fold (too many components for the demos left) is out of the running.
-        let mut fits_every_fold = true;
+        // A K that cannot be fit or reproduced on a fold (too many components for the demos left) is out of the running.
         for left in 0..demos {
-            let train: Vec<Vec<Vec<Vec<f64>>>> = c
-                .frames
+            let Some(fitted) = fit_k(c, p, k, Some(left), env)? else { break };
+            let Some(mean) = reproduce_demo(c, &fitted, left, k)? else { break };
+            let sq: f64 = mean
                 .iter()
-                .map(|f| f.demos.iter().enumerate().filter(|(d, _)| *d != left).map(|(_, v)| v.clone()).collect())
-                .collect();
-            let data: Vec<FrameData<'_>> = train.iter().map(|d| FrameData { time: &c.time_secs, demos: d }).collect();
-            let fits = match select(&data, &[k], Criterion::Bic, &|k| fit_params(p, k), env) {
-                Ok(f) => f,
-                Err(Stop::Cancelled) => return Err(StageError::cancelled()),
-                Err(Stop::Fit(_)) => {
-                    fits_every_fold = false;
-                    break;
-                }
-            };
-            let mut tracks = Vec::with_capacity(fits.len());
-            for (f, s) in c.frames.iter().zip(&fits) {
-                let batch = GmrRegressor::new(&s.model, &[0], &outputs)
-                    .and_then(|r| r.predict_batch(&queries, CovarianceConvention::TotalCovariance))
-                    .map_err(|e| StageError::new(format!("frame `{}`, K = {k}: {e}", f.name)))?;
-                tracks.push(batch.to_rows());
-            }
-            let poses: Vec<WorldFromObject> = c
-                .frames
-                .iter()
-                .map(|f| {
-                    // A turned 2-D frame's angle follows from its axis; 3-D frames are taken as placed only.
-                    let rotation = match f.axes.get(left) {
-                        Some(a) if c.dims == 2 => Rotation::Planar(a[1].atan2(a[0])),
-                        _ => Rotation::Identity,
-                    };
-                    WorldFromObject { origin: f.origins[left].clone(), rotation }
-                })
-                .collect();
-            let frames: Vec<FrameTrack<'_>> =
-                tracks.iter().map(|(m, s)| FrameTrack { means: m, covariances: s }).collect();
-            let Ok(combined) = combine(&frames, n, c.dims, &|h, _| poses[h].clone()) else {
-                fits_every_fold = false;
-                break;
-            };
-            let actual = &c.demos_ee[left];
-            let sq: f64 = combined
-                .mean
-                .iter()
-                .zip(actual)
+                .zip(&c.demos_ee[left])
                 .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>())
                 .sum();
             errors.push((sq / n as f64).sqrt());
         }
-        let error = if fits_every_fold { Some(errors.iter().sum::<f64>() / demos as f64) } else { None };
-        if !fits_every_fold {
+        let error = if errors.len() == demos { Some(errors.iter().sum::<f64>() / demos as f64) } else { None };
+        if error.is_none() {
             errors.clear();
         }
         per_k.push((k, all, error, errors));
@@ -405,12 +516,12 @@ fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn E
         .enumerate()
         .map(|(fi, f)| FrameModel {
             name: f.name.clone(),
-            model: per_k[best].1[fi].model.clone(),
-            fit: Some(per_k[best].1[fi].fit.clone()),
+            model: per_k[best].1.frames[fi].0.clone(),
+            fit: Some(per_k[best].1.frames[fi].1.clone()),
             candidates: per_k
                 .iter()
                 .map(|(k, all, err, errors)| {
-                    let r = &all[fi].fit;
+                    let r = &all.frames[fi].1;
                     Candidate {
                         components: *k,
                         log_likelihood: r.log_likelihood,
@@ -424,7 +535,8 @@ fn select_by_reproduction(c: &Constraints, p: &Params, ks: &[usize], env: &dyn E
                 .collect(),
         })
         .collect();
-    Ok(GmmSet { time_range: time_range(c), frames })
+    let coupled = per_k.swap_remove(best).1.coupled;
+    Ok(GmmSet { time_range: time_range(c), frames, coupled })
 }
 
 /// The time range of the training data (the default GMR query range).
@@ -466,6 +578,7 @@ mod tests {
             tol: 1e-4,
             max_iter: 200,
             restarts: 1,
+            structure: Structure::PerFrame,
         }
     }
 
@@ -504,6 +617,94 @@ mod tests {
         assert_eq!(set.time_range, Some([0.0, 1.0]));
         let again = fit_all(&line_constraints(3), &p, &Serial { seed: 7 }).unwrap();
         assert_eq!(serde_json::to_vec(&set).unwrap(), serde_json::to_vec(&again).unwrap());
+    }
+
+    /// Two frames seeing the same demos: the start frame and a `goal` frame at (1, 0.2) per demo.
+    fn two_frame_constraints(demos: usize) -> Constraints {
+        let mut c = line_constraints(demos);
+        let start = c.frames[0].clone();
+        let goal = FrameConstraint {
+            name: "goal".into(),
+            demos: start.demos.iter().map(|d| d.iter().map(|y| vec![y[0] - 1.0, y[1] - 0.2]).collect()).collect(),
+            origins: vec![vec![1.0, 0.2]; demos],
+            axes: Vec::new(),
+        };
+        c.demos_ee = start.demos.clone();
+        c.frames.push(goal);
+        c
+    }
+
+    #[test]
+    fn task_parameterized_fits_one_mixture_whose_marginals_are_the_frames() {
+        let p = Params { components: Components::One(3), structure: Structure::TaskParameterized, ..base() };
+        let c = two_frame_constraints(3);
+        let set = fit_all(&c, &p, &Serial { seed: 1 }).unwrap();
+        let coupled = set.coupled.as_ref().expect("a coupled model");
+        assert_eq!((coupled.dim(), coupled.n_components()), (5, 3));
+        for (h, f) in set.frames.iter().enumerate() {
+            assert_eq!(f.model, crate::algo::tpgmm::marginal(coupled, h, 2), "frame {h}");
+        }
+        // The goal frame sees the start frame's data shifted: the coupled components say so exactly.
+        for m in &coupled.means {
+            assert!((m[3] - (m[1] - 1.0)).abs() < 1e-9 && (m[4] - (m[2] - 0.2)).abs() < 1e-9, "{m:?}");
+        }
+        // The default structure leaves no coupled model (and no `coupled` key in the artifact).
+        let plain = fit_all(&c, &Params { components: Components::One(3), ..base() }, &Serial { seed: 1 }).unwrap();
+        assert!(plain.coupled.is_none() && !serde_json::to_string(&plain).unwrap().contains("coupled"));
+        assert!(!serde_json::to_string(&base()).unwrap().contains("structure"));
+    }
+
+    fn reproduce_for(set: &GmmSet, objects: &serde_json::Value) -> crate::types::Reproduction {
+        let gp: crate::gmr::Params = serde_json::from_value(serde_json::json!({ "samples": 50 })).unwrap();
+        let rp: crate::reproduce::Params =
+            serde_json::from_value(serde_json::json!({ "start": [0.3, -0.1], "objects": objects })).unwrap();
+        crate::reproduce::reproduce(&crate::gmr::regress(set, &gp).unwrap(), &rp).unwrap().0
+    }
+
+    #[test]
+    fn with_one_frame_both_structures_reproduce_the_same_path() {
+        let c = line_constraints(3);
+        let per = fit_all(&c, &Params { components: Components::One(3), ..base() }, &Serial { seed: 1 }).unwrap();
+        let p = Params { components: Components::One(3), structure: Structure::TaskParameterized, ..base() };
+        let tp = fit_all(&c, &p, &Serial { seed: 1 }).unwrap();
+        assert_eq!(per.frames[0].model, tp.frames[0].model);
+        let (a, b) = (reproduce_for(&per, &serde_json::json!({})), reproduce_for(&tp, &serde_json::json!({})));
+        let diff = a.mean.iter().flatten().zip(b.mean.iter().flatten()).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        assert!(diff < 1e-9, "largest difference {diff}");
+        let diff = a.covariance.iter().flatten().flatten().zip(b.covariance.iter().flatten().flatten());
+        assert!(diff.map(|(x, y)| (x - y).abs()).fold(0.0, f64::max) < 1e-9);
+    }
+
+    #[test]
+    fn a_moved_object_changes_the_coupled_reproduction_from_its_move_on() {
+        let p = Params { components: Components::One(3), structure: Structure::TaskParameterized, ..base() };
+        let set = fit_all(&two_frame_constraints(3), &p, &Serial { seed: 1 }).unwrap();
+        let stay = reproduce_for(&set, &serde_json::json!({ "goal": [1.0, 0.2] }));
+        let moved_from_start = reproduce_for(&set, &serde_json::json!({ "goal": [0.8, 0.5] }));
+        let moves = serde_json::json!({ "goal": [{ "at_secs": 0.0, "position": [1.0, 0.2] }, { "at_secs": 0.5, "position": [0.8, 0.5] }] });
+        let moved = reproduce_for(&set, &moves);
+        let at = moved.time_secs.iter().position(|t| *t >= 0.5).unwrap();
+        assert_eq!(moved.mean[..at], stay.mean[..at]);
+        assert_eq!(moved.mean[at..], moved_from_start.mean[at..]);
+        assert_ne!(stay.mean[at..], moved_from_start.mean[at..]);
+    }
+
+    #[test]
+    fn task_parameterized_selection_by_reproduction_reports_every_fold() {
+        let p = Params {
+            components: Components::Candidates(vec![1, 2, 3]),
+            select: Select::Reproduction,
+            structure: Structure::TaskParameterized,
+            ..base()
+        };
+        let set = fit_all(&two_frame_constraints(3), &p, &Serial { seed: 1 }).unwrap();
+        let k = set.coupled.as_ref().unwrap().n_components();
+        for f in &set.frames {
+            assert_eq!(f.candidates.len(), 3);
+            assert!(f.candidates.iter().all(|c| c.held_out_errors.len() == 3), "{:?}", f.candidates);
+            let best = f.candidates.iter().min_by(|a, b| a.held_out_error.partial_cmp(&b.held_out_error).unwrap());
+            assert_eq!(best.unwrap().components, k);
+        }
     }
 
     #[test]

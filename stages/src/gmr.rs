@@ -197,7 +197,9 @@ pub fn regress(set: &GmmSet, p: &Params) -> Result<GmrSet, StageError> {
         Convention::Total => "total",
         Convention::Calinon2007 => "calinon2007",
     };
-    Ok(GmrSet { time_secs: time, inputs: p.inputs.clone(), queries, convention: convention.into(), frames })
+    // A coupled model is reproduced by its own order (product per component, then GMR on time): passed on as is.
+    let coupled = if p.inputs == [0] { set.coupled.clone() } else { None };
+    Ok(GmrSet { time_secs: time, inputs: p.inputs.clone(), queries, convention: convention.into(), frames, coupled })
 }
 
 #[cfg(test)]
@@ -215,6 +217,7 @@ mod tests {
         GmmSet {
             time_range: Some([0.0, 2.0]),
             frames: vec![FrameModel { name: "a".into(), model, fit: None, candidates: vec![] }],
+            coupled: None,
         }
     }
 

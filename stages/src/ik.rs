@@ -583,6 +583,7 @@ mod tests {
             queries: time_secs.iter().map(|&t| vec![t]).collect(),
             convention: "total".into(),
             frames,
+            coupled: None,
         };
         (traj, g)
     }

@@ -105,6 +105,7 @@ pub fn parse(path: &str, bytes: &[u8]) -> Result<GmmSet, StageError> {
             .into_iter()
             .map(|fr| FrameModel { name: fr.name, model: fr.model, fit: None, candidates: vec![] })
             .collect(),
+        coupled: None,
     })
 }
 

@@ -3,7 +3,9 @@
 //!
 //! For frame h with new origin o_h(t) and rotation R_h(t) (2-D `angle`, identity otherwise), the frame's target is
 //! N(o_h + R_h ŷ_h(t), R_h Σ̂_h(t) R_hᵀ). The product Σ = (Σ_h Σ_h⁻¹)⁻¹, x̂ = Σ Σ_h Σ_h⁻¹ x̂_h makes the tighter constraint
-//! win at each time. An object given as a list of moves jumps to each new pose at `at_secs`, and the trajectory adapts
+//! win at each time. With a task-parameterized model (`gmm` with `structure: task_parameterized`) the product is
+//! taken per component before the regression on time instead (`algo::tpgmm`); the frames' own GMR still gives
+//! the reach metrics. An object given as a list of moves jumps to each new pose at `at_secs`, and the trajectory adapts
 //! from that step on (the file moved mid-motion, the bin moved at the last step).
 //!
 //! Metrics: for each frame, the time its constraint is tightest (smallest trace of Σ̂_h: when the demos agree the
@@ -25,7 +27,8 @@
 //! ```
 
 use crate::algo::frames::{Rotation, WorldFromObject};
-use crate::algo::reproduce::{FrameTrack, combine};
+use crate::algo::gmr::CovarianceConvention;
+use crate::algo::reproduce::{Combined, FrameTrack, combine, place};
 use crate::typed::TypedStage;
 use crate::types::{FramePath, GmrSet, Metrics, Reproduction, facts};
 use pipeline::{ParamError, Port, StageContext, StageError};
@@ -371,10 +374,24 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
     let tracks: Vec<FrameTrack<'_>> =
         set.frames.iter().map(|f| FrameTrack { means: &f.means, covariances: &f.covariances }).collect();
     let pose = |h: usize, i: usize| world_from_object(pose_at(&paths[h], set.time_secs[i]));
-    let combined = combine(&tracks, n, dims, &pose).map_err(|(i, e)| {
+    let singular = |i: usize, e: &dyn std::fmt::Display| {
         StageError::new(format!("at t = {:.3} s: {e}", set.time_secs[i]))
             .with_hint("a frame's covariance is singular; raise `reg_covar` in `gmm`")
-    })?;
+    };
+    let combined = match &set.coupled {
+        // Task-parameterized: the product per component, then GMR on time; the frames' own GMR gives the targets.
+        Some(model) => {
+            let convention = match set.convention.as_str() {
+                "calinon2007" => CovarianceConvention::Calinon2007,
+                _ => CovarianceConvention::TotalCovariance,
+            };
+            let (mean, covariance) =
+                crate::algo::tpgmm::reproduce(model, dims, set.frames.len(), &set.time_secs, &pose, convention)
+                    .map_err(|(i, e)| singular(i, &e))?;
+            Combined { mean, covariance, ..place(&tracks, n, &pose) }
+        }
+        None => combine(&tracks, n, dims, &pose).map_err(|(i, e)| singular(i, &e))?,
+    };
     let traj = Reproduction {
         time_secs: set.time_secs.clone(),
         mean: combined.mean,
@@ -520,6 +537,7 @@ mod tests {
             queries: vec![vec![0.0], vec![1.0], vec![2.0]],
             convention: "total".into(),
             frames: vec![frame("a", var_a), frame("b", var_b)],
+            coupled: None,
         }
     }
 
@@ -580,6 +598,7 @@ mod tests {
                 means: vec![vec![1.0, 0.0, 0.0]],
                 covariances: vec![vec![vec![1.0, 0.0, 0.0], vec![0.0, 2.0, 0.0], vec![0.0, 0.0, 3.0]]],
             }],
+            coupled: None,
         };
         let h = std::f64::consts::FRAC_1_SQRT_2;
         let spec = ObjectSpec::Moves(vec![Move {
@@ -635,6 +654,7 @@ mod tests {
             queries: vec![vec![0.0], vec![1.0], vec![2.0]],
             convention: "total".into(),
             frames: vec![f],
+            coupled: None,
         };
         let p = Params {
             start: None,

@@ -97,6 +97,7 @@ mod tests {
         let set = GmmSet {
             time_range: None,
             frames: vec![FrameModel { name: "a".into(), model, fit: None, candidates: vec![] }],
+            coupled: None,
         };
         let c = Constraints {
             dims: 1,

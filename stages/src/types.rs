@@ -315,6 +315,10 @@ pub struct GmmSet {
     /// Time range of the training data, seconds (used as the default GMR query range).
     pub time_range: Option<[f64; 2]>,
     pub frames: Vec<FrameModel>,
+    /// With `structure: task_parameterized`: the one mixture over time and every frame's coordinates (time, then
+    /// each frame's coordinates in `frames` order); each frame's `model` is then its marginal.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coupled: Option<crate::algo::gmm::GmmModel>,
 }
 
 /// A frame's model and how it was chosen.
@@ -363,6 +367,10 @@ pub struct GmrSet {
     /// `total` (law of total covariance) or `calinon2007` (Σ β² Σ̂).
     pub convention: String,
     pub frames: Vec<FrameGmr>,
+    /// The task-parameterized model, passed on from `gmm` when it is coupled: `reproduce` then takes the product of
+    /// the frames per component before regressing on time (the frames' GMR above stays for the reach metrics).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coupled: Option<crate::algo::gmm::GmmModel>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -611,40 +619,50 @@ pub mod facts {
 /// Canonical form of a `GmmSet` for comparison: each frame's components sorted by mean (then prior), so a model whose
 /// components come out in another order compares equal. Candidates and fit reports are left as they are.
 pub fn canonical_gmm_set(value: &mut serde_json::Value) {
-    let Some(frames) = value.get_mut("frames").and_then(|f| f.as_array_mut()) else { return };
-    for frame in frames {
-        let Some(model) = frame.get_mut("model").and_then(|m| m.as_object_mut()) else { continue };
-        let take = |m: &mut serde_json::Map<String, serde_json::Value>, k: &str| match m.get_mut(k) {
-            Some(serde_json::Value::Array(a)) => std::mem::take(a),
-            _ => Vec::new(),
-        };
-        let priors = take(model, "priors");
-        let means = take(model, "means");
-        let covs = take(model, "covariances");
-        if priors.len() != means.len() || means.len() != covs.len() {
-            model.insert("priors".into(), priors.into());
-            model.insert("means".into(), means.into());
-            model.insert("covariances".into(), covs.into());
-            continue;
+    if let Some(frames) = value.get_mut("frames").and_then(|f| f.as_array_mut()) {
+        for frame in frames {
+            if let Some(model) = frame.get_mut("model").and_then(|m| m.as_object_mut()) {
+                canonical_model(model);
+            }
         }
-        let key = |v: &serde_json::Value| -> Vec<f64> {
-            v.as_array().map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()).unwrap_or_default()
-        };
-        let mut order: Vec<usize> = (0..priors.len()).collect();
-        order.sort_by(|&a, &b| {
-            let (ka, kb) = (key(&means[a]), key(&means[b]));
-            ka.iter()
-                .zip(&kb)
-                .map(|(x, y)| x.total_cmp(y))
-                .find(|o| o.is_ne())
-                .unwrap_or(std::cmp::Ordering::Equal)
-                .then_with(|| priors[a].as_f64().unwrap_or(0.0).total_cmp(&priors[b].as_f64().unwrap_or(0.0)))
-        });
-        let pick = |v: &[serde_json::Value]| serde_json::Value::Array(order.iter().map(|&i| v[i].clone()).collect());
-        model.insert("priors".into(), pick(&priors));
-        model.insert("means".into(), pick(&means));
-        model.insert("covariances".into(), pick(&covs));
     }
+    if let Some(model) = value.get_mut("coupled").and_then(|m| m.as_object_mut()) {
+        canonical_model(model);
+    }
+}
+
+/// One mixture's components sorted by mean, then prior.
+fn canonical_model(model: &mut serde_json::Map<String, serde_json::Value>) {
+    let take = |m: &mut serde_json::Map<String, serde_json::Value>, k: &str| match m.get_mut(k) {
+        Some(serde_json::Value::Array(a)) => std::mem::take(a),
+        _ => Vec::new(),
+    };
+    let priors = take(model, "priors");
+    let means = take(model, "means");
+    let covs = take(model, "covariances");
+    if priors.len() != means.len() || means.len() != covs.len() {
+        model.insert("priors".into(), priors.into());
+        model.insert("means".into(), means.into());
+        model.insert("covariances".into(), covs.into());
+        return;
+    }
+    let key = |v: &serde_json::Value| -> Vec<f64> {
+        v.as_array().map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()).unwrap_or_default()
+    };
+    let mut order: Vec<usize> = (0..priors.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (ka, kb) = (key(&means[a]), key(&means[b]));
+        ka.iter()
+            .zip(&kb)
+            .map(|(x, y)| x.total_cmp(y))
+            .find(|o| o.is_ne())
+            .unwrap_or(std::cmp::Ordering::Equal)
+            .then_with(|| priors[a].as_f64().unwrap_or(0.0).total_cmp(&priors[b].as_f64().unwrap_or(0.0)))
+    });
+    let pick = |v: &[serde_json::Value]| serde_json::Value::Array(order.iter().map(|&i| v[i].clone()).collect());
+    model.insert("priors".into(), pick(&priors));
+    model.insert("means".into(), pick(&means));
+    model.insert("covariances".into(), pick(&covs));
 }
 
 #[cfg(test)]

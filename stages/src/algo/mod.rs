@@ -22,6 +22,7 @@ pub mod select;
 pub mod sim;
 pub mod smooth;
 pub mod synth;
+pub mod tpgmm;
 
 /// Whether a number is exactly zero: serde's `skip_serializing_if` for fields that were added later with a zero
 /// default, so artifacts written without them keep their bytes.

@@ -35,6 +35,26 @@ pub fn combine(
     dims: usize,
     pose: &dyn Fn(usize, usize) -> WorldFromObject,
 ) -> Result<Combined, (usize, GaussianError)> {
+    let mut out = place(frames, steps, pose);
+    for i in 0..steps {
+        let factors: Vec<(DVector<f64>, DMatrix<f64>)> = frames
+            .iter()
+            .enumerate()
+            .map(|(h, f)| {
+                let s = DMatrix::from_fn(dims, dims, |a, b| f.covariances[i][a][b]);
+                (DVector::from_column_slice(&out.targets[h][i]), pose(h, i).covariance_to_world(&s))
+            })
+            .collect();
+        let (mu, sigma) = product_of_gaussians(&factors).map_err(|e| (i, e))?;
+        out.mean.push(mu.as_slice().to_vec());
+        out.covariance.push((0..dims).map(|a| (0..dims).map(|b| sigma[(a, b)]).collect()).collect());
+    }
+    Ok(out)
+}
+
+/// What each frame predicts in the world at every step (o + R ŷ), with the frames' origins and axes; `mean` and
+/// `covariance` are left empty for the caller's combination.
+pub fn place(frames: &[FrameTrack<'_>], steps: usize, pose: &dyn Fn(usize, usize) -> WorldFromObject) -> Combined {
     let mut out = Combined {
         mean: Vec::with_capacity(steps),
         covariance: Vec::with_capacity(steps),
@@ -43,22 +63,15 @@ pub fn combine(
         axes: vec![Vec::with_capacity(steps); frames.len()],
     };
     for i in 0..steps {
-        let mut factors = Vec::with_capacity(frames.len());
         for (h, f) in frames.iter().enumerate() {
             let world_from_object = pose(h, i);
-            let y = DVector::from_column_slice(&f.means[i]);
-            let s = DMatrix::from_fn(dims, dims, |a, b| f.covariances[i][a][b]);
-            let target = world_from_object.point_to_world(&y);
+            let target = world_from_object.point_to_world(&DVector::from_column_slice(&f.means[i]));
             out.targets[h].push(target.as_slice().to_vec());
-            factors.push((target, world_from_object.covariance_to_world(&s)));
             out.axes[h].push(world_from_object.x_axis());
             out.origins[h].push(world_from_object.origin);
         }
-        let (mu, sigma) = product_of_gaussians(&factors).map_err(|e| (i, e))?;
-        out.mean.push(mu.as_slice().to_vec());
-        out.covariance.push((0..dims).map(|a| (0..dims).map(|b| sigma[(a, b)]).collect()).collect());
     }
-    Ok(out)
+    out
 }
 
 #[cfg(test)]
