@@ -32,6 +32,25 @@ try:
         f"scikit-learn GaussianMixture.fit 1400x3 K=5: {best_of(fit) * 1e3:.2f} ms (median), {fitted.n_iter_} EM iterations, "
         f"log-likelihood per sample {fitted.score(X):.4f}"
     )
+    # The data sets of `cargo bench --bench stages` (run that first), with the settings of its `gmm` stages:
+    # k-means init, one start, tol 1e-3, 100 iterations, reg 1e-6 (scikit-learn's defaults).
+    for name, k in [("mouse", 5), ("nao", 6), ("obstacle", 8)]:
+        try:
+            D = np.loadtxt(f"target/lfd-bench-gmm-{name}.csv", delimiter=",", skiprows=1)
+        except OSError:
+            print(f"target/lfd-bench-gmm-{name}.csv missing: run `cargo bench --bench stages` first")
+            continue
+        lls, iters = [], []
+        for seed in range(5):
+            g = GaussianMixture(n_components=k, covariance_type="full", random_state=seed).fit(D)
+            lls.append(g.score(D))
+            iters.append(g.n_iter_)
+        f = lambda: GaussianMixture(n_components=k, covariance_type="full", random_state=7).fit(D)
+        print(
+            f"scikit-learn GaussianMixture.fit {name} {D.shape[0]}x{D.shape[1]} K={k}: {best_of(f, 11) * 1e3:.2f} ms (median), "
+            f"EM iterations over seeds 0-4 {iters}, log-likelihood per sample over seeds 0-4 "
+            f"median {np.median(lls):.4f} worst {min(lls):.4f}"
+        )
 except ImportError:
     print("scikit-learn not installed")
 

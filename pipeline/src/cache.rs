@@ -1,6 +1,9 @@
 //! The content-addressed cache: verified blobs by hash, and stage entries by cache key. Crash-safe, shared by processes.
 
-use crate::fsutil::{check_real_dir, commit_temp, create_temp, parse_temp_name, remove_stale_temps, write_atomic_in};
+use crate::fsutil::{
+    check_real_dir, commit_temp, create_temp, deferring, parse_temp_name, remove_stale_temps, sync_path,
+    write_atomic_in,
+};
 use crate::hash::ContentHash;
 use crate::stage::{Blob, BlobStore, Store};
 use serde::{Deserialize, Serialize};
@@ -141,6 +144,7 @@ impl Cache {
     pub fn write_blob(&self, write: &mut dyn FnMut(&mut dyn Write) -> Result<(), String>) -> io::Result<Blob> {
         let dir = self.root.join("objects");
         let (tmp, file) = create_temp(&self.guard, &dir, "blob")?;
+        let deferred = deferring();
         let mut w =
             Hashing { inner: io::BufWriter::with_capacity(1 << 16, file), hasher: blake3::Hasher::new(), size: 0 };
         let filled = write(&mut w).map_err(io::Error::other).and_then(|()| {
@@ -150,7 +154,7 @@ impl Cache {
             let mut perms = file.metadata()?.permissions();
             perms.set_readonly(true);
             file.set_permissions(perms)?;
-            file.sync_all()
+            if deferred { Ok(()) } else { file.sync_all() }
         });
         if let Err(e) = filled {
             let _ = fs::remove_file(&tmp);
@@ -163,6 +167,9 @@ impl Cache {
             let _ = fs::remove_file(&tmp);
         } else {
             commit_temp(&self.guard, &tmp, &path)?;
+            if deferred {
+                sync_path(&path)?;
+            }
             sweep_shard(&path);
         }
         Ok(blob)

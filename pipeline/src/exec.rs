@@ -249,6 +249,9 @@ struct Shared<'p, 'r> {
 /// published even when others fail.
 pub fn execute(plan: &Plan<'_>, ws: &Workspace, options: &RunOptions, observer: &dyn Observer) -> Report {
     let start = Instant::now();
+    // Stages publish their outputs atomically and go on; the fsyncs run beside them and the run waits for them at
+    // its end (`fsutil::DeferredSyncs`).
+    let syncs = crate::fsutil::DeferredSyncs::begin();
     let count = plan.graph.node_count();
     let waiting_on: Vec<usize> = plan
         .graph
@@ -277,6 +280,9 @@ pub fn execute(plan: &Plan<'_>, ws: &Workspace, options: &RunOptions, observer: 
         }
     }
     let outcomes = shared.sched.into_inner().map_or_else(|p| p.into_inner().outcomes, |s| s.outcomes);
+    if let Err(e) = syncs.finish() {
+        observer.warn(&format!("the run's results may not survive a power failure: {e}"));
+    }
     Report {
         outcomes: outcomes.into_iter().map(|o| o.unwrap_or(Outcome::Cancelled)).collect(),
         labels: plan.graph.node_indices().map(|n| plan.label(n)).collect(),
@@ -756,7 +762,15 @@ pub fn serve_task(
     task: &RemoteTask,
     reporter: &dyn Reporter,
 ) -> TaskResult {
-    TaskResult::of(&serve_inner(plan, ws, options, task, reporter))
+    let syncs = crate::fsutil::DeferredSyncs::begin();
+    let computed = serve_inner(plan, ws, options, task, reporter);
+    // The driver reads the result from the shared cache once the job has ended: durable before that.
+    match syncs.finish() {
+        Ok(()) => TaskResult::of(&computed),
+        Err(e) => {
+            TaskResult::of(&Computed::Failed(StageError::io(format!("cannot make the job's results durable: {e}"))))
+        }
+    }
 }
 
 fn serve_inner(

@@ -1,13 +1,143 @@
 //! Crash-safe, link-safe file writes and deletes: temp file in the same folder, fsync, rename, fsync the folder;
 //! never through a symbolic link lfd did not create, never deleting a file it cannot prove it made.
+//!
+//! Inside a [`DeferredSyncs`] scope (a run, a job) the fsyncs leave the writer's path: the rename still publishes
+//! each file atomically (a killed process leaves the old file or the new one), and a background thread makes the
+//! files and their folders durable while the run goes on; the scope's end waits for it. Until then a power failure
+//! can lose a file that was already published, which the cache's verified reads catch (a lost or torn entry or blob
+//! is a miss, recomputed), so the cache is never wrong, only shorter.
 
 use std::fmt;
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Write};
 use std::path::{Component, Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Mutex, OnceLock, mpsc};
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// Open [`DeferredSyncs`] scopes in this process.
+static DEFERRING: AtomicUsize = AtomicUsize::new(0);
+
+/// Requests to the background syncer.
+enum SyncMsg {
+    /// Make this file or folder durable.
+    Path(PathBuf),
+    /// Answer once every path sent before is durable, with the first error since the last answer.
+    Wait(mpsc::Sender<Option<String>>),
+}
+
+/// The syncer thread's queue (started on first use); `None` when the thread could not start.
+fn syncer() -> Option<&'static Mutex<mpsc::Sender<SyncMsg>>> {
+    static SYNCER: OnceLock<Option<Mutex<mpsc::Sender<SyncMsg>>>> = OnceLock::new();
+    SYNCER
+        .get_or_init(|| {
+            let (tx, rx) = mpsc::channel();
+            std::thread::Builder::new()
+                .name("lfd-sync".into())
+                .spawn(move || sync_loop(&rx))
+                .ok()
+                .map(|_| Mutex::new(tx))
+        })
+        .as_ref()
+}
+
+/// Takes every queued request, syncs each distinct path once (files before folders, so a folder's sync covers its
+/// renames), then answers the waiters of the batch.
+fn sync_loop(rx: &mpsc::Receiver<SyncMsg>) {
+    let mut first_error: Option<String> = None;
+    while let Ok(msg) = rx.recv() {
+        let mut batch = vec![msg];
+        batch.extend(rx.try_iter());
+        let mut paths = std::collections::BTreeSet::new();
+        let mut waiters = Vec::new();
+        for m in batch {
+            match m {
+                SyncMsg::Path(p) => {
+                    paths.insert(p);
+                }
+                SyncMsg::Wait(w) => waiters.push(w),
+            }
+        }
+        let (dirs, files): (Vec<PathBuf>, Vec<PathBuf>) = paths.into_iter().partition(|p| p.is_dir());
+        for p in files.iter().chain(&dirs) {
+            match File::open(p).and_then(|f| f.sync_all()) {
+                // Removed since (a temp file dropped, `gc`): nothing left to make durable.
+                Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+                Err(e) => {
+                    first_error.get_or_insert_with(|| format!("cannot sync `{}`: {e}", p.display()));
+                }
+                Ok(()) => {}
+            }
+        }
+        for w in waiters {
+            let _ = w.send(first_error.take());
+        }
+    }
+}
+
+/// While alive, writes in this process defer their fsyncs to the background syncer; [`DeferredSyncs::finish`] (or
+/// dropping it) waits until everything written so far is durable.
+#[must_use = "the scope ends when this is dropped"]
+pub struct DeferredSyncs {
+    waited: bool,
+}
+
+impl DeferredSyncs {
+    pub fn begin() -> Self {
+        DEFERRING.fetch_add(1, Ordering::SeqCst);
+        Self { waited: false }
+    }
+
+    /// Ends the scope once every file and folder written so far is on disk; the first failed sync, if any.
+    pub fn finish(mut self) -> Result<(), String> {
+        self.waited = true;
+        DEFERRING.fetch_sub(1, Ordering::SeqCst);
+        wait_for_syncs()
+    }
+}
+
+impl Drop for DeferredSyncs {
+    fn drop(&mut self) {
+        if !self.waited {
+            DEFERRING.fetch_sub(1, Ordering::SeqCst);
+            let _ = wait_for_syncs();
+        }
+    }
+}
+
+/// Blocks until the syncer has made every path queued so far durable.
+fn wait_for_syncs() -> Result<(), String> {
+    let Some(tx) = syncer() else { return Ok(()) };
+    let (wtx, wrx) = mpsc::channel();
+    let sent =
+        tx.lock().map_err(|_| "internal error: the syncer's queue is poisoned".to_owned())?.send(SyncMsg::Wait(wtx));
+    if sent.is_err() {
+        return Err("internal error: the syncer stopped".into());
+    }
+    match wrx.recv() {
+        Ok(None) => Ok(()),
+        Ok(Some(e)) => Err(e),
+        Err(_) => Err("internal error: the syncer stopped".into()),
+    }
+}
+
+/// Makes `path` (a file or a folder) durable: now, or through the syncer inside a [`DeferredSyncs`] scope.
+pub fn sync_path(path: &Path) -> io::Result<()> {
+    if DEFERRING.load(Ordering::SeqCst) > 0
+        && let Some(tx) = syncer()
+        && let Ok(tx) = tx.lock()
+        && tx.send(SyncMsg::Path(path.to_path_buf())).is_ok()
+    {
+        return Ok(());
+    }
+    File::open(path)?.sync_all()
+}
+
+/// Whether fsyncs are deferred now (writers that hold an open file skip its sync and queue its final path).
+pub fn deferring() -> bool {
+    DEFERRING.load(Ordering::SeqCst) > 0 && syncer().is_some()
+}
 
 /// Prefix of temp files: `.lfd-tmp-HOST-PID-N-NAME`, where `HOST` names the machine (`h` and 8 hex digits of the
 /// host name's hash), so that machines sharing a cache over a network filesystem tell their own temp files from
@@ -149,9 +279,15 @@ fn write_temp_and_rename(dir: &Path, path: &Path, bytes: &[u8]) -> io::Result<()
         // `create_new` never opens an existing file or follows a link planted at the temp name.
         let mut f = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_all()?;
+        let deferred = deferring();
+        if !deferred {
+            f.sync_all()?;
+        }
         drop(f);
         fs::rename(&tmp, path)?;
+        if deferred {
+            sync_path(path)?;
+        }
         sync_dir(dir)
     })();
     if result.is_err() {
@@ -208,11 +344,16 @@ fn link_or_copy_once(root: &Path, src: &Path, dst: &Path) -> io::Result<()> {
     let tmp = dir.join(temp_name(std::process::id(), n, &name));
     if fs::hard_link(src, &tmp).is_err() {
         let mut f = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
-        let copied = File::open(src).and_then(|mut r| io::copy(&mut r, &mut f)).and_then(|_| f.sync_all());
+        let deferred = deferring();
+        let copied = File::open(src)
+            .and_then(|mut r| io::copy(&mut r, &mut f))
+            .and_then(|_| if deferred { Ok(()) } else { f.sync_all() });
         if let Err(e) = copied {
             let _ = fs::remove_file(&tmp);
             return Err(e);
         }
+        commit_temp(root, &tmp, dst)?;
+        return if deferred { sync_path(dst) } else { Ok(()) };
     }
     commit_temp(root, &tmp, dst)
 }
@@ -329,11 +470,11 @@ pub fn sweep_stale_temps(root: &Path) -> usize {
     removed
 }
 
-/// Makes a rename in `dir` durable.
+/// Makes a rename in `dir` durable (deferred inside a [`DeferredSyncs`] scope).
 fn sync_dir(dir: &Path) -> io::Result<()> {
     #[cfg(unix)]
     {
-        File::open(dir)?.sync_all()
+        sync_path(dir)
     }
     #[cfg(not(unix))]
     {

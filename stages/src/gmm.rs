@@ -175,7 +175,8 @@ impl TypedStage for Gmm {
     type Params = Params;
     const KIND: &'static str = "gmm";
     // 2: with `select: reproduction`, each candidate records the error of every left-out demo.
-    const VERSION: u32 = 2;
+    // 3: the vectorized EM kernels (lane sums, a polynomial exponential) change the last bits of every fit.
+    const VERSION: u32 = 3;
     const SUMMARY: &'static str =
         "Fits one GMM per frame over (time, constraint) by EM; K chosen by held-out demos or BIC";
     const INPUTS: &'static [Port] = &[Port::new::<Constraints>("constraints", "task-space constraints")];

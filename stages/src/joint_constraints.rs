@@ -33,7 +33,8 @@ pub struct Params {
 impl TypedStage for JointConstraints {
     type Params = Params;
     const KIND: &'static str = "joint_constraints";
-    const VERSION: u32 = 1;
+    // 2: constraints are stored in the binary codec.
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str = "The demos' joint angles over time, one 1-D frame per joint, for a joint-space GMM/GMR";
     const INPUTS: &'static [Port] =
         &[Port::new::<Demos>("demos", "aligned demonstrations with joint columns").requiring(&[facts::NEEDS_ALIGNED])];

@@ -30,7 +30,8 @@ pub struct Params {}
 impl TypedStage for Score {
     type Params = Params;
     const KIND: &'static str = "score";
-    const VERSION: u32 = 1;
+    // 2: scores with the EM kernels' exponential (last bits).
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str = "Log-likelihood of task-space data under a GMM per frame (fitted or loaded)";
     const INPUTS: &'static [Port] = &[
         Port::new::<GmmSet>("model", "one GMM per frame"),

@@ -61,7 +61,8 @@ pub enum ObjectPose {
 impl TypedStage for TaskConstraints {
     type Params = Params;
     const KIND: &'static str = "task_constraints";
-    const VERSION: u32 = 1;
+    // 2: constraints are stored in the binary codec.
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str = "End effector relative to each object (in its frame) over time, per aligned demo";
     const INPUTS: &'static [Port] =
         &[Port::new::<Demos>("demos", "aligned demonstrations (equal lengths)").requiring(&[facts::NEEDS_ALIGNED])];

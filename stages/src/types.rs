@@ -565,11 +565,77 @@ pipeline::json_artifact!(RobotModel, "Robot");
 pipeline::json_artifact!(JointTrajectory, "JointTrajectory");
 pipeline::json_artifact!(Demos, "Demos");
 pipeline::json_artifact!(AlignReport, "AlignReport");
-pipeline::json_artifact!(Constraints, "Constraints");
 pipeline::json_artifact!(GmmSet, "GmmSet", Data, canonical_gmm_set);
 pipeline::json_artifact!(GmrSet, "GmrSet");
 pipeline::json_artifact!(Reproduction, "Reproduction");
 pipeline::json_artifact!(Metrics, "Metrics", Metrics);
+
+/// Constraints are the large numeric artifact of the task-space pipeline (every demo's samples in every frame):
+/// stored in the binary codec (postcard), which decodes about ten times faster than JSON; `lfd show` and the lock
+/// files see their JSON view. The wire form always carries `axes` (postcard has no optional fields).
+impl pipeline::Artifact for Constraints {
+    const TYPE: &'static str = "Constraints";
+    const EXT: &'static str = "bin";
+    const CODEC: pipeline::artifact::Codec = pipeline::artifact::Codec::Binary;
+    const ROLE: pipeline::artifact::Role = pipeline::artifact::Role::Data;
+    fn encode(&self, w: &mut dyn std::io::Write) -> Result<(), String> {
+        let frames = self
+            .frames
+            .iter()
+            .map(|f| FrameWireRef { name: &f.name, demos: &f.demos, origins: &f.origins, axes: &f.axes })
+            .collect();
+        let wire = ConstraintsWireRef { dims: self.dims, time_secs: &self.time_secs, frames, demos_ee: &self.demos_ee };
+        pipeline::artifact::encode_binary(&wire, w)
+    }
+    fn decode(bytes: &[u8]) -> Result<Self, String> {
+        let wire: ConstraintsWire = pipeline::artifact::decode_binary(bytes)?;
+        Ok(Self {
+            dims: wire.dims,
+            time_secs: wire.time_secs,
+            frames: wire
+                .frames
+                .into_iter()
+                .map(|f| FrameConstraint { name: f.name, demos: f.demos, origins: f.origins, axes: f.axes })
+                .collect(),
+            demos_ee: wire.demos_ee,
+        })
+    }
+    fn view(bytes: &[u8]) -> Option<Result<serde_json::Value, String>> {
+        Some(Self::decode(bytes).and_then(|c| serde_json::to_value(&c).map_err(|e| e.to_string())))
+    }
+}
+
+#[derive(Serialize)]
+struct ConstraintsWireRef<'a> {
+    dims: usize,
+    time_secs: &'a [f64],
+    frames: Vec<FrameWireRef<'a>>,
+    demos_ee: &'a [Vec<Vec<f64>>],
+}
+
+#[derive(Serialize)]
+struct FrameWireRef<'a> {
+    name: &'a str,
+    demos: &'a [Vec<Vec<f64>>],
+    origins: &'a [Vec<f64>],
+    axes: &'a [Vec<f64>],
+}
+
+#[derive(Deserialize)]
+struct ConstraintsWire {
+    dims: usize,
+    time_secs: Vec<f64>,
+    frames: Vec<FrameWire>,
+    demos_ee: Vec<Vec<Vec<f64>>>,
+}
+
+#[derive(Deserialize)]
+struct FrameWire {
+    name: String,
+    demos: Vec<Vec<Vec<f64>>>,
+    origins: Vec<Vec<f64>>,
+    axes: Vec<Vec<f64>>,
+}
 
 /// An SVG figure (the bytes of the file).
 pub struct FigureSvg(pub Vec<u8>);

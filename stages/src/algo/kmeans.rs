@@ -159,9 +159,14 @@ pub(crate) fn kmeans_rows<R: Rng + ?Sized>(
     let mut counts = vec![0usize; k];
     let mut iterations = 0;
     let mut converged = false;
+    let cols = (1..=4).contains(&d).then(|| to_cols(rows, n, d));
+    let assign = |centers: &[f64], labels: &mut [usize], dist: &mut [f64]| match &cols {
+        Some(cols) => assign_cols(cols, n, d, centers, k, labels, dist),
+        None => assign(rows, n, d, centers, k, labels, dist),
+    };
     while iterations < params.max_iter {
         iterations += 1;
-        assign(rows, n, d, &centers, k, &mut labels, &mut dist);
+        assign(&centers, &mut labels, &mut dist);
         update_centers(rows, n, d, k, &mut labels, &mut dist, &mut new_centers, &mut counts, &centers);
         let shift: f64 = centers.iter().zip(&new_centers).map(|(a, b)| (a - b) * (a - b)).sum();
         std::mem::swap(&mut centers, &mut new_centers);
@@ -170,7 +175,7 @@ pub(crate) fn kmeans_rows<R: Rng + ?Sized>(
             break;
         }
     }
-    let inertia = assign(rows, n, d, &centers, k, &mut labels, &mut dist);
+    let inertia = assign(&centers, &mut labels, &mut dist);
     KMeansRows { labels, centers, inertia, iterations, converged }
 }
 
@@ -231,12 +236,8 @@ pub(crate) fn assign(
     labels: &mut [usize],
     dist: &mut [f64],
 ) -> f64 {
-    match d {
-        1 => return assign_fixed::<1>(rows, centers, k, labels, dist),
-        2 => return assign_fixed::<2>(rows, centers, k, labels, dist),
-        3 => return assign_fixed::<3>(rows, centers, k, labels, dist),
-        4 => return assign_fixed::<4>(rows, centers, k, labels, dist),
-        _ => {}
+    if (1..=4).contains(&d) {
+        return assign_cols(&to_cols(rows, n, d), n, d, centers, k, labels, dist);
     }
     let mut inertia = 0.0;
     for i in 0..n {
@@ -257,36 +258,66 @@ pub(crate) fn assign(
     inertia
 }
 
-/// [`assign`] for a compile-time dimension: the same arithmetic in the same order (so the same labels and
-/// distances, bit for bit), with the distances unrolled.
-fn assign_fixed<const D: usize>(
-    rows: &[f64],
+/// Row-major samples as columns (`cols[j·n + i]`).
+fn to_cols(rows: &[f64], n: usize, d: usize) -> Vec<f64> {
+    let mut cols = vec![0.0; n * d];
+    for (i, x) in rows.chunks_exact(d).enumerate() {
+        for (j, v) in x.iter().enumerate() {
+            cols[j * n + i] = *v;
+        }
+    }
+    cols
+}
+
+/// [`assign`] on column-major data (`cols[j·n + i]`, `d` from 1 to 4).
+fn assign_cols(
+    cols: &[f64],
+    n: usize,
+    d: usize,
     centers: &[f64],
     k: usize,
     labels: &mut [usize],
     dist: &mut [f64],
 ) -> f64 {
-    let (xs, _) = rows.as_chunks::<D>();
+    match d {
+        1 => assign_fixed::<1>(cols, n, centers, k, labels, dist),
+        2 => assign_fixed::<2>(cols, n, centers, k, labels, dist),
+        3 => assign_fixed::<3>(cols, n, centers, k, labels, dist),
+        _ => assign_fixed::<4>(cols, n, centers, k, labels, dist),
+    }
+}
+
+/// [`assign`] for a compile-time dimension on columns: the same arithmetic in the same order per sample (so the
+/// same labels and distances, bit for bit), centre by centre over all samples so that the loop vectorizes.
+fn assign_fixed<const D: usize>(
+    cols: &[f64],
+    n: usize,
+    centers: &[f64],
+    k: usize,
+    labels: &mut [usize],
+    dist: &mut [f64],
+) -> f64 {
+    let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
     let (cs, _) = centers.as_chunks::<D>();
-    let cs = &cs[..k];
-    let mut inertia = 0.0;
-    for ((x, label), out) in xs.iter().zip(labels.iter_mut()).zip(dist.iter_mut()) {
-        let mut best = 0;
-        let mut best_d = f64::INFINITY;
-        for (c, center) in cs.iter().enumerate() {
+    let (labels, dist) = (&mut labels[..n], &mut dist[..n]);
+    dist.fill(f64::INFINITY);
+    labels.fill(0);
+    for (c, center) in cs.iter().enumerate().take(k) {
+        for (i, (label, best)) in labels.iter_mut().zip(dist.iter_mut()).enumerate() {
             let mut v = 0.0;
             for j in 0..D {
-                let t = x[j] - center[j];
+                let t = col[j][i] - center[j];
                 v += t * t;
             }
-            if v < best_d {
-                best_d = v;
-                best = c;
-            }
+            // Selects, not a branch, so that the loop vectorizes.
+            let better = v < *best;
+            *best = if better { v } else { *best };
+            *label = if better { c } else { *label };
         }
-        *label = best;
-        *out = best_d;
-        inertia += best_d;
+    }
+    let mut inertia = 0.0;
+    for &v in dist.iter() {
+        inertia += v;
     }
     inertia
 }

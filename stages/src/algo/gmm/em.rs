@@ -1,6 +1,6 @@
 //! The EM iterations on flat row-major buffers: initialization (time bins or k-means), restarts, stopping.
 
-use super::kernels::{e_step, m_step};
+use super::kernels::{EWork, e_step, m_step, to_cols};
 use super::{
     DMatrix, GmmError, GmmFitParams, GmmInit, KMEANS_INIT_MAX_ITER, KMeansParams, SeedableRng, Xoshiro256PlusPlus,
     cholesky_lower, invert_lower, kmeans_rows, log_normaliser, restart_seed,
@@ -67,6 +67,7 @@ pub(super) fn best_of_restarts(
         GmmInit::KMeans => params.restarts,
         GmmInit::TimeBins { .. } => 1,
     };
+    let cols = to_cols(rows, n, d);
     let mut best: Option<(RunOutcome, usize)> = None;
     let mut first_error = None;
     for r in 0..runs {
@@ -78,8 +79,8 @@ pub(super) fn best_of_restarts(
             }
             GmmInit::TimeBins { dim } => time_bin_labels(rows, n, d, k, dim),
         };
-        let outcome = state_from_labels(rows, n, d, k, &labels, params.reg_covar)
-            .and_then(|state| run_em(rows, n, d, k, params, state));
+        let outcome = state_from_labels(&cols, n, d, k, &labels, params.reg_covar)
+            .and_then(|state| run_em(&cols, n, d, k, params, state));
         match outcome {
             Ok(o) => {
                 let better = best.as_ref().is_none_or(|(b, _)| o.ll > b.ll);
@@ -152,9 +153,9 @@ pub(super) fn time_bin_labels(rows: &[f64], n: usize, d: usize, k: usize, dim: u
     .collect()
 }
 
-/// Initial parameters from hard assignments (one M-step on one-hot responsibilities).
+/// Initial parameters from hard assignments (one M-step on one-hot responsibilities); `cols` column-major.
 pub(super) fn state_from_labels(
-    rows: &[f64],
+    cols: &[f64],
     n: usize,
     d: usize,
     k: usize,
@@ -163,18 +164,72 @@ pub(super) fn state_from_labels(
 ) -> Result<EmState, GmmError> {
     let mut resp = vec![0.0; n * k];
     for (i, &l) in labels.iter().enumerate() {
-        resp[i * k + l] = 1.0;
+        resp[l * n + i] = 1.0;
     }
     let mut state = EmState { weights: vec![0.0; k], means: vec![0.0; k * d], covs: vec![0.0; k * d * d] };
     let mut nk = vec![0.0; k];
-    let mut diff = vec![0.0; d];
-    m_step(rows, n, d, k, &resp, reg, &mut state, &mut nk, &mut diff, 0)?;
+    m_step(cols, n, d, k, &resp, reg, &mut state, &mut nk, 0)?;
     Ok(state)
 }
 
-/// EM iterations from `state` until the mean log-likelihood change drops below `tol`.
+/// EM iterations from `state` until the mean log-likelihood change drops below `tol`; `cols` column-major.
+///
+/// On x86-64 CPUs with AVX-512F or AVX2 the loop runs as a copy compiled for it (8 or 4 lanes instead of SSE2's 2).
+/// Every copy runs the same IEEE operations in the same order (no fused multiply-add), so the results are
+/// bit-identical whichever runs; a test checks each copy the CPU can run.
+#[allow(unsafe_code)]
 pub(super) fn run_em(
-    rows: &[f64],
+    cols: &[f64],
+    n: usize,
+    d: usize,
+    k: usize,
+    params: &GmmFitParams,
+    state: EmState,
+) -> Result<RunOutcome, GmmError> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F, checked on the line above; that is the only requirement of `run_em_avx512`.
+        return unsafe { run_em_avx512(cols, n, d, k, params, state) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked on the line above; that is the only requirement of `run_em_avx2`.
+        return unsafe { run_em_avx2(cols, n, d, k, params, state) };
+    }
+    run_em_body(cols, n, d, k, params, state)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+pub(super) fn run_em_avx512(
+    cols: &[f64],
+    n: usize,
+    d: usize,
+    k: usize,
+    params: &GmmFitParams,
+    state: EmState,
+) -> Result<RunOutcome, GmmError> {
+    run_em_body(cols, n, d, k, params, state)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub(super) fn run_em_avx2(
+    cols: &[f64],
+    n: usize,
+    d: usize,
+    k: usize,
+    params: &GmmFitParams,
+    state: EmState,
+) -> Result<RunOutcome, GmmError> {
+    run_em_body(cols, n, d, k, params, state)
+}
+
+/// [`run_em`] on the baseline instruction set (tests compare it with the dispatched one).
+#[inline(always)]
+#[allow(clippy::inline_always)] // Compiled once per instruction set.
+pub(super) fn run_em_body(
+    cols: &[f64],
     n: usize,
     d: usize,
     k: usize,
@@ -185,11 +240,11 @@ pub(super) fn run_em(
     let mut l = vec![0.0; d * d];
     let mut resp = vec![0.0; n * k];
     let mut nk = vec![0.0; k];
-    let mut diff = vec![0.0; d];
+    let mut work = EWork::new(n, d);
     let mut history = Vec::with_capacity(params.max_iter.min(1024) + 1);
     prep.load(&state, k, d, &mut l)
         .map_err(|c| GmmError::CovarianceNotPositiveDefinite { component: c, iteration: 0 })?;
-    let mut ll = e_step(rows, n, d, k, &prep, &mut resp, &mut diff);
+    let mut ll = e_step(cols, n, d, k, &prep, &mut resp, &mut work);
     if !ll.is_finite() {
         return Err(GmmError::NumericalFailure { iteration: 0 });
     }
@@ -198,10 +253,10 @@ pub(super) fn run_em(
     let mut iterations = 0;
     let mut converged = false;
     for it in 1..=params.max_iter {
-        m_step(rows, n, d, k, &resp, params.reg_covar, &mut state, &mut nk, &mut diff, it)?;
+        m_step(cols, n, d, k, &resp, params.reg_covar, &mut state, &mut nk, it)?;
         prep.load(&state, k, d, &mut l)
             .map_err(|c| GmmError::CovarianceNotPositiveDefinite { component: c, iteration: it })?;
-        let new_ll = e_step(rows, n, d, k, &prep, &mut resp, &mut diff);
+        let new_ll = e_step(cols, n, d, k, &prep, &mut resp, &mut work);
         if !new_ll.is_finite() {
             return Err(GmmError::NumericalFailure { iteration: it });
         }

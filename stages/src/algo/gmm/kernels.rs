@@ -1,14 +1,96 @@
-//! The inner loops of EM: E-step responsibilities by log-sum-exp and M-step scatter, with fixed-dimension
-//! versions for D ≤ 4 that keep the Cholesky factor and the row in registers. Hand-written because they are
-//! measurably faster than the general path for the 2-D to 4-D task-space data lfd fits (`cargo bench --bench learn`),
-//! and tested bitwise against it.
+//! The inner loops of EM on column-major data (`cols[j·n + i]`) and component-major responsibilities
+//! (`resp[c·n + i]`), so that every loop runs over contiguous samples with no dependency between them and
+//! vectorizes: the E-step's log terms, row maxima, exponentials and normalization, and the M-step's weighted sums,
+//! which keep [`LANES`] partial sums per quantity (sample `i` goes to lane `i mod LANES`, lanes are added in a fixed
+//! order at the end) so that no sum waits on the one before it. The order of every operation is fixed by the code,
+//! not by the CPU, so a fit is bit-identical on every machine. Fixed-dimension versions for D ≤ 4 keep the Cholesky
+//! factor in registers and are tested bitwise against the general path.
 
 use super::em::Prepared;
-use super::{
-    COLLAPSE_FRACTION, EmState, GmmError, exp_or_zero, log_density_from_quad, quad_form_fixed, quad_form_lower,
-};
+use super::{COLLAPSE_FRACTION, EmState, GmmError, log_density_from_quad, quad_form_fixed, quad_form_lower};
+use crate::algo::gaussian::EXP_FLUSH_BELOW;
 
-/// Log terms `ln π_k + ln N(x | μ_k, Σ_k)` written into `lp`; returns their maximum
+/// Partial sums kept per accumulated quantity.
+pub(super) const LANES: usize = 4;
+
+/// `exp(x)` for `x ≤ 0` (or `-inf`), flushed to 0 below [`EXP_FLUSH_BELOW`]; `exp(0) = 1` exactly. Branch-free so
+/// that a loop of it vectorizes: `x = k·ln 2 + r` with `k` rounded to nearest (`|r| ≤ ln 2 / 2`, Cody & Waite's
+/// two-part `ln 2` keeps `r` exact), `exp(r)` by its Taylor polynomial of degree 13 (truncation below 5e-18), and
+/// `2^k` built from its bits. Within 2 ulp of the correctly rounded value (tested against `f64::exp`).
+#[inline(always)]
+#[allow(clippy::inline_always)] // Must inline into the vectorized loops.
+pub(super) fn exp_nonpositive(x: f64) -> f64 {
+    const LOG2E: f64 = std::f64::consts::LOG2_E;
+    // fdlibm's split of ln 2: the high part has 32 trailing zero bits, so k·LN2_HI is exact for |k| < 2^20.
+    const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
+    // 1.5·2^52: adding it rounds to an integer held in the low mantissa bits.
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    const C: [f64; 14] = [
+        1.0,
+        1.0,
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+    ];
+    let xc = if x < EXP_FLUSH_BELOW { EXP_FLUSH_BELOW } else { x };
+    let shifted = xc * LOG2E + SHIFT;
+    let kf = shifted - SHIFT;
+    let r = (xc - kf * LN2_HI) - kf * LN2_LO;
+    let mut p = C[13];
+    for c in C[..13].iter().rev() {
+        p = p * r + c;
+    }
+    // The low bits of `shifted` are k (two's complement); 2^k has exponent field k + 1023 (≥ 1 here).
+    let k = shifted.to_bits().wrapping_sub(SHIFT.to_bits());
+    let scale = f64::from_bits(k.wrapping_add(1023) << 52);
+    if x < EXP_FLUSH_BELOW { 0.0 } else { p * scale }
+}
+
+/// Sum of `f(i)` over `0..n` into [`LANES`] partial sums, added as `(l0 + l1) + (l2 + l3)`.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn lane_sum(n: usize, f: impl Fn(usize) -> f64) -> f64 {
+    let mut acc = [0.0; LANES];
+    let full = n - n % LANES;
+    for i in (0..full).step_by(LANES) {
+        for (l, a) in acc.iter_mut().enumerate() {
+            *a += f(i + l);
+        }
+    }
+    for (l, a) in acc.iter_mut().enumerate().take(n - full) {
+        *a += f(full + l);
+    }
+    combine(&acc)
+}
+
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn combine(acc: &[f64; LANES]) -> f64 {
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// Row-major `n × d` samples as columns.
+pub(super) fn to_cols(rows: &[f64], n: usize, d: usize) -> Vec<f64> {
+    let mut cols = vec![0.0; n * d];
+    for (i, x) in rows.chunks_exact(d).enumerate() {
+        for (j, v) in x.iter().enumerate() {
+            cols[j * n + i] = *v;
+        }
+    }
+    cols
+}
+
+/// Log terms `ln π_c + ln N(x | μ_c, Σ_c)` of one sample written into `lp`; returns their maximum
 /// (`-inf` when every component gives zero density).
 #[inline]
 pub(super) fn log_terms(x: &[f64], prep: &Prepared, k: usize, d: usize, lp: &mut [f64], diff: &mut [f64]) -> f64 {
@@ -28,7 +110,7 @@ pub(super) fn log_terms(x: &[f64], prep: &Prepared, k: usize, d: usize, lp: &mut
     max
 }
 
-/// `ln p(x)` by log-sum-exp over the component terms.
+/// `ln p(x)` of one sample by log-sum-exp over the component terms (the exponential of the E-step).
 pub(super) fn row_log_likelihood(
     x: &[f64],
     prep: &Prepared,
@@ -41,101 +123,148 @@ pub(super) fn row_log_likelihood(
     if max == f64::NEG_INFINITY {
         return max;
     }
-    let s: f64 = lp.iter().map(|&v| exp_or_zero(v - max)).sum();
+    let s: f64 = lp.iter().map(|&v| exp_nonpositive(v - max)).sum();
     max + s.ln()
 }
 
-/// E-step: responsibilities into `resp` (row-major `n × k`); returns the total
-/// log-likelihood, or `-inf` as soon as one sample has zero density everywhere.
-/// Dimensions 1–4 run a kernel specialised at compile time (same arithmetic, same
-/// order, hence bit-identical to the general path).
+/// Buffers of the E-step, one value per sample.
+pub(super) struct EWork {
+    max: Vec<f64>,
+    sum: Vec<f64>,
+    diff: Vec<f64>,
+}
+
+impl EWork {
+    pub(super) fn new(n: usize, d: usize) -> Self {
+        Self { max: vec![0.0; n], sum: vec![0.0; n], diff: vec![0.0; d] }
+    }
+}
+
+/// E-step: responsibilities into `resp` (component-major `k × n`); returns the total log-likelihood, or `-inf`
+/// when a sample has zero density under every component. Dimensions 1–4 compute the log terms with a kernel
+/// specialised at compile time (same arithmetic, same order, hence bit-identical to the general path).
+#[inline(always)]
+#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
 pub(super) fn e_step(
-    rows: &[f64],
+    cols: &[f64],
     n: usize,
     d: usize,
     k: usize,
     prep: &Prepared,
     resp: &mut [f64],
-    diff: &mut [f64],
+    w: &mut EWork,
 ) -> f64 {
-    match d {
-        1 => e_step_fixed::<1>(rows, k, prep, resp),
-        2 => e_step_fixed::<2>(rows, k, prep, resp),
-        3 => e_step_fixed::<3>(rows, k, prep, resp),
-        4 => e_step_fixed::<4>(rows, k, prep, resp),
-        _ => e_step_dyn(rows, n, d, k, prep, resp, diff),
+    for (c, out) in resp.chunks_exact_mut(n).enumerate().take(k) {
+        match d {
+            1 => log_terms_fixed::<1>(cols, n, c, prep, out),
+            2 => log_terms_fixed::<2>(cols, n, c, prep, out),
+            3 => log_terms_fixed::<3>(cols, n, c, prep, out),
+            4 => log_terms_fixed::<4>(cols, n, c, prep, out),
+            _ => log_terms_dyn(cols, n, d, c, prep, out, &mut w.diff),
+        }
     }
+    normalise(n, resp, w)
 }
 
+/// [`e_step`] with the general log terms whatever the dimension (tests compare the two bitwise).
+#[cfg(test)]
 pub(super) fn e_step_dyn(
-    rows: &[f64],
+    cols: &[f64],
     n: usize,
     d: usize,
     k: usize,
     prep: &Prepared,
     resp: &mut [f64],
-    diff: &mut [f64],
+    w: &mut EWork,
 ) -> f64 {
-    let mut acc = LogLikelihoodSum::default();
-    for i in 0..n {
-        let r = &mut resp[i * k..(i + 1) * k];
-        let max = log_terms(&rows[i * d..(i + 1) * d], prep, k, d, r, diff);
-        if max == f64::NEG_INFINITY {
-            return f64::NEG_INFINITY;
-        }
-        acc.add(max, normalise_row(r, max));
+    for (c, out) in resp.chunks_exact_mut(n).enumerate().take(k) {
+        log_terms_dyn(cols, n, d, c, prep, out, &mut w.diff);
     }
-    acc.total()
+    normalise(n, resp, w)
 }
 
-pub(super) fn e_step_fixed<const D: usize>(rows: &[f64], k: usize, prep: &Prepared, resp: &mut [f64]) -> f64 {
-    let n = rows.len() / D;
-    // The data as columns, so that the per-component loop below runs over contiguous samples with no dependency
-    // between them (it vectorizes). Each term is computed with exactly the arithmetic of `quad_form_fixed`.
-    let mut cols = vec![0.0; n * D];
-    for (i, x) in rows.chunks_exact(D).enumerate() {
-        for (j, v) in x.iter().enumerate() {
-            cols[j * n + i] = *v;
+/// Log terms of component `c` for every sample, with the arithmetic of [`quad_form_lower`].
+#[inline(always)]
+#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
+fn log_terms_dyn(cols: &[f64], n: usize, d: usize, c: usize, prep: &Prepared, out: &mut [f64], diff: &mut [f64]) {
+    let dd = d * d;
+    let (mu, linv, coef) = (&prep.means[c * d..(c + 1) * d], &prep.linv[c * dd..(c + 1) * dd], prep.log_coef[c]);
+    for (i, o) in out.iter_mut().enumerate() {
+        for (j, v) in diff.iter_mut().enumerate() {
+            *v = cols[j * n + i] - mu[j];
         }
+        *o = log_density_from_quad(coef, quad_form_lower(linv, diff, d));
     }
+}
+
+#[inline(always)]
+#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
+fn log_terms_fixed<const D: usize>(cols: &[f64], n: usize, c: usize, prep: &Prepared, out: &mut [f64]) {
     let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
-    let mut terms = vec![0.0; n];
-    for c in 0..k {
-        let mu: [f64; D] = std::array::from_fn(|j| prep.means[c * D + j]);
-        let l: [[f64; D]; D] = std::array::from_fn(|a| std::array::from_fn(|b| prep.linv[c * D * D + a * D + b]));
-        let coef = prep.log_coef[c];
-        for (i, out) in terms.iter_mut().enumerate() {
-            let diff: [f64; D] = std::array::from_fn(|j| col[j][i] - mu[j]);
-            *out = log_density_from_quad(coef, quad_form_fixed(&l, &diff));
-        }
-        for (r, t) in resp.chunks_exact_mut(k).zip(&terms) {
-            r[c] = *t;
-        }
+    let mu: [f64; D] = std::array::from_fn(|j| prep.means[c * D + j]);
+    let l: [[f64; D]; D] = std::array::from_fn(|a| std::array::from_fn(|b| prep.linv[c * D * D + a * D + b]));
+    let coef = prep.log_coef[c];
+    for (i, o) in out.iter_mut().enumerate() {
+        let diff: [f64; D] = std::array::from_fn(|j| col[j][i] - mu[j]);
+        *o = log_density_from_quad(coef, quad_form_fixed(&l, &diff));
     }
-    let mut acc = LogLikelihoodSum::default();
-    for r in resp.chunks_exact_mut(k) {
-        let max = r.iter().copied().fold(f64::NEG_INFINITY, |m, v| if v > m { v } else { m });
-        if max == f64::NEG_INFINITY {
-            return f64::NEG_INFINITY;
-        }
-        acc.add(max, normalise_row(r, max));
-    }
-    acc.total()
 }
 
-/// Accumulates `Σ_n (max_n + ln s_n)` with one logarithm per batch of rows: the
-/// factors `s_n ∈ [1, K]` are multiplied until the product passes `1e280`.
+/// Turns log terms into responsibilities: per sample, the maximum over components, `exp(term − max)`, their sum
+/// `s ≥ 1` (added in component order) and the division by it. Returns `Σ_i (max_i + ln s_i)`.
+#[inline(always)]
+#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
+fn normalise(n: usize, resp: &mut [f64], w: &mut EWork) -> f64 {
+    let (max, sum) = (&mut w.max[..n], &mut w.sum[..n]);
+    let mut comps = resp.chunks_exact_mut(n);
+    let Some(first) = comps.next() else { return f64::NEG_INFINITY };
+    max.copy_from_slice(first);
+    for r in resp.chunks_exact(n).skip(1) {
+        for (m, &v) in max.iter_mut().zip(r) {
+            *m = if v > *m { v } else { *m };
+        }
+    }
+    if max.contains(&f64::NEG_INFINITY) {
+        return f64::NEG_INFINITY;
+    }
+    sum.fill(0.0);
+    for r in resp.chunks_exact_mut(n) {
+        for ((v, &m), s) in r.iter_mut().zip(max.iter()).zip(sum.iter_mut()) {
+            *v = exp_nonpositive(*v - m);
+            *s += *v;
+        }
+    }
+    // The log-likelihood before `sum` turns into reciprocals: Σ max_i in lanes, Σ ln s_i as one logarithm per batch
+    // of factors in each lane.
+    let max_sum = lane_sum(n, |i| max[i]);
+    let mut logs: [LogProduct; LANES] = Default::default();
+    for (i, &v) in sum.iter().enumerate() {
+        logs[i % LANES].add(v);
+    }
+    let log_sum = (logs[0].total() + logs[1].total()) + (logs[2].total() + logs[3].total());
+    for v in sum.iter_mut() {
+        *v = 1.0 / *v;
+    }
+    for r in resp.chunks_exact_mut(n) {
+        for (v, &inv) in r.iter_mut().zip(sum.iter()) {
+            *v *= inv;
+        }
+    }
+    max_sum + log_sum
+}
+
+/// `Σ ln s` over factors `s ∈ [1, K]`, with one logarithm per batch: factors are multiplied until the product
+/// passes `1e280`.
 #[derive(Default)]
-pub(super) struct LogLikelihoodSum {
-    pub(super) max_sum: f64,
-    pub(super) log_sum: f64,
-    pub(super) product: Option<f64>,
+struct LogProduct {
+    log_sum: f64,
+    product: Option<f64>,
 }
 
-impl LogLikelihoodSum {
-    #[inline]
-    pub(super) fn add(&mut self, max: f64, s: f64) {
-        self.max_sum += max;
+impl LogProduct {
+    #[inline(always)]
+    #[allow(clippy::inline_always)]
+    fn add(&mut self, s: f64) {
         let p = self.product.map_or(s, |p| p * s);
         if p > 1e280 {
             self.log_sum += p.ln();
@@ -145,31 +274,17 @@ impl LogLikelihoodSum {
         }
     }
 
-    pub(super) fn total(&self) -> f64 {
-        self.max_sum + self.log_sum + self.product.map_or(0.0, f64::ln)
+    fn total(&self) -> f64 {
+        self.log_sum + self.product.map_or(0.0, f64::ln)
     }
 }
 
-/// Replaces log terms by `exp(v − max) / s` and returns `s = Σ exp(v − max)`, which is
-/// at least 1 because the maximal term contributes exp(0).
-#[inline]
-pub(super) fn normalise_row(r: &mut [f64], max: f64) -> f64 {
-    let mut s = 0.0;
-    for v in r.iter_mut() {
-        *v = exp_or_zero(*v - max);
-        s += *v;
-    }
-    let inv = 1.0 / s;
-    for v in r.iter_mut() {
-        *v *= inv;
-    }
-    s
-}
-
-/// M-step: weights, means and regularised covariances from responsibilities.
+/// M-step: weights, means and regularised covariances from responsibilities (component-major).
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
+#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
 pub(super) fn m_step(
-    rows: &[f64],
+    cols: &[f64],
     n: usize,
     d: usize,
     k: usize,
@@ -177,30 +292,24 @@ pub(super) fn m_step(
     reg: f64,
     s: &mut EmState,
     nk: &mut [f64],
-    diff: &mut [f64],
     iteration: usize,
 ) -> Result<(), GmmError> {
     let dd = d * d;
-    nk.fill(0.0);
-    for r in resp.chunks_exact(k) {
-        for (a, &v) in nk.iter_mut().zip(r) {
-            *a += v;
-        }
+    for (a, r) in nk.iter_mut().zip(resp.chunks_exact(n)) {
+        *a = lane_sum(n, |i| r[i]);
     }
     let min_nk = COLLAPSE_FRACTION * n as f64;
-    for (c, &w) in nk.iter().enumerate() {
+    for (c, &w) in nk.iter().enumerate().take(k) {
         if !(w >= min_nk && w > 0.0) {
             return Err(GmmError::ComponentCollapsed { component: c, iteration, weight: w });
         }
     }
-    s.means.fill(0.0);
-    s.covs.fill(0.0);
     match d {
-        1 => scatter_fixed::<1>(rows, k, resp, nk, &mut s.means, &mut s.covs),
-        2 => scatter_fixed::<2>(rows, k, resp, nk, &mut s.means, &mut s.covs),
-        3 => scatter_fixed::<3>(rows, k, resp, nk, &mut s.means, &mut s.covs),
-        4 => scatter_fixed::<4>(rows, k, resp, nk, &mut s.means, &mut s.covs),
-        _ => scatter_dyn(rows, n, d, k, resp, nk, &mut s.means, &mut s.covs, diff),
+        1 => scatter_fixed::<1>(cols, n, resp, nk, &mut s.means, &mut s.covs),
+        2 => scatter_fixed::<2>(cols, n, resp, nk, &mut s.means, &mut s.covs),
+        3 => scatter_fixed::<3>(cols, n, resp, nk, &mut s.means, &mut s.covs),
+        4 => scatter_fixed::<4>(cols, n, resp, nk, &mut s.means, &mut s.covs),
+        _ => scatter_dyn(cols, n, d, resp, nk, &mut s.means, &mut s.covs),
     }
     let total: f64 = nk.iter().sum();
     for ((cov, w), &n_c) in s.covs.chunks_exact_mut(dd).zip(&mut s.weights).zip(nk.iter()) {
@@ -218,92 +327,96 @@ pub(super) fn m_step(
     Ok(())
 }
 
-/// Weighted means (normalised by `nk`) and un-normalised weighted scatter about them
-/// (lower triangle only) for a run-time dimension.
-#[allow(clippy::too_many_arguments)]
+/// Weighted means (normalised by `nk`) and un-normalised weighted scatter about them (lower triangle) for a
+/// run-time dimension: one lane sum per quantity.
+#[inline(always)]
+#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
 pub(super) fn scatter_dyn(
-    rows: &[f64],
+    cols: &[f64],
     n: usize,
     d: usize,
-    k: usize,
     resp: &[f64],
     nk: &[f64],
     means: &mut [f64],
     covs: &mut [f64],
-    diff: &mut [f64],
 ) {
     let dd = d * d;
-    for i in 0..n {
-        let x = &rows[i * d..(i + 1) * d];
-        for c in 0..k {
-            let r = resp[i * k + c];
-            for (m, xi) in means[c * d..(c + 1) * d].iter_mut().zip(x) {
-                *m += r * xi;
-            }
+    for (c, (r, &w_total)) in resp.chunks_exact(n).zip(nk).enumerate() {
+        let inv = 1.0 / w_total;
+        for j in 0..d {
+            let x = &cols[j * n..(j + 1) * n];
+            means[c * d + j] = lane_sum(n, |i| r[i] * x[i]) * inv;
         }
-    }
-    for c in 0..k {
-        let inv = 1.0 / nk[c];
-        for m in &mut means[c * d..(c + 1) * d] {
-            *m *= inv;
-        }
-    }
-    for i in 0..n {
-        let x = &rows[i * d..(i + 1) * d];
-        for c in 0..k {
-            let r = resp[i * k + c];
-            for ((o, xi), mi) in diff.iter_mut().zip(x).zip(&means[c * d..(c + 1) * d]) {
-                *o = xi - mi;
-            }
-            let cov = &mut covs[c * dd..(c + 1) * dd];
-            for a in 0..d {
-                let ra = r * diff[a];
-                for (dst, db) in cov[a * d..=a * d + a].iter_mut().zip(diff.iter()) {
-                    *dst += ra * db;
-                }
+        let mu = &means[c * d..(c + 1) * d];
+        for a in 0..d {
+            let xa = &cols[a * n..(a + 1) * n];
+            for b in 0..=a {
+                let xb = &cols[b * n..(b + 1) * n];
+                covs[c * dd + a * d + b] = lane_sum(n, |i| r[i] * (xa[i] - mu[a]) * (xb[i] - mu[b]));
             }
         }
     }
 }
 
-/// [`scatter_dyn`] for a compile-time dimension; identical arithmetic and order (every
-/// accumulator sums over samples in ascending order), but component-major so that the
-/// accumulators stay in registers.
+/// [`scatter_dyn`] for a compile-time dimension, every quantity of a component accumulated in one pass over the
+/// samples; identical arithmetic and lane order.
+#[inline(always)]
+#[allow(clippy::inline_always)]
 pub(super) fn scatter_fixed<const D: usize>(
-    rows: &[f64],
-    k: usize,
+    cols: &[f64],
+    n: usize,
     resp: &[f64],
     nk: &[f64],
     means: &mut [f64],
     covs: &mut [f64],
 ) {
-    let (xs, _) = rows.as_chunks::<D>();
-    let (mus, _) = means.as_chunks_mut::<D>();
-    let (crows, _) = covs.as_chunks_mut::<D>();
-    let (cs, _) = crows.as_chunks_mut::<D>();
-    for (c, ((mu_out, cov_out), &w_total)) in mus.iter_mut().zip(cs.iter_mut()).zip(nk).enumerate() {
-        let weights = resp.iter().skip(c).step_by(k);
-        let mut mu = [0.0; D];
-        for (x, &w) in xs.iter().zip(weights.clone()) {
+    let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
+    let chunks: [&[[f64; LANES]]; D] = std::array::from_fn(|j| col[j].as_chunks::<LANES>().0);
+    let full = n - n % LANES;
+    for (c, (r, &w_total)) in resp.chunks_exact(n).zip(nk).enumerate() {
+        let (rc, _) = r.as_chunks::<LANES>();
+        let mut acc = [[0.0; LANES]; D];
+        for (ci, w) in rc.iter().enumerate() {
             for j in 0..D {
-                mu[j] += w * x[j];
-            }
-        }
-        let inv = 1.0 / w_total;
-        for v in &mut mu {
-            *v *= inv;
-        }
-        let mut cov = [[0.0; D]; D];
-        for (x, &w) in xs.iter().zip(weights) {
-            let diff: [f64; D] = std::array::from_fn(|j| x[j] - mu[j]);
-            for a in 0..D {
-                let ra = w * diff[a];
-                for b in 0..=a {
-                    cov[a][b] += ra * diff[b];
+                let x = &chunks[j][ci];
+                for l in 0..LANES {
+                    acc[j][l] += w[l] * x[l];
                 }
             }
         }
-        *mu_out = mu;
-        *cov_out = cov;
+        for i in full..n {
+            for j in 0..D {
+                acc[j][i - full] += r[i] * col[j][i];
+            }
+        }
+        let inv = 1.0 / w_total;
+        let mu: [f64; D] = std::array::from_fn(|j| combine(&acc[j]) * inv);
+        let mut sc = [[[0.0; LANES]; D]; D];
+        for (ci, w) in rc.iter().enumerate() {
+            let diff: [[f64; LANES]; D] = std::array::from_fn(|j| std::array::from_fn(|l| chunks[j][ci][l] - mu[j]));
+            for a in 0..D {
+                let ra: [f64; LANES] = std::array::from_fn(|l| w[l] * diff[a][l]);
+                for b in 0..=a {
+                    for l in 0..LANES {
+                        sc[a][b][l] += ra[l] * diff[b][l];
+                    }
+                }
+            }
+        }
+        for i in full..n {
+            let diff: [f64; D] = std::array::from_fn(|j| col[j][i] - mu[j]);
+            for a in 0..D {
+                let ra = r[i] * diff[a];
+                for b in 0..=a {
+                    sc[a][b][i - full] += ra * diff[b];
+                }
+            }
+        }
+        means[c * D..(c + 1) * D].copy_from_slice(&mu);
+        for a in 0..D {
+            for b in 0..=a {
+                covs[c * D * D + a * D + b] = combine(&sc[a][b]);
+            }
+        }
     }
 }

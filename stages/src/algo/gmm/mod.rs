@@ -15,8 +15,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::algo::gaussian::{
-    cholesky_lower, exp_or_zero, invert_lower, is_symmetric, log_density_from_quad, log_normaliser, quad_form_fixed,
-    quad_form_lower,
+    cholesky_lower, invert_lower, is_symmetric, log_density_from_quad, log_normaliser, quad_form_fixed, quad_form_lower,
 };
 use crate::algo::kmeans::{KMeansParams, kmeans_rows};
 

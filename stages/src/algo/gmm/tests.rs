@@ -1,7 +1,7 @@
 //! Tests of GMM fitting: recovery, monotone EM, determinism, closed forms, every error.
 
-use super::em::{run_em, state_from_labels, time_bin_labels};
-use super::kernels::{e_step_dyn, e_step_fixed, scatter_dyn, scatter_fixed};
+use super::em::{run_em, run_em_body, state_from_labels, time_bin_labels};
+use super::kernels::{EWork, e_step, e_step_dyn, exp_nonpositive, scatter_dyn, scatter_fixed, to_cols};
 use super::*;
 use crate::algo::gaussian;
 use rand::RngExt;
@@ -312,6 +312,7 @@ fn error_numerical_failure() {
     // A variance of 1e-300 and a sample 1e200 away: the squared distance overflows.
     let rows = [0.0, 1e200];
     let state = EmState { weights: vec![1.0], means: vec![0.0], covs: vec![1e-300] };
+    // With one column, rows and columns are the same buffer.
     let Err(e) = run_em(&rows, 2, 1, 1, &GmmFitParams::new(1), state) else {
         panic!("expected a numerical failure");
     };
@@ -366,27 +367,60 @@ fn error_invalid_model_names_component() {
 
 #[test]
 fn fixed_dimension_kernels_match_general_path_bitwise() {
-    let data = trajectories(3, 80, 13);
-    let (n, d, k) = (data.nrows(), 3, 4);
-    let rows = to_rows(&data).unwrap();
-    let labels = time_bin_labels(&rows, n, d, k, 0);
-    let state = state_from_labels(&rows, n, d, k, &labels, 1e-6).unwrap();
-    let mut prep = Prepared::new(k, d);
-    let mut l = vec![0.0; d * d];
-    prep.load(&state, k, d, &mut l).unwrap();
-    let mut diff = vec![0.0; d];
-    let (mut r1, mut r2) = (vec![0.0; n * k], vec![0.0; n * k]);
-    let ll1 = e_step_fixed::<3>(&rows, k, &prep, &mut r1);
-    let ll2 = e_step_dyn(&rows, n, d, k, &prep, &mut r2, &mut diff);
-    assert_eq!(ll1.to_bits(), ll2.to_bits());
-    assert!(r1.iter().zip(&r2).all(|(a, b)| a.to_bits() == b.to_bits()));
-    let nk: Vec<f64> = (0..k).map(|c| r1.iter().skip(c).step_by(k).sum()).collect();
-    let (mut m1, mut c1) = (vec![0.0; k * d], vec![0.0; k * d * d]);
-    let (mut m2, mut c2) = (vec![0.0; k * d], vec![0.0; k * d * d]);
-    scatter_fixed::<3>(&rows, k, &r1, &nk, &mut m1, &mut c1);
-    scatter_dyn(&rows, n, d, k, &r1, &nk, &mut m2, &mut c2, &mut diff);
-    assert!(m1.iter().zip(&m2).all(|(a, b)| a.to_bits() == b.to_bits()));
-    assert!(c1.iter().zip(&c2).all(|(a, b)| a.to_bits() == b.to_bits()));
+    for (d, n) in [(1, 7), (2, 81), (3, 240), (4, 243)] {
+        let data = DMatrix::from_fn(n, d, |r, c| ((r * 7 + c * 3) as f64 * 0.37).sin() + (r as f64) / n as f64);
+        let k = 4;
+        let rows = to_rows(&data).unwrap();
+        let cols = to_cols(&rows, n, d);
+        let labels = time_bin_labels(&rows, n, d, k, 0);
+        let state = state_from_labels(&cols, n, d, k, &labels, 1e-6).unwrap();
+        let mut prep = Prepared::new(k, d);
+        let mut l = vec![0.0; d * d];
+        prep.load(&state, k, d, &mut l).unwrap();
+        let mut w = EWork::new(n, d);
+        let (mut r1, mut r2) = (vec![0.0; n * k], vec![0.0; n * k]);
+        let ll1 = e_step(&cols, n, d, k, &prep, &mut r1, &mut w);
+        let ll2 = e_step_dyn(&cols, n, d, k, &prep, &mut r2, &mut w);
+        assert_eq!(ll1.to_bits(), ll2.to_bits(), "d = {d}");
+        assert!(r1.iter().zip(&r2).all(|(a, b)| a.to_bits() == b.to_bits()), "d = {d}");
+        let nk: Vec<f64> = r1.chunks_exact(n).map(|r| r.iter().sum()).collect();
+        let (mut m1, mut c1) = (vec![0.0; k * d], vec![0.0; k * d * d]);
+        let (mut m2, mut c2) = (vec![0.0; k * d], vec![0.0; k * d * d]);
+        match d {
+            1 => scatter_fixed::<1>(&cols, n, &r1, &nk, &mut m1, &mut c1),
+            2 => scatter_fixed::<2>(&cols, n, &r1, &nk, &mut m1, &mut c1),
+            3 => scatter_fixed::<3>(&cols, n, &r1, &nk, &mut m1, &mut c1),
+            _ => scatter_fixed::<4>(&cols, n, &r1, &nk, &mut m1, &mut c1),
+        }
+        scatter_dyn(&cols, n, d, &r1, &nk, &mut m2, &mut c2);
+        assert!(m1.iter().zip(&m2).all(|(a, b)| a.to_bits() == b.to_bits()), "d = {d}");
+        assert!(c1.iter().zip(&c2).all(|(a, b)| a.to_bits() == b.to_bits()), "d = {d}");
+        // The lane sums are sums: the scatter agrees with a plain two-pass computation to rounding.
+        for c in 0..k {
+            let r = &r1[c * n..(c + 1) * n];
+            for j in 0..d {
+                let mean = (0..n).map(|i| r[i] * rows[i * d + j]).sum::<f64>() / nk[c];
+                assert!((mean - m1[c * d + j]).abs() <= 1e-12 * (1.0 + mean.abs()), "d = {d}");
+            }
+        }
+    }
+}
+
+#[test]
+fn exp_kernel_is_within_two_ulp_of_libm() {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+    let mut worst = 0.0_f64;
+    let grid = (0..20_000).map(|i| -708.0 * f64::from(i) / 20_000.0);
+    let random = (0..20_000).map(|_| -rng.random::<f64>() * 40.0);
+    for x in grid.chain(random).chain([0.0, -1e-300, -0.5 * std::f64::consts::LN_2, -708.0]) {
+        let (got, want) = (exp_nonpositive(x), x.exp());
+        let ulp = f64::from_bits(want.to_bits() + 1) - want;
+        worst = worst.max((got - want).abs() / ulp);
+    }
+    assert!(worst <= 2.0, "worst error {worst} ulp");
+    assert_eq!(exp_nonpositive(0.0).to_bits(), 1.0_f64.to_bits());
+    assert_eq!(exp_nonpositive(-708.5), 0.0);
+    assert_eq!(exp_nonpositive(f64::NEG_INFINITY), 0.0);
 }
 
 #[test]
@@ -409,4 +443,40 @@ fn general_dimension_path_fits_and_is_monotone() {
     let mut m0: Vec<f64> = model.means.iter().map(|m| m[0]).collect();
     m0.sort_by(f64::total_cmp);
     assert!(m0[0].abs() < 0.3 && (m0[1] - 4.0).abs() < 0.3, "{m0:?}");
+}
+
+#[test]
+#[allow(unsafe_code)]
+fn every_instruction_set_version_of_the_em_loop_gives_the_same_bits() {
+    // `run_em` dispatches on the CPU; `run_em_body` is the baseline copy; each copy this CPU can run is compared.
+    for d in [2, 3, 5] {
+        let data = DMatrix::from_fn(301, d, |r, c| ((r * 5 + c * 11) as f64 * 0.13).cos() + (r as f64) / 301.0);
+        let (n, k) = (data.nrows(), 3);
+        let rows = to_rows(&data).unwrap();
+        let cols = to_cols(&rows, n, d);
+        let labels = time_bin_labels(&rows, n, d, k, 0);
+        let state = state_from_labels(&cols, n, d, k, &labels, 1e-6).unwrap();
+        let mut p = GmmFitParams::new(k);
+        p.tol = 0.0;
+        p.max_iter = 30;
+        let bits = |o: &super::em::RunOutcome| {
+            let s = &o.state;
+            s.means.iter().chain(&s.covs).chain(&s.weights).chain([&o.ll]).map(|v| v.to_bits()).collect::<Vec<_>>()
+        };
+        let base = bits(&run_em_body(&cols, n, d, k, &p, state.clone()).unwrap());
+        assert_eq!(bits(&run_em(&cols, n, d, k, &p, state.clone()).unwrap()), base, "d = {d}");
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked above).
+                let o = unsafe { super::em::run_em_avx2(&cols, n, d, k, &p, state.clone()) }.unwrap();
+                assert_eq!(bits(&o), base, "AVX2, d = {d}");
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F (checked above).
+                let o = unsafe { super::em::run_em_avx512(&cols, n, d, k, &p, state.clone()) }.unwrap();
+                assert_eq!(bits(&o), base, "AVX-512F, d = {d}");
+            }
+        }
+    }
 }
