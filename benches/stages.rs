@@ -238,6 +238,10 @@ fn main() {
                 .collect(),
         );
         let (n, d) = x.shape();
+        // The local optimum depends on the k-means++ draw: the log-likelihood per sample over seeds 0-4.
+        let mut lls: Vec<f64> =
+            (0..5).map(|seed| fit_gmm(&x, &p, seed).expect("fit").1.log_likelihood / n as f64).collect();
+        lls.sort_by(f64::total_cmp);
         let flops = flops_per_sample_component(d) * (n * ds.k) as f64 * (iterations as f64 + 1.0);
         println!(
             "  {:<8} {n} × {d}, K = {}: gmm stage {:.2} ms ({iterations} EM iterations, log-likelihood {:.1}, {:.4} per sample); \
@@ -250,6 +254,10 @@ fn main() {
             ms(kernel),
             ms(median(gmr)),
             ms(median(runs)),
+        );
+        println!(
+            "           fit over k-means seeds 0-4: log-likelihood per sample median {:.4}, worst {:.4}",
+            lls[2], lls[0]
         );
         let (lanes, isa) = lanes();
         if let Some(mhz) = clock_mhz() {

@@ -559,6 +559,30 @@ mod tests {
     }
 
     #[test]
+    fn deferred_syncs_publish_at_once_and_end_when_everything_is_synced() {
+        let dir = tempfile::tempdir().unwrap();
+        let scope = DeferredSyncs::begin();
+        assert!(deferring());
+        let paths: Vec<PathBuf> = (0..20).map(|i| dir.path().join(format!("s{}/f{i}.json", i % 3))).collect();
+        for (i, p) in paths.iter().enumerate() {
+            write_atomic_in(dir.path(), p, format!("{i}").as_bytes()).unwrap();
+            // Published by the rename, before any fsync.
+            assert_eq!(fs::read(p).unwrap(), format!("{i}").as_bytes());
+        }
+        // A file removed before its turn (a dropped temp, `gc`) has nothing left to sync and is no error.
+        fs::remove_file(&paths[0]).unwrap();
+        sync_path(&dir.path().join("gone")).unwrap();
+        scope.finish().unwrap();
+        let names: Vec<_> = fs::read_dir(dir.path().join("s1")).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 7, "no temp file left: {names:?}");
+        // Dropping a scope without `finish` waits too.
+        let scope = DeferredSyncs::begin();
+        write_atomic_in(dir.path(), &paths[1], b"again").unwrap();
+        drop(scope);
+        assert_eq!(fs::read(&paths[1]).unwrap(), b"again");
+    }
+
+    #[test]
     #[cfg(unix)]
     fn never_writes_through_a_planted_link() {
         let dir = tempfile::tempdir().unwrap();
