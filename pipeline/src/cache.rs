@@ -449,10 +449,16 @@ fn is_hex(s: &str, len: usize) -> bool {
     s.len() == len && s.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
 }
 
-/// A run killed while writing leaves a temp file in the shard; the next writer there tidies up.
+/// A run killed while writing leaves a temp file in the shard; the next process that writes there tidies up (once
+/// per shard and process: listing a shard on every write would cost more the larger the cache grows).
 fn sweep_shard(path: &Path) {
+    static SWEPT: std::sync::Mutex<std::collections::BTreeSet<PathBuf>> =
+        std::sync::Mutex::new(std::collections::BTreeSet::new());
     if let Some(dir) = path.parent() {
-        remove_stale_temps(dir, |_| true);
+        let first = SWEPT.lock().map_or(true, |mut s| s.insert(dir.to_path_buf()));
+        if first {
+            remove_stale_temps(dir, |_| true);
+        }
     }
 }
 

@@ -175,7 +175,8 @@ impl TypedStage for Gmm {
     type Params = Params;
     const KIND: &'static str = "gmm";
     // 2: with `select: reproduction`, each candidate records the error of every left-out demo.
-    // 3: the vectorized EM kernels (lane sums, a polynomial exponential) change the last bits of every fit.
+    // 3: the vectorized EM kernels (lane sums, a polynomial exponential) change the last bits of every fit; k-means
+    // init seeds by greedy k-means++.
     const VERSION: u32 = 3;
     const SUMMARY: &'static str =
         "Fits one GMM per frame over (time, constraint) by EM; K chosen by held-out demos or BIC";

@@ -1,4 +1,4 @@
-//! k-means clustering: k-means++ seeding followed by Lloyd iterations. Pure: no IO, no
+//! k-means clustering: greedy k-means++ seeding followed by Lloyd iterations. Pure: no IO, no
 //! threads, no hidden RNG — all randomness comes from the caller's generator, so a given
 //! seed reproduces the result bit for bit.
 //!
@@ -179,9 +179,10 @@ pub(crate) fn kmeans_rows<R: Rng + ?Sized>(
     KMeansRows { labels, centers, inertia, iterations, converged }
 }
 
-/// k-means++ seeding (Arthur & Vassilvitskii, 2007): the first centre is a uniformly
-/// drawn sample, each further one a sample drawn with probability proportional to its
-/// squared distance to the nearest chosen centre.
+/// Greedy k-means++ seeding (Arthur & Vassilvitskii, 2007, §5): the first centre is a uniformly drawn sample; for
+/// each further one, `2 + ⌊ln k⌋` candidates are drawn with probability proportional to their squared distance to
+/// the nearest chosen centre, and the candidate that leaves the smallest total squared distance is kept (lowest draw
+/// on ties). More candidates per centre make poor starts rarer than with one draw (scikit-learn seeds the same way).
 fn seed_plus_plus<R: Rng + ?Sized>(rows: &[f64], n: usize, d: usize, k: usize, rng: &mut R) -> Vec<f64> {
     let mut centers = vec![0.0; k * d];
     let mut chosen = Vec::with_capacity(k);
@@ -189,41 +190,57 @@ fn seed_plus_plus<R: Rng + ?Sized>(rows: &[f64], n: usize, d: usize, k: usize, r
     chosen.push(first);
     centers[..d].copy_from_slice(&rows[first * d..(first + 1) * d]);
     let mut dist: Vec<f64> = (0..n).map(|i| sq_dist(&rows[i * d..(i + 1) * d], &centers[..d])).collect();
+    // ⌊ln k⌋ for k ≥ 1 is small and non-negative.
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    let trials = 2 + (k as f64).ln().floor() as usize;
+    let mut trial_dist = vec![0.0; n];
+    let mut best_dist = vec![0.0; n];
     for c in 1..k {
         let total: f64 = dist.iter().sum();
         let pick = if total > 0.0 {
-            let u = rng.random::<f64>() * total;
-            let mut acc = 0.0;
-            let mut pick = None;
-            let mut last_positive = 0;
-            for (i, &w) in dist.iter().enumerate() {
-                if w > 0.0 {
-                    last_positive = i;
-                    acc += w;
-                    if acc > u {
-                        pick = Some(i);
-                        break;
-                    }
+            let mut best: Option<(usize, f64)> = None;
+            for _ in 0..trials {
+                let candidate = draw_proportional(&dist, rng.random::<f64>() * total);
+                let src = &rows[candidate * d..(candidate + 1) * d];
+                let mut potential = 0.0;
+                for (i, (t, &di)) in trial_dist.iter_mut().zip(&dist).enumerate() {
+                    let v = sq_dist(&rows[i * d..(i + 1) * d], src);
+                    *t = if v < di { v } else { di };
+                    potential += *t;
+                }
+                if best.is_none_or(|(_, p)| potential < p) {
+                    best = Some((candidate, potential));
+                    std::mem::swap(&mut best_dist, &mut trial_dist);
                 }
             }
-            // Rounding can leave `acc` marginally below `u`; fall back to the last
-            // sample with positive weight.
-            pick.unwrap_or(last_positive)
+            let (pick, _) = best.unwrap_or((0, 0.0));
+            std::mem::swap(&mut dist, &mut best_dist);
+            pick
         } else {
             // Every sample coincides with a chosen centre: take the lowest unused index.
             (0..n).find(|i| !chosen.contains(i)).unwrap_or(0)
         };
         chosen.push(pick);
-        let src = &rows[pick * d..(pick + 1) * d];
-        centers[c * d..(c + 1) * d].copy_from_slice(src);
-        for (i, di) in dist.iter_mut().enumerate() {
-            let v = sq_dist(&rows[i * d..(i + 1) * d], src);
-            if v < *di {
-                *di = v;
+        centers[c * d..(c + 1) * d].copy_from_slice(&rows[pick * d..(pick + 1) * d]);
+    }
+    centers
+}
+
+/// The sample at which the running sum of the weights first exceeds `u` (`0 ≤ u < Σ w`); rounding can leave the
+/// sum marginally below `u`, and then the last sample with positive weight is taken.
+fn draw_proportional(weights: &[f64], u: f64) -> usize {
+    let mut acc = 0.0;
+    let mut last_positive = 0;
+    for (i, &w) in weights.iter().enumerate() {
+        if w > 0.0 {
+            last_positive = i;
+            acc += w;
+            if acc > u {
+                return i;
             }
         }
     }
-    centers
+    last_positive
 }
 
 /// Assigns every sample to its nearest centre (lowest index on ties); returns inertia.
