@@ -84,12 +84,7 @@ fn data_sets() -> Vec<DataSet> {
 /// The samples the `gmm` stage fits: (t, constraint) of every demo, demo after demo.
 fn samples(c: &Constraints) -> nalgebra::DMatrix<f64> {
     let f = &c.frames[0];
-    let rows: Vec<Vec<f64>> = f
-        .demos
-        .iter()
-        .flat_map(|d| d.iter().zip(&c.time_secs).map(|(p, &t)| std::iter::once(t).chain(p.iter().copied()).collect()))
-        .collect();
-    nalgebra::DMatrix::from_fn(rows.len(), c.dims + 1, |r, j| rows[r][j])
+    stages::algo::select::rows(&c.time_secs, &f.demos, &(0..f.demos.len()).collect::<Vec<_>>())
 }
 
 fn write_csv(name: &str, x: &nalgebra::DMatrix<f64>) {

@@ -275,8 +275,8 @@ pub(crate) fn assign(
     inertia
 }
 
-/// Row-major samples as columns (`cols[j·n + i]`).
-fn to_cols(rows: &[f64], n: usize, d: usize) -> Vec<f64> {
+/// Row-major `n × d` samples as columns (`cols[j·n + i]`); the EM kernels use the same layout.
+pub(crate) fn to_cols(rows: &[f64], n: usize, d: usize) -> Vec<f64> {
     let mut cols = vec![0.0; n * d];
     for (i, x) in rows.chunks_exact(d).enumerate() {
         for (j, v) in x.iter().enumerate() {

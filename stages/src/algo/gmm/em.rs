@@ -1,10 +1,11 @@
 //! The EM iterations on flat row-major buffers: initialization (time bins or k-means), restarts, stopping.
 
-use super::kernels::{EWork, e_step, m_step, to_cols};
+use super::kernels::{EWork, e_step, m_step};
 use super::{
     DMatrix, GmmError, GmmFitParams, GmmInit, KMEANS_INIT_MAX_ITER, KMeansParams, SeedableRng, Xoshiro256PlusPlus,
     cholesky_lower, invert_lower, kmeans_rows, log_normaliser, restart_seed,
 };
+use crate::algo::kmeans::to_cols;
 
 /// Mixture parameters: `weights[k]`, `means[k·d + i]`, `covs[k·d·d + i·d + j]`.
 #[derive(Debug, Clone)]

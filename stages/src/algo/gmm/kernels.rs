@@ -79,17 +79,6 @@ fn combine(acc: &[f64; LANES]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
-/// Row-major `n × d` samples as columns.
-pub(super) fn to_cols(rows: &[f64], n: usize, d: usize) -> Vec<f64> {
-    let mut cols = vec![0.0; n * d];
-    for (i, x) in rows.chunks_exact(d).enumerate() {
-        for (j, v) in x.iter().enumerate() {
-            cols[j * n + i] = *v;
-        }
-    }
-    cols
-}
-
 /// Log terms `ln π_c + ln N(x | μ_c, Σ_c)` of one sample written into `lp`; returns their maximum
 /// (`-inf` when every component gives zero density).
 #[inline]

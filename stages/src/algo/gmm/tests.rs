@@ -1,9 +1,10 @@
 //! Tests of GMM fitting: recovery, monotone EM, determinism, closed forms, every error.
 
 use super::em::{run_em, run_em_body, state_from_labels, time_bin_labels};
-use super::kernels::{EWork, e_step, e_step_dyn, exp_nonpositive, scatter_dyn, scatter_fixed, to_cols};
+use super::kernels::{EWork, e_step, e_step_dyn, exp_nonpositive, scatter_dyn, scatter_fixed};
 use super::*;
 use crate::algo::gaussian;
+use crate::algo::kmeans::to_cols;
 use rand::RngExt;
 
 /// Standard normal draw by Box–Muller.
