@@ -107,17 +107,13 @@ pub fn kmeans<R: Rng + ?Sized>(
     if n < params.k {
         return Err(KMeansError::TooFewSamples { samples: n, k: params.k });
     }
-    let mut rows = vec![0.0; n * d];
-    for r in 0..n {
-        for c in 0..d {
-            let v = data[(r, c)];
-            if !v.is_finite() {
-                return Err(KMeansError::NonFiniteData { row: r, col: c });
-            }
-            rows[r * d + c] = v;
-        }
+    // The first non-finite entry in reading order (row by row).
+    if let Some((row, col)) = (0..n).flat_map(|r| (0..d).map(move |c| (r, c))).find(|&(r, c)| !data[(r, c)].is_finite())
+    {
+        return Err(KMeansError::NonFiniteData { row, col });
     }
-    let out = kmeans_rows(&rows, n, d, params, rng);
+    // nalgebra stores a matrix by column: its slice is the column-major layout the kernels use.
+    let out = kmeans_cols(data.as_slice(), n, d, params, rng);
     Ok(KMeansResult {
         labels: out.labels,
         centers: DMatrix::from_row_slice(params.k, d, &out.centers),
@@ -128,10 +124,13 @@ pub fn kmeans<R: Rng + ?Sized>(
 }
 
 // ---------------------------------------------------------------------------------------
-// Crate-internal implementation on row-major storage.
+// Crate-internal implementation on column-major storage (`cols[j·n + i]`, the layout of the EM kernels): every loop
+// runs over contiguous samples, and every sum over samples is a fixed-order lane sum, so that the loops vectorize
+// and the bits do not depend on the instruction set. The functions are inlined into the caller, so that each
+// instruction-set copy of the GMM fit (`gmm::em`) carries its own copy of k-means.
 // ---------------------------------------------------------------------------------------
 
-/// Result of [`kmeans_rows`]; `centers` is row-major `k × d`.
+/// Result of [`kmeans_cols`]; `centers` is row-major `k × d`.
 #[derive(Debug, Clone)]
 pub(crate) struct KMeansRows {
     pub(crate) labels: Vec<usize>,
@@ -141,33 +140,84 @@ pub(crate) struct KMeansRows {
     pub(crate) converged: bool,
 }
 
-/// k-means on validated row-major data: finite, `d ≥ 1`, `1 ≤ k ≤ n`, `max_iter ≥ 1`,
-/// finite non-negative `tol`.
-pub(crate) fn kmeans_rows<R: Rng + ?Sized>(
-    rows: &[f64],
+/// Partial sums of [`lane_sum`].
+const LANES: usize = 8;
+/// Samples per block of [`Blocks`].
+const BLOCK: usize = 256;
+
+/// Sum of `xs` into [`LANES`] partial sums, added pairwise in a fixed order.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn lane_sum(xs: &[f64]) -> f64 {
+    let (chunks, tail) = xs.as_chunks::<LANES>();
+    let mut acc = [0.0; LANES];
+    for x in chunks {
+        for l in 0..LANES {
+            acc[l] += x[l];
+        }
+    }
+    for (a, &x) in acc.iter_mut().zip(tail) {
+        *a += x;
+    }
+    combine(&acc)
+}
+
+/// Sum of the `xs` whose label is `c`, in the partial sums of [`lane_sum`] (a sample of another cluster adds 0: its
+/// bits are masked off, which the compiler keeps branch-free, unlike a select between a load and 0).
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn masked_lane_sum(xs: &[f64], labels: &[usize], c: usize) -> f64 {
+    let (chunks, tail) = xs.as_chunks::<LANES>();
+    let (label_chunks, label_tail) = labels[..xs.len()].as_chunks::<LANES>();
+    let mut acc = [0.0; LANES];
+    for (x, l) in chunks.iter().zip(label_chunks) {
+        for t in 0..LANES {
+            acc[t] += keep_if(x[t], l[t] == c);
+        }
+    }
+    for ((a, &x), &l) in acc.iter_mut().zip(tail).zip(label_tail) {
+        *a += keep_if(x, l == c);
+    }
+    combine(&acc)
+}
+
+/// `x` where `keep`, else +0.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn keep_if(x: f64, keep: bool) -> f64 {
+    f64::from_bits(x.to_bits() & u64::from(keep).wrapping_neg())
+}
+
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn combine(acc: &[f64; LANES]) -> f64 {
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+}
+
+/// k-means on validated column-major data: finite, `d ≥ 1`, `1 ≤ k ≤ n`, `max_iter ≥ 1`, finite non-negative `tol`.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+pub(crate) fn kmeans_cols<R: Rng + ?Sized>(
+    cols: &[f64],
     n: usize,
     d: usize,
     params: &KMeansParams,
     rng: &mut R,
 ) -> KMeansRows {
     let k = params.k;
-    let mut centers = seed_plus_plus(rows, n, d, k, rng);
-    let tol_abs = params.tol * mean_variance(rows, n, d);
+    let mut centers = seed_plus_plus(cols, n, d, k, rng);
+    let tol_abs = params.tol * mean_variance(cols, n, d);
     let mut labels = vec![0usize; n];
     let mut dist = vec![0.0; n];
+    let mut scratch = vec![0.0; n];
     let mut new_centers = vec![0.0; k * d];
     let mut counts = vec![0usize; k];
     let mut iterations = 0;
     let mut converged = false;
-    let cols = (1..=4).contains(&d).then(|| to_cols(rows, n, d));
-    let assign = |centers: &[f64], labels: &mut [usize], dist: &mut [f64]| match &cols {
-        Some(cols) => assign_cols(cols, n, d, centers, k, labels, dist),
-        None => assign(rows, n, d, centers, k, labels, dist),
-    };
     while iterations < params.max_iter {
         iterations += 1;
-        assign(&centers, &mut labels, &mut dist);
-        update_centers(rows, n, d, k, &mut labels, &mut dist, &mut new_centers, &mut counts, &centers);
+        assign(cols, n, d, &centers, k, &mut labels, &mut dist, &mut scratch);
+        update_centers(cols, n, d, k, &mut labels, &mut dist, &mut new_centers, &mut counts, &centers);
         let shift: f64 = centers.iter().zip(&new_centers).map(|(a, b)| (a - b) * (a - b)).sum();
         std::mem::swap(&mut centers, &mut new_centers);
         if shift <= tol_abs {
@@ -175,7 +225,7 @@ pub(crate) fn kmeans_rows<R: Rng + ?Sized>(
             break;
         }
     }
-    let inertia = assign(&centers, &mut labels, &mut dist);
+    let inertia = assign(cols, n, d, &centers, k, &mut labels, &mut dist, &mut scratch);
     KMeansRows { labels, centers, inertia, iterations, converged }
 }
 
@@ -183,31 +233,36 @@ pub(crate) fn kmeans_rows<R: Rng + ?Sized>(
 /// each further one, `2 + ⌊ln k⌋` candidates are drawn with probability proportional to their squared distance to
 /// the nearest chosen centre, and the candidate that leaves the smallest total squared distance is kept (lowest draw
 /// on ties). More candidates per centre make poor starts rarer than with one draw (scikit-learn seeds the same way).
-fn seed_plus_plus<R: Rng + ?Sized>(rows: &[f64], n: usize, d: usize, k: usize, rng: &mut R) -> Vec<f64> {
+/// Returns the centres row-major, `k × d`.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn seed_plus_plus<R: Rng + ?Sized>(cols: &[f64], n: usize, d: usize, k: usize, rng: &mut R) -> Vec<f64> {
+    let sample = |i: usize| -> Vec<f64> { (0..d).map(|j| cols[j * n + i]).collect() };
     let mut centers = vec![0.0; k * d];
     let mut chosen = Vec::with_capacity(k);
     let first = rng.random_range(0..n);
     chosen.push(first);
-    centers[..d].copy_from_slice(&rows[first * d..(first + 1) * d]);
-    let mut dist: Vec<f64> = (0..n).map(|i| sq_dist(&rows[i * d..(i + 1) * d], &centers[..d])).collect();
+    centers[..d].copy_from_slice(&sample(first));
+    let mut dist = vec![0.0; n];
+    sq_dists(cols, n, d, &centers[..d], &mut dist);
     // ⌊ln k⌋ for k ≥ 1 is small and non-negative.
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     let trials = 2 + (k as f64).ln().floor() as usize;
     let mut trial_dist = vec![0.0; n];
     let mut best_dist = vec![0.0; n];
+    let mut blocks = Blocks::default();
     for c in 1..k {
-        let total: f64 = dist.iter().sum();
+        blocks.load(&dist);
+        let total = blocks.total();
         let pick = if total > 0.0 {
             let mut best: Option<(usize, f64)> = None;
             for _ in 0..trials {
-                let candidate = draw_proportional(&dist, rng.random::<f64>() * total);
-                let src = &rows[candidate * d..(candidate + 1) * d];
-                let mut potential = 0.0;
-                for (i, (t, &di)) in trial_dist.iter_mut().zip(&dist).enumerate() {
-                    let v = sq_dist(&rows[i * d..(i + 1) * d], src);
-                    *t = if v < di { v } else { di };
-                    potential += *t;
+                let candidate = blocks.draw(&dist, rng.random::<f64>() * total);
+                sq_dists(cols, n, d, &sample(candidate), &mut trial_dist);
+                for (t, &di) in trial_dist.iter_mut().zip(&dist) {
+                    *t = if *t < di { *t } else { di };
                 }
+                let potential = lane_sum(&trial_dist);
                 if best.is_none_or(|(_, p)| potential < p) {
                     best = Some((candidate, potential));
                     std::mem::swap(&mut best_dist, &mut trial_dist);
@@ -221,58 +276,64 @@ fn seed_plus_plus<R: Rng + ?Sized>(rows: &[f64], n: usize, d: usize, k: usize, r
             (0..n).find(|i| !chosen.contains(i)).unwrap_or(0)
         };
         chosen.push(pick);
-        centers[c * d..(c + 1) * d].copy_from_slice(&rows[pick * d..(pick + 1) * d]);
+        centers[c * d..(c + 1) * d].copy_from_slice(&sample(pick));
     }
     centers
 }
 
-/// The sample at which the running sum of the weights first exceeds `u` (`0 ≤ u < Σ w`); rounding can leave the
-/// sum marginally below `u`, and then the last sample with positive weight is taken.
-fn draw_proportional(weights: &[f64], u: f64) -> usize {
-    let mut acc = 0.0;
-    let mut last_positive = 0;
-    for (i, &w) in weights.iter().enumerate() {
-        if w > 0.0 {
-            last_positive = i;
-            acc += w;
-            if acc > u {
-                return i;
-            }
-        }
-    }
-    last_positive
+/// Weights summed in blocks of [`BLOCK`] samples, so that a draw proportional to the weights walks the blocks and
+/// then one block, instead of adding every weight in sequence.
+#[derive(Default)]
+struct Blocks {
+    sums: Vec<f64>,
 }
 
-/// Assigns every sample to its nearest centre (lowest index on ties); returns inertia.
-pub(crate) fn assign(
-    rows: &[f64],
-    n: usize,
-    d: usize,
-    centers: &[f64],
-    k: usize,
-    labels: &mut [usize],
-    dist: &mut [f64],
-) -> f64 {
-    if (1..=4).contains(&d) {
-        return assign_cols(&to_cols(rows, n, d), n, d, centers, k, labels, dist);
+impl Blocks {
+    #[inline(always)]
+    #[allow(clippy::inline_always)]
+    fn load(&mut self, weights: &[f64]) {
+        self.sums.clear();
+        self.sums.extend(weights.chunks(BLOCK).map(lane_sum));
     }
-    let mut inertia = 0.0;
-    for i in 0..n {
-        let x = &rows[i * d..(i + 1) * d];
-        let mut best = 0;
-        let mut best_d = f64::INFINITY;
-        for c in 0..k {
-            let v = sq_dist(x, &centers[c * d..(c + 1) * d]);
-            if v < best_d {
-                best_d = v;
-                best = c;
+
+    fn total(&self) -> f64 {
+        self.sums.iter().sum()
+    }
+
+    /// The sample at which the running sum of the weights (block sums, then the weights within the block) first
+    /// exceeds `u` (`0 ≤ u < Σ w`); rounding can leave the sum marginally below `u`, and then the last sample with
+    /// positive weight is taken.
+    fn draw(&self, weights: &[f64], u: f64) -> usize {
+        let mut acc = 0.0;
+        for (b, &s) in self.sums.iter().enumerate() {
+            if acc + s > u {
+                for (i, &w) in weights.iter().enumerate().skip(b * BLOCK).take(BLOCK) {
+                    acc += w;
+                    if w > 0.0 && acc > u {
+                        return i;
+                    }
+                }
+            } else {
+                acc += s;
             }
         }
-        labels[i] = best;
-        dist[i] = best_d;
-        inertia += best_d;
+        weights.iter().rposition(|&w| w > 0.0).unwrap_or(0)
     }
-    inertia
+}
+
+/// Squared distances of every sample to `point` (`d` values), one dimension at a time: per sample the same
+/// additions in the same order as a sum over its dimensions.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn sq_dists(cols: &[f64], n: usize, d: usize, point: &[f64], out: &mut [f64]) {
+    let out = &mut out[..n];
+    out.fill(0.0);
+    for (j, &p) in point.iter().enumerate().take(d) {
+        for (o, &x) in out.iter_mut().zip(&cols[j * n..(j + 1) * n]) {
+            let t = x - p;
+            *o += t * t;
+        }
+    }
 }
 
 /// Row-major `n × d` samples as columns (`cols[j·n + i]`); the EM kernels use the same layout.
@@ -286,8 +347,12 @@ pub(crate) fn to_cols(rows: &[f64], n: usize, d: usize) -> Vec<f64> {
     cols
 }
 
-/// [`assign`] on column-major data (`cols[j·n + i]`, `d` from 1 to 4).
-fn assign_cols(
+/// Assigns every sample to its nearest centre (lowest index on ties); returns the inertia. `scratch` holds `n`
+/// values for dimensions above 4.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn assign(
     cols: &[f64],
     n: usize,
     d: usize,
@@ -295,17 +360,42 @@ fn assign_cols(
     k: usize,
     labels: &mut [usize],
     dist: &mut [f64],
+    scratch: &mut [f64],
 ) -> f64 {
+    let (labels, dist) = (&mut labels[..n], &mut dist[..n]);
+    dist.fill(f64::INFINITY);
+    labels.fill(0);
     match d {
         1 => assign_fixed::<1>(cols, n, centers, k, labels, dist),
         2 => assign_fixed::<2>(cols, n, centers, k, labels, dist),
         3 => assign_fixed::<3>(cols, n, centers, k, labels, dist),
-        _ => assign_fixed::<4>(cols, n, centers, k, labels, dist),
+        4 => assign_fixed::<4>(cols, n, centers, k, labels, dist),
+        _ => {
+            for (c, center) in centers.chunks_exact(d).enumerate().take(k) {
+                sq_dists(cols, n, d, center, scratch);
+                keep_nearer(c, &scratch[..n], labels, dist);
+            }
+        }
+    }
+    lane_sum(dist)
+}
+
+/// Where `v` is below the best distance so far, centre `c` becomes the label. Selects, not a branch, so that the
+/// loop vectorizes; a tie keeps the lower centre.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn keep_nearer(c: usize, v: &[f64], labels: &mut [usize], dist: &mut [f64]) {
+    for ((label, best), &v) in labels.iter_mut().zip(dist.iter_mut()).zip(v) {
+        let better = v < *best;
+        *best = if better { v } else { *best };
+        *label = if better { c } else { *label };
     }
 }
 
-/// [`assign`] for a compile-time dimension on columns: the same arithmetic in the same order per sample (so the
-/// same labels and distances, bit for bit), centre by centre over all samples so that the loop vectorizes.
+/// [`assign`] for a compile-time dimension: the distance to each centre of all samples in one pass, the same
+/// arithmetic in the same order per sample as [`sq_dists`].
+#[inline(always)]
+#[allow(clippy::inline_always)]
 fn assign_fixed<const D: usize>(
     cols: &[f64],
     n: usize,
@@ -313,12 +403,9 @@ fn assign_fixed<const D: usize>(
     k: usize,
     labels: &mut [usize],
     dist: &mut [f64],
-) -> f64 {
+) {
     let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
     let (cs, _) = centers.as_chunks::<D>();
-    let (labels, dist) = (&mut labels[..n], &mut dist[..n]);
-    dist.fill(f64::INFINITY);
-    labels.fill(0);
     for (c, center) in cs.iter().enumerate().take(k) {
         for (i, (label, best)) in labels.iter_mut().zip(dist.iter_mut()).enumerate() {
             let mut v = 0.0;
@@ -326,25 +413,21 @@ fn assign_fixed<const D: usize>(
                 let t = col[j][i] - center[j];
                 v += t * t;
             }
-            // Selects, not a branch, so that the loop vectorizes.
             let better = v < *best;
             *best = if better { v } else { *best };
             *label = if better { c } else { *label };
         }
     }
-    let mut inertia = 0.0;
-    for &v in dist.iter() {
-        inertia += v;
-    }
-    inertia
 }
 
-/// Recomputes centres as cluster means. An empty cluster takes the sample farthest
-/// from its current centre (that sample is relabelled); if every distance is zero the
+/// Recomputes centres as cluster means (each coordinate a lane sum over the cluster's samples). An empty cluster
+/// takes the sample farthest from its current centre (that sample is relabelled); if every distance is zero the
 /// cluster keeps its previous centre.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
+#[allow(clippy::inline_always)]
 fn update_centers(
-    rows: &[f64],
+    cols: &[f64],
     n: usize,
     d: usize,
     k: usize,
@@ -354,9 +437,9 @@ fn update_centers(
     counts: &mut [usize],
     previous: &[f64],
 ) {
-    counts.fill(0);
-    for &l in labels.iter() {
-        counts[l] += 1;
+    // One counting pass per cluster: compare-and-count vectorizes, an increment at `counts[label]` does not.
+    for (c, count) in counts.iter_mut().enumerate().take(k) {
+        *count = labels[..n].iter().filter(|&&l| l == c).count();
     }
     for c in 0..k {
         if counts[c] > 0 {
@@ -377,46 +460,34 @@ fn update_centers(
             counts[c] = 1;
         }
     }
-    out.fill(0.0);
-    for i in 0..n {
-        let l = labels[i];
-        for (o, x) in out[l * d..(l + 1) * d].iter_mut().zip(&rows[i * d..(i + 1) * d]) {
-            *o += x;
-        }
-    }
     for c in 0..k {
         let dst = &mut out[c * d..(c + 1) * d];
         if counts[c] == 0 {
             dst.copy_from_slice(&previous[c * d..(c + 1) * d]);
-        } else {
-            let inv = 1.0 / counts[c] as f64;
-            for v in dst.iter_mut() {
-                *v *= inv;
-            }
+            continue;
+        }
+        let inv = 1.0 / counts[c] as f64;
+        for (j, v) in dst.iter_mut().enumerate() {
+            *v = masked_lane_sum(&cols[j * n..(j + 1) * n], labels, c) * inv;
         }
     }
 }
 
 /// Mean over dimensions of the per-dimension (population) variance.
-fn mean_variance(rows: &[f64], n: usize, d: usize) -> f64 {
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn mean_variance(cols: &[f64], n: usize, d: usize) -> f64 {
     let nf = n as f64;
     let mut total = 0.0;
-    for c in 0..d {
-        let mean = (0..n).map(|i| rows[i * d + c]).sum::<f64>() / nf;
-        total += (0..n)
-            .map(|i| {
-                let e = rows[i * d + c] - mean;
-                e * e
-            })
-            .sum::<f64>()
-            / nf;
+    let mut centred = vec![0.0; n];
+    for x in cols.chunks_exact(n).take(d) {
+        let mean = lane_sum(x) / nf;
+        for (e, &v) in centred.iter_mut().zip(x) {
+            *e = (v - mean) * (v - mean);
+        }
+        total += lane_sum(&centred) / nf;
     }
     total / d as f64
-}
-
-#[inline]
-fn sq_dist(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
 }
 
 #[cfg(test)]
@@ -498,13 +569,17 @@ mod tests {
     #[test]
     fn ties_go_to_lowest_centre() {
         // Sample at 0 is equidistant from centres at −1 and +1.
-        let rows = [0.0];
         let centers = [1.0, -1.0];
-        let mut labels = [9];
-        let mut dist = [0.0];
-        let inertia = assign(&rows, 1, 1, &centers, 2, &mut labels, &mut dist);
-        assert_eq!(labels[0], 0);
-        assert!((inertia - 1.0).abs() < 1e-15);
+        for d in [1, 5] {
+            // The same sample and centres in `d` dimensions (zeros beyond the first): the fixed-dimension and the
+            // general loop.
+            let cols = vec![0.0; d];
+            let centers: Vec<f64> = centers.iter().flat_map(|&c| std::iter::once(c).chain(vec![0.0; d - 1])).collect();
+            let (mut labels, mut dist, mut scratch) = ([9], [0.0], [0.0]);
+            let inertia = assign(&cols, 1, d, &centers, 2, &mut labels, &mut dist, &mut scratch);
+            assert_eq!(labels[0], 0, "d = {d}");
+            assert!((inertia - 1.0).abs() < 1e-15);
+        }
     }
 
     #[test]

@@ -3,7 +3,7 @@
 use super::kernels::{EWork, e_step, m_step};
 use super::{
     DMatrix, GmmError, GmmFitParams, GmmInit, KMEANS_INIT_MAX_ITER, KMeansParams, SeedableRng, Xoshiro256PlusPlus,
-    cholesky_lower, invert_lower, kmeans_rows, log_normaliser, restart_seed,
+    cholesky_lower, invert_lower, kmeans_cols, log_normaliser, restart_seed,
 };
 use crate::algo::kmeans::to_cols;
 
@@ -72,16 +72,11 @@ pub(super) fn best_of_restarts(
     let mut best: Option<(RunOutcome, usize)> = None;
     let mut first_error = None;
     for r in 0..runs {
-        let labels = match params.init {
-            GmmInit::KMeans => {
-                let mut rng = Xoshiro256PlusPlus::seed_from_u64(restart_seed(seed, r));
-                let kp = KMeansParams { k, max_iter: KMEANS_INIT_MAX_ITER, tol: crate::algo::kmeans::DEFAULT_TOL };
-                kmeans_rows(rows, n, d, &kp, &mut rng).labels
-            }
-            GmmInit::TimeBins { dim } => time_bin_labels(rows, n, d, k, dim),
+        let start = match params.init {
+            GmmInit::KMeans => Start::KMeans(restart_seed(seed, r)),
+            GmmInit::TimeBins { dim } => Start::Labels(time_bin_labels(rows, n, d, k, dim)),
         };
-        let outcome = state_from_labels(&cols, n, d, k, &labels, params.reg_covar)
-            .and_then(|state| run_em(&cols, n, d, k, params, state));
+        let outcome = run_start(&cols, n, d, k, params, start);
         match outcome {
             Ok(o) => {
                 let better = best.as_ref().is_none_or(|(b, _)| o.ll > b.ll);
@@ -155,6 +150,8 @@ pub(super) fn time_bin_labels(rows: &[f64], n: usize, d: usize, k: usize, dim: u
 }
 
 /// Initial parameters from hard assignments (one M-step on one-hot responsibilities); `cols` column-major.
+#[inline(always)]
+#[allow(clippy::inline_always)] // Inlined into each instruction-set copy of [`run_start`].
 pub(super) fn state_from_labels(
     cols: &[f64],
     n: usize,
@@ -173,63 +170,95 @@ pub(super) fn state_from_labels(
     Ok(state)
 }
 
-/// EM iterations from `state` until the mean log-likelihood change drops below `tol`; `cols` column-major.
+/// How one EM run starts: from given labels (time bins), or from k-means seeded with a number.
+#[derive(Clone, Debug)]
+pub(super) enum Start {
+    Labels(Vec<usize>),
+    KMeans(u64),
+}
+
+/// One EM run: the initial labels (k-means for [`Start::KMeans`]), one M-step on them, then EM iterations until the
+/// mean log-likelihood change drops below `tol`; `cols` column-major.
 ///
-/// On x86-64 CPUs with AVX-512F or AVX2 the loop runs as a copy compiled for it (8 or 4 lanes instead of SSE2's 2).
-/// Every copy runs the same IEEE operations in the same order (no fused multiply-add), so the results are
-/// bit-identical whichever runs; a test checks each copy the CPU can run.
+/// On x86-64 CPUs with AVX-512F or AVX2 the run (k-means included) is a copy compiled for it (8 or 4 lanes instead
+/// of SSE2's 2). Every copy runs the same IEEE operations in the same order (no fused multiply-add), so the results
+/// are bit-identical whichever runs; a test checks each copy the CPU can run.
 #[allow(unsafe_code)]
-pub(super) fn run_em(
+pub(super) fn run_start(
     cols: &[f64],
     n: usize,
     d: usize,
     k: usize,
     params: &GmmFitParams,
-    state: EmState,
+    start: Start,
 ) -> Result<RunOutcome, GmmError> {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F, checked on the line above; that is the only requirement of `run_em_avx512`.
-        return unsafe { run_em_avx512(cols, n, d, k, params, state) };
+        // SAFETY: the CPU has AVX-512F, checked on the line above; that is the only requirement of
+        // `run_start_avx512`.
+        return unsafe { run_start_avx512(cols, n, d, k, params, start) };
     }
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, checked on the line above; that is the only requirement of `run_em_avx2`.
-        return unsafe { run_em_avx2(cols, n, d, k, params, state) };
+        // SAFETY: the CPU has AVX2, checked on the line above; that is the only requirement of `run_start_avx2`.
+        return unsafe { run_start_avx2(cols, n, d, k, params, start) };
     }
-    run_em_body(cols, n, d, k, params, state)
+    run_start_body(cols, n, d, k, params, start)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-pub(super) fn run_em_avx512(
+pub(super) fn run_start_avx512(
     cols: &[f64],
     n: usize,
     d: usize,
     k: usize,
     params: &GmmFitParams,
-    state: EmState,
+    start: Start,
 ) -> Result<RunOutcome, GmmError> {
-    run_em_body(cols, n, d, k, params, state)
+    run_start_body(cols, n, d, k, params, start)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-pub(super) fn run_em_avx2(
+pub(super) fn run_start_avx2(
     cols: &[f64],
     n: usize,
     d: usize,
     k: usize,
     params: &GmmFitParams,
-    state: EmState,
+    start: Start,
 ) -> Result<RunOutcome, GmmError> {
-    run_em_body(cols, n, d, k, params, state)
+    run_start_body(cols, n, d, k, params, start)
 }
 
-/// [`run_em`] on the baseline instruction set (tests compare it with the dispatched one).
+/// [`run_start`] on the baseline instruction set (tests compare it with the dispatched one).
 #[inline(always)]
 #[allow(clippy::inline_always)] // Compiled once per instruction set.
-pub(super) fn run_em_body(
+pub(super) fn run_start_body(
+    cols: &[f64],
+    n: usize,
+    d: usize,
+    k: usize,
+    params: &GmmFitParams,
+    start: Start,
+) -> Result<RunOutcome, GmmError> {
+    let labels = match start {
+        Start::Labels(labels) => labels,
+        Start::KMeans(seed) => {
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+            let kp = KMeansParams { k, max_iter: KMEANS_INIT_MAX_ITER, tol: crate::algo::kmeans::DEFAULT_TOL };
+            kmeans_cols(cols, n, d, &kp, &mut rng).labels
+        }
+    };
+    let state = state_from_labels(cols, n, d, k, &labels, params.reg_covar)?;
+    run_em(cols, n, d, k, params, state)
+}
+
+/// EM iterations from `state` until the mean log-likelihood change drops below `tol`; `cols` column-major.
+#[inline(always)]
+#[allow(clippy::inline_always)] // Inlined into each instruction-set copy of [`run_start`].
+pub(super) fn run_em(
     cols: &[f64],
     n: usize,
     d: usize,

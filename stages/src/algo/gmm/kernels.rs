@@ -133,7 +133,7 @@ impl EWork {
 /// when a sample has zero density under every component. Dimensions 1–4 compute the log terms with a kernel
 /// specialised at compile time (same arithmetic, same order, hence bit-identical to the general path).
 #[inline(always)]
-#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
+#[allow(clippy::inline_always)] // Inlined into each instruction-set copy of an EM run (`em::run_start`).
 pub(super) fn e_step(
     cols: &[f64],
     n: usize,
@@ -174,7 +174,7 @@ pub(super) fn e_step_dyn(
 
 /// Log terms of component `c` for every sample, with the arithmetic of [`quad_form_lower`].
 #[inline(always)]
-#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
+#[allow(clippy::inline_always)] // Inlined into each instruction-set copy of an EM run (`em::run_start`).
 fn log_terms_dyn(cols: &[f64], n: usize, d: usize, c: usize, prep: &Prepared, out: &mut [f64], diff: &mut [f64]) {
     let dd = d * d;
     let (mu, linv, coef) = (&prep.means[c * d..(c + 1) * d], &prep.linv[c * dd..(c + 1) * dd], prep.log_coef[c]);
@@ -187,7 +187,7 @@ fn log_terms_dyn(cols: &[f64], n: usize, d: usize, c: usize, prep: &Prepared, ou
 }
 
 #[inline(always)]
-#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
+#[allow(clippy::inline_always)] // Inlined into each instruction-set copy of an EM run (`em::run_start`).
 fn log_terms_fixed<const D: usize>(cols: &[f64], n: usize, c: usize, prep: &Prepared, out: &mut [f64]) {
     let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
     let mu: [f64; D] = std::array::from_fn(|j| prep.means[c * D + j]);
@@ -202,7 +202,7 @@ fn log_terms_fixed<const D: usize>(cols: &[f64], n: usize, c: usize, prep: &Prep
 /// Turns log terms into responsibilities: per sample, the maximum over components, `exp(term − max)`, their sum
 /// `s ≥ 1` (added in component order) and the division by it. Returns `Σ_i (max_i + ln s_i)`.
 #[inline(always)]
-#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
+#[allow(clippy::inline_always)] // Inlined into each instruction-set copy of an EM run (`em::run_start`).
 fn normalise(n: usize, resp: &mut [f64], w: &mut EWork) -> f64 {
     let (max, sum) = (&mut w.max[..n], &mut w.sum[..n]);
     let mut comps = resp.chunks_exact_mut(n);
@@ -226,11 +226,7 @@ fn normalise(n: usize, resp: &mut [f64], w: &mut EWork) -> f64 {
     // The log-likelihood before `sum` turns into reciprocals: Σ max_i in lanes, Σ ln s_i as one logarithm per batch
     // of factors in each lane.
     let max_sum = lane_sum(n, |i| max[i]);
-    let mut logs: [LogProduct; LANES] = Default::default();
-    for (i, &v) in sum.iter().enumerate() {
-        logs[i % LANES].add(v);
-    }
-    let log_sum = (logs[0].total() + logs[1].total()) + (logs[2].total() + logs[3].total());
+    let log_sum = LogProducts::of(sum).total();
     for v in sum.iter_mut() {
         *v = 1.0 / *v;
     }
@@ -242,36 +238,57 @@ fn normalise(n: usize, resp: &mut [f64], w: &mut EWork) -> f64 {
     max_sum + log_sum
 }
 
-/// `Σ ln s` over factors `s ∈ [1, K]`, with one logarithm per batch: factors are multiplied until the product
-/// passes `1e280`.
-#[derive(Default)]
-struct LogProduct {
-    log_sum: f64,
-    product: Option<f64>,
+/// `Σ ln s` over factors `s ∈ [1, K]`, with one logarithm per batch: factor `i` goes to lane `i mod LANES`, whose
+/// product is multiplied on until it passes `1e280`, then taken as one logarithm and restarted at 1. The lanes
+/// multiply side by side (a restart is rare), and the logarithms are added lane by lane in a fixed order.
+struct LogProducts {
+    log_sum: [f64; LANES],
+    product: [f64; LANES],
 }
 
-impl LogProduct {
+impl LogProducts {
+    const FLUSH_ABOVE: f64 = 1e280;
+
     #[inline(always)]
     #[allow(clippy::inline_always)]
-    fn add(&mut self, s: f64) {
-        let p = self.product.map_or(s, |p| p * s);
-        if p > 1e280 {
-            self.log_sum += p.ln();
-            self.product = None;
-        } else {
-            self.product = Some(p);
+    fn of(factors: &[f64]) -> Self {
+        let mut acc = Self { log_sum: [0.0; LANES], product: [1.0; LANES] };
+        let (chunks, tail) = factors.as_chunks::<LANES>();
+        for s in chunks {
+            for (p, &f) in acc.product.iter_mut().zip(s) {
+                *p *= f;
+            }
+            if acc.product.iter().any(|&p| p > Self::FLUSH_ABOVE) {
+                acc.flush();
+            }
+        }
+        for (p, &s) in acc.product.iter_mut().zip(tail) {
+            *p *= s;
+        }
+        acc.flush();
+        acc
+    }
+
+    fn flush(&mut self) {
+        for (sum, p) in self.log_sum.iter_mut().zip(&mut self.product) {
+            if *p > Self::FLUSH_ABOVE {
+                *sum += p.ln();
+                *p = 1.0;
+            }
         }
     }
 
+    /// Per lane the logarithms so far plus that of the running product (`ln 1 = 0`), lanes added pairwise.
     fn total(&self) -> f64 {
-        self.log_sum + self.product.map_or(0.0, f64::ln)
+        let lane = |l: usize| self.log_sum[l] + self.product[l].ln();
+        (lane(0) + lane(1)) + (lane(2) + lane(3))
     }
 }
 
 /// M-step: weights, means and regularised covariances from responsibilities (component-major).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
+#[allow(clippy::inline_always)] // Inlined into each instruction-set copy of an EM run (`em::run_start`).
 pub(super) fn m_step(
     cols: &[f64],
     n: usize,
@@ -319,7 +336,7 @@ pub(super) fn m_step(
 /// Weighted means (normalised by `nk`) and un-normalised weighted scatter about them (lower triangle) for a
 /// run-time dimension: one lane sum per quantity.
 #[inline(always)]
-#[allow(clippy::inline_always)] // Inlined into each instruction-set version of the EM loop (`em::run_em`).
+#[allow(clippy::inline_always)] // Inlined into each instruction-set copy of an EM run (`em::run_start`).
 pub(super) fn scatter_dyn(
     cols: &[f64],
     n: usize,

@@ -17,7 +17,7 @@ use thiserror::Error;
 use crate::algo::gaussian::{
     cholesky_lower, invert_lower, is_symmetric, log_density_from_quad, log_normaliser, quad_form_fixed, quad_form_lower,
 };
-use crate::algo::kmeans::{KMeansParams, kmeans_rows};
+use crate::algo::kmeans::{KMeansParams, kmeans_cols};
 
 mod em;
 mod kernels;

@@ -1,6 +1,6 @@
 //! Tests of GMM fitting: recovery, monotone EM, determinism, closed forms, every error.
 
-use super::em::{run_em, run_em_body, state_from_labels, time_bin_labels};
+use super::em::{Start, run_em, run_start, run_start_body, state_from_labels, time_bin_labels};
 use super::kernels::{EWork, e_step, e_step_dyn, exp_nonpositive, scatter_dyn, scatter_fixed};
 use super::*;
 use crate::algo::gaussian;
@@ -449,14 +449,13 @@ fn general_dimension_path_fits_and_is_monotone() {
 #[test]
 #[allow(unsafe_code)]
 fn every_instruction_set_version_of_the_em_loop_gives_the_same_bits() {
-    // `run_em` dispatches on the CPU; `run_em_body` is the baseline copy; each copy this CPU can run is compared.
+    // `run_start` dispatches on the CPU; `run_start_body` is the baseline copy; each copy this CPU can run is
+    // compared, from time-bin labels and from k-means (whose seeding, Lloyd iterations and centres are in the copy).
     for d in [2, 3, 5] {
         let data = DMatrix::from_fn(301, d, |r, c| ((r * 5 + c * 11) as f64 * 0.13).cos() + (r as f64) / 301.0);
         let (n, k) = (data.nrows(), 3);
         let rows = to_rows(&data).unwrap();
         let cols = to_cols(&rows, n, d);
-        let labels = time_bin_labels(&rows, n, d, k, 0);
-        let state = state_from_labels(&cols, n, d, k, &labels, 1e-6).unwrap();
         let mut p = GmmFitParams::new(k);
         p.tol = 0.0;
         p.max_iter = 30;
@@ -464,20 +463,24 @@ fn every_instruction_set_version_of_the_em_loop_gives_the_same_bits() {
             let s = &o.state;
             s.means.iter().chain(&s.covs).chain(&s.weights).chain([&o.ll]).map(|v| v.to_bits()).collect::<Vec<_>>()
         };
-        let base = bits(&run_em_body(&cols, n, d, k, &p, state.clone()).unwrap());
-        assert_eq!(bits(&run_em(&cols, n, d, k, &p, state.clone()).unwrap()), base, "d = {d}");
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2 (checked above).
-                let o = unsafe { super::em::run_em_avx2(&cols, n, d, k, &p, state.clone()) }.unwrap();
-                assert_eq!(bits(&o), base, "AVX2, d = {d}");
+        for start in [Start::Labels(time_bin_labels(&rows, n, d, k, 0)), Start::KMeans(11)] {
+            let what = format!("d = {d}, {}", if matches!(start, Start::KMeans(_)) { "k-means" } else { "time bins" });
+            let base = bits(&run_start_body(&cols, n, d, k, &p, start.clone()).unwrap());
+            let same = |o: Result<super::em::RunOutcome, GmmError>, isa: &str| {
+                assert_eq!(bits(&o.unwrap()), base, "{isa}, {what}");
+            };
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2 (checked above).
+                    same(unsafe { super::em::run_start_avx2(&cols, n, d, k, &p, start.clone()) }, "AVX2");
+                }
+                if std::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has AVX-512F (checked above).
+                    same(unsafe { super::em::run_start_avx512(&cols, n, d, k, &p, start.clone()) }, "AVX-512F");
+                }
             }
-            if std::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F (checked above).
-                let o = unsafe { super::em::run_em_avx512(&cols, n, d, k, &p, state.clone()) }.unwrap();
-                assert_eq!(bits(&o), base, "AVX-512F, d = {d}");
-            }
+            same(run_start(&cols, n, d, k, &p, start), "dispatched");
         }
     }
 }
