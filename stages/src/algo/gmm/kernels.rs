@@ -398,13 +398,29 @@ pub(super) fn scatter_fixed<const D: usize>(
         let inv = 1.0 / w_total;
         let mu: [f64; D] = std::array::from_fn(|j| combine(&acc[j]) * inv);
         let mut sc = [[[0.0; LANES]; D]; D];
-        for (ci, w) in rc.iter().enumerate() {
-            let diff: [[f64; LANES]; D] = std::array::from_fn(|j| std::array::from_fn(|l| chunks[j][ci][l] - mu[j]));
-            for a in 0..D {
-                let ra: [f64; LANES] = std::array::from_fn(|l| w[l] * diff[a][l]);
-                for b in 0..=a {
-                    for l in 0..LANES {
-                        sc[a][b][l] += ra[l] * diff[b][l];
+        if D < 4 {
+            for (ci, w) in rc.iter().enumerate() {
+                let diff: [[f64; LANES]; D] =
+                    std::array::from_fn(|j| std::array::from_fn(|l| chunks[j][ci][l] - mu[j]));
+                for a in 0..D {
+                    let ra: [f64; LANES] = std::array::from_fn(|l| w[l] * diff[a][l]);
+                    for b in 0..=a {
+                        for l in 0..LANES {
+                            sc[a][b][l] += ra[l] * diff[b][l];
+                        }
+                    }
+                }
+            }
+        } else {
+            // One pass per row of the scatter, so that at most D partial-sum vectors are live (all rows in one pass
+            // spilled them to the stack for D = 4); each sum gets the same terms in the same order either way.
+            for (a, row) in sc.iter_mut().enumerate() {
+                for (ci, w) in rc.iter().enumerate() {
+                    let ra: [f64; LANES] = std::array::from_fn(|l| w[l] * (chunks[a][ci][l] - mu[a]));
+                    for (b, acc) in row.iter_mut().enumerate().take(a + 1) {
+                        for l in 0..LANES {
+                            acc[l] += ra[l] * (chunks[b][ci][l] - mu[b]);
+                        }
                     }
                 }
             }
