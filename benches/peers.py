@@ -41,14 +41,14 @@ try:
             print(f"target/lfd-bench-gmm-{name}.csv missing: run `cargo bench --bench stages` first")
             continue
         lls, iters = [], []
-        for seed in range(20):
+        for seed in range(40):
             g = GaussianMixture(n_components=k, covariance_type="full", random_state=seed).fit(D)
             lls.append(g.score(D))
             iters.append(g.n_iter_)
         f = lambda: GaussianMixture(n_components=k, covariance_type="full", random_state=7).fit(D)
         print(
             f"scikit-learn GaussianMixture.fit {name} {D.shape[0]}x{D.shape[1]} K={k}: {best_of(f, 11) * 1e3:.2f} ms (median), "
-            f"EM iterations over seeds 0-19 median {int(np.median(iters))}, log-likelihood per sample over seeds 0-19 "
+            f"EM iterations over seeds 0-39 median {int(np.median(iters))}, log-likelihood per sample over seeds 0-39 "
             f"median {np.median(lls):.4f} worst {min(lls):.4f}"
         )
 except ImportError:

@@ -233,9 +233,9 @@ fn main() {
                 .collect(),
         );
         let (n, d) = x.shape();
-        // The local optimum depends on the k-means++ draw: the log-likelihood per sample over seeds 0-19.
+        // The local optimum depends on the k-means++ draw: the log-likelihood per sample over seeds 0-39.
         let mut lls: Vec<f64> =
-            (0..20).map(|seed| fit_gmm(&x, &p, seed).expect("fit").1.log_likelihood / n as f64).collect();
+            (0..40).map(|seed| fit_gmm(&x, &p, seed).expect("fit").1.log_likelihood / n as f64).collect();
         lls.sort_by(f64::total_cmp);
         let flops = flops_per_sample_component(d) * (n * ds.k) as f64 * (iterations as f64 + 1.0);
         println!(
@@ -251,8 +251,8 @@ fn main() {
             ms(median(runs)),
         );
         println!(
-            "           fit over k-means seeds 0-19: log-likelihood per sample median {:.4}, worst {:.4}",
-            f64::midpoint(lls[9], lls[10]),
+            "           fit over k-means seeds 0-39: log-likelihood per sample median {:.4}, worst {:.4}",
+            f64::midpoint(lls[19], lls[20]),
             lls[0]
         );
         let (lanes, isa) = lanes();
