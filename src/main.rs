@@ -31,6 +31,11 @@ mod ui;
 
 use std::process::ExitCode;
 
+// mimalloc: the stages allocate many small vectors (a demo's samples, decoded artifacts), which it serves faster than
+// the system allocator (about 10 % of the `gmm` stage in `cargo bench --bench stages`, which uses it too).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     match cli::run() {
         Ok(code) => ExitCode::from(code as u8),
