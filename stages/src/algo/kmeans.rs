@@ -132,7 +132,7 @@ pub fn kmeans<R: Rng + ?Sized>(
 
 /// Result of [`kmeans_cols`]; `centers` is row-major `k × d`.
 #[derive(Debug, Clone)]
-pub(crate) struct KMeansRows {
+pub(crate) struct KMeansFit {
     pub(crate) labels: Vec<usize>,
     pub(crate) centers: Vec<f64>,
     pub(crate) inertia: f64,
@@ -203,7 +203,7 @@ pub(crate) fn kmeans_cols<R: Rng + ?Sized>(
     d: usize,
     params: &KMeansParams,
     rng: &mut R,
-) -> KMeansRows {
+) -> KMeansFit {
     let k = params.k;
     let mut centers = seed_plus_plus(cols, n, d, k, rng);
     let tol_abs = params.tol * mean_variance(cols, n, d);
@@ -226,7 +226,7 @@ pub(crate) fn kmeans_cols<R: Rng + ?Sized>(
         }
     }
     let inertia = assign(cols, n, d, &centers, k, &mut labels, &mut dist, &mut scratch);
-    KMeansRows { labels, centers, inertia, iterations, converged }
+    KMeansFit { labels, centers, inertia, iterations, converged }
 }
 
 /// Greedy k-means++ seeding (Arthur & Vassilvitskii, 2007, §5): the first centre is a uniformly drawn sample; for
