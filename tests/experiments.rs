@@ -319,11 +319,15 @@ fn the_nao_seed_tables_in_the_readme_are_the_locked_result() {
 fn the_task_seed_table_in_the_readme_is_the_locked_result() {
     let lock = pipeline::lock::read(Path::new("experiments/task-seeds.lock")).unwrap();
     let readme = std::fs::read_to_string("README.md").unwrap();
+    let mut missing = Vec::new();
     let rows = [
         ("mouse_4", "`mouse-4`", &["start", "file", "bin"][..]),
         ("file_moved", "`mouse-file-moved`", &["start", "file", "bin"][..]),
         ("bin_moved", "`mouse-bin-moved`", &["start", "file", "bin"][..]),
         ("obstacle", "`obstacle`", &["start", "goal"][..]),
+        ("file_moved_ten", "`mouse-file-moved`, 10 demos, K by held-out reproduction", &["start", "file", "bin"][..]),
+        ("bin_moved_ten", "`mouse-bin-moved`, 10 demos, K by held-out reproduction", &["start", "file", "bin"][..]),
+        ("obstacle_chosen", "`obstacle`, K by held-out reproduction", &["start", "goal"][..]),
     ];
     for (stage, name, objects) in rows {
         let prefix = format!("{stage} [");
@@ -349,8 +353,11 @@ fn the_task_seed_table_in_the_readme_is_the_locked_result() {
         } else {
             row.push_str(" |");
         }
-        assert!(readme.contains(&row), "README lacks `{row}`");
+        if !readme.contains(&row) {
+            missing.push(row);
+        }
     }
+    assert!(missing.is_empty(), "README lacks:\n{}", missing.join("\n"));
 }
 
 /// `mouse-4`'s leave-one-demo-out stage gives one error per demo, and the README quotes their range.
