@@ -336,17 +336,6 @@ fn sq_dists(cols: &[f64], n: usize, d: usize, point: &[f64], out: &mut [f64]) {
     }
 }
 
-/// Row-major `n × d` samples as columns (`cols[j·n + i]`); the EM kernels use the same layout.
-pub(crate) fn to_cols(rows: &[f64], n: usize, d: usize) -> Vec<f64> {
-    let mut cols = vec![0.0; n * d];
-    for (i, x) in rows.chunks_exact(d).enumerate() {
-        for (j, v) in x.iter().enumerate() {
-            cols[j * n + i] = *v;
-        }
-    }
-    cols
-}
-
 /// Assigns every sample to its nearest centre (lowest index on ties); returns the inertia. `scratch` holds `n`
 /// values for dimensions above 4.
 #[allow(clippy::too_many_arguments)]

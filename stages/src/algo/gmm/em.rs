@@ -5,7 +5,6 @@ use super::{
     DMatrix, GmmError, GmmFitParams, GmmInit, KMEANS_INIT_MAX_ITER, KMeansParams, SeedableRng, Xoshiro256PlusPlus,
     cholesky_lower, invert_lower, kmeans_cols, log_normaliser, restart_seed,
 };
-use crate::algo::kmeans::to_cols;
 
 /// Mixture parameters: `weights[k]`, `means[k·d + i]`, `covs[k·d·d + i·d + j]`.
 #[derive(Debug, Clone)]
@@ -56,7 +55,7 @@ pub(super) struct RunOutcome {
 /// (lowest restart index on ties). Failed restarts become warnings; if all fail, the
 /// first error is returned.
 pub(super) fn best_of_restarts(
-    rows: &[f64],
+    cols: &[f64],
     n: usize,
     d: usize,
     params: &GmmFitParams,
@@ -68,15 +67,14 @@ pub(super) fn best_of_restarts(
         GmmInit::KMeans => params.restarts,
         GmmInit::TimeBins { .. } => 1,
     };
-    let cols = to_cols(rows, n, d);
     let mut best: Option<(RunOutcome, usize)> = None;
     let mut first_error = None;
     for r in 0..runs {
         let start = match params.init {
             GmmInit::KMeans => Start::KMeans(restart_seed(seed, r)),
-            GmmInit::TimeBins { dim } => Start::Labels(time_bin_labels(rows, n, d, k, dim)),
+            GmmInit::TimeBins { dim } => Start::Labels(time_bin_labels(cols, n, k, dim)),
         };
-        let outcome = run_start(&cols, n, d, k, params, start);
+        let outcome = run_start(cols, n, d, k, params, start);
         match outcome {
             Ok(o) => {
                 let better = best.as_ref().is_none_or(|(b, _)| o.ll > b.ll);
@@ -96,31 +94,33 @@ pub(super) fn best_of_restarts(
     })
 }
 
-/// Copies `data` into row-major storage, rejecting non-finite entries.
-pub(super) fn to_rows(data: &DMatrix<f64>) -> Result<Vec<f64>, GmmError> {
+/// The samples of `data` by column (`cols[j·n + i]`: nalgebra's own storage, the layout of the EM kernels), or the
+/// first non-finite entry in reading order (row by row).
+pub(super) fn checked_cols(data: &DMatrix<f64>) -> Result<&[f64], GmmError> {
     let (n, d) = data.shape();
-    let mut rows = vec![0.0; n * d];
-    for r in 0..n {
-        for c in 0..d {
-            let v = data[(r, c)];
-            if !v.is_finite() {
-                return Err(GmmError::NonFiniteData { row: r, col: c });
-            }
-            rows[r * d + c] = v;
-        }
+    match (0..n).flat_map(|r| (0..d).map(move |c| (r, c))).find(|&(r, c)| !data[(r, c)].is_finite()) {
+        Some((row, col)) => Err(GmmError::NonFiniteData { row, col }),
+        None => Ok(data.as_slice()),
     }
-    Ok(rows)
 }
 
-/// Two-pass population variance of every column.
-pub(super) fn column_variances(rows: &[f64], n: usize, d: usize) -> Vec<f64> {
+/// Copies `data` into row-major storage, rejecting non-finite entries.
+pub(super) fn to_rows(data: &DMatrix<f64>) -> Result<Vec<f64>, GmmError> {
+    checked_cols(data)?;
+    let (n, d) = data.shape();
+    Ok((0..n).flat_map(|r| (0..d).map(move |c| data[(r, c)])).collect())
+}
+
+/// Two-pass population variance of every column of column-major samples.
+pub(super) fn column_variances(cols: &[f64], n: usize, d: usize) -> Vec<f64> {
     let nf = n as f64;
-    (0..d)
-        .map(|c| {
-            let mean = (0..n).map(|i| rows[i * d + c]).sum::<f64>() / nf;
-            (0..n)
-                .map(|i| {
-                    let e = rows[i * d + c] - mean;
+    cols.chunks_exact(n)
+        .take(d)
+        .map(|x| {
+            let mean = x.iter().sum::<f64>() / nf;
+            x.iter()
+                .map(|v| {
+                    let e = v - mean;
                     e * e
                 })
                 .sum::<f64>()
@@ -129,9 +129,9 @@ pub(super) fn column_variances(rows: &[f64], n: usize, d: usize) -> Vec<f64> {
         .collect()
 }
 
-/// Labels from `k` equal-width bins of column `dim` (last bin closed on the right).
-pub(super) fn time_bin_labels(rows: &[f64], n: usize, d: usize, k: usize, dim: usize) -> Vec<usize> {
-    let col = (0..n).map(|i| rows[i * d + dim]);
+/// Labels from `k` equal-width bins of column `dim` of column-major samples (last bin closed on the right).
+pub(super) fn time_bin_labels(cols: &[f64], n: usize, k: usize, dim: usize) -> Vec<usize> {
+    let col = cols[dim * n..(dim + 1) * n].iter().copied();
     let lo = col.clone().fold(f64::INFINITY, f64::min);
     let hi = col.clone().fold(f64::NEG_INFINITY, f64::max);
     let width = (hi - lo) / k as f64;

@@ -22,7 +22,7 @@ use crate::algo::kmeans::{KMeansParams, kmeans_cols};
 mod em;
 mod kernels;
 
-use em::{EmState, Prepared, best_of_restarts, column_variances, splitmix64, to_rows};
+use em::{EmState, Prepared, best_of_restarts, checked_cols, column_variances, splitmix64, to_rows};
 use kernels::row_log_likelihood;
 
 /// Default ridge added to every covariance diagonal (data units²).
@@ -338,9 +338,9 @@ pub fn fit_gmm(data: &DMatrix<f64>, params: &GmmFitParams, seed: u64) -> Result<
             reason: format!("column {dim} does not exist in {d}-column data"),
         });
     }
-    let rows = to_rows(data)?;
+    let cols = checked_cols(data)?;
     let mut warnings = Vec::new();
-    for (j, var) in column_variances(&rows, n, d).into_iter().enumerate() {
+    for (j, var) in column_variances(cols, n, d).into_iter().enumerate() {
         let varies = var > 0.0;
         if !varies {
             if params.reg_covar > 0.0 {
@@ -351,7 +351,7 @@ pub fn fit_gmm(data: &DMatrix<f64>, params: &GmmFitParams, seed: u64) -> Result<
         }
     }
 
-    let (best, best_restart) = best_of_restarts(&rows, n, d, params, seed, &mut warnings)?;
+    let (best, best_restart) = best_of_restarts(cols, n, d, params, seed, &mut warnings)?;
     if !best.converged {
         warnings.push(format!("EM did not converge within {} iterations (tol {})", params.max_iter, params.tol));
     }

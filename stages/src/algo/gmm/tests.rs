@@ -4,7 +4,6 @@ use super::em::{Start, run_em, run_start, run_start_body, state_from_labels, tim
 use super::kernels::{EWork, e_step, e_step_dyn, exp_nonpositive, scatter_dyn, scatter_fixed};
 use super::*;
 use crate::algo::gaussian;
-use crate::algo::kmeans::to_cols;
 use rand::RngExt;
 
 /// Standard normal draw by Box–Muller.
@@ -372,8 +371,8 @@ fn fixed_dimension_kernels_match_general_path_bitwise() {
         let data = DMatrix::from_fn(n, d, |r, c| ((r * 7 + c * 3) as f64 * 0.37).sin() + (r as f64) / n as f64);
         let k = 4;
         let rows = to_rows(&data).unwrap();
-        let cols = to_cols(&rows, n, d);
-        let labels = time_bin_labels(&rows, n, d, k, 0);
+        let cols = checked_cols(&data).unwrap().to_vec();
+        let labels = time_bin_labels(&cols, n, k, 0);
         let state = state_from_labels(&cols, n, d, k, &labels, 1e-6).unwrap();
         let mut prep = Prepared::new(k, d);
         let mut l = vec![0.0; d * d];
@@ -454,8 +453,7 @@ fn every_instruction_set_version_of_the_em_loop_gives_the_same_bits() {
     for d in [2, 3, 5] {
         let data = DMatrix::from_fn(301, d, |r, c| ((r * 5 + c * 11) as f64 * 0.13).cos() + (r as f64) / 301.0);
         let (n, k) = (data.nrows(), 3);
-        let rows = to_rows(&data).unwrap();
-        let cols = to_cols(&rows, n, d);
+        let cols = checked_cols(&data).unwrap().to_vec();
         let mut p = GmmFitParams::new(k);
         p.tol = 0.0;
         p.max_iter = 30;
@@ -463,7 +461,7 @@ fn every_instruction_set_version_of_the_em_loop_gives_the_same_bits() {
             let s = &o.state;
             s.means.iter().chain(&s.covs).chain(&s.weights).chain([&o.ll]).map(|v| v.to_bits()).collect::<Vec<_>>()
         };
-        for start in [Start::Labels(time_bin_labels(&rows, n, d, k, 0)), Start::KMeans(11)] {
+        for start in [Start::Labels(time_bin_labels(&cols, n, k, 0)), Start::KMeans(11)] {
             let what = format!("d = {d}, {}", if matches!(start, Start::KMeans(_)) { "k-means" } else { "time bins" });
             let base = bits(&run_start_body(&cols, n, d, k, &p, start.clone()).unwrap());
             let same = |o: Result<super::em::RunOutcome, GmmError>, isa: &str| {
