@@ -181,6 +181,36 @@ fn masked_lane_sum(xs: &[f64], labels: &[usize], c: usize) -> f64 {
     combine(&acc)
 }
 
+/// For every cluster `c` and dimension `j` (`sums[c·d + j]`), [`masked_lane_sum`] of column `j` over the samples
+/// labelled `c`. For D ≤ 4 in one pass that adds each sample to its own cluster's lanes only: the masked sum adds the
+/// same terms in the same lanes in the same order, and its other terms are +0, which leaves a partial sum unchanged
+/// (a sum that starts at +0 is never −0), so both give the same bits.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn cluster_sums(cols: &[f64], n: usize, d: usize, k: usize, labels: &[usize]) -> Vec<f64> {
+    match d {
+        1 => cluster_sums_fixed::<1>(cols, n, k, labels),
+        2 => cluster_sums_fixed::<2>(cols, n, k, labels),
+        3 => cluster_sums_fixed::<3>(cols, n, k, labels),
+        4 => cluster_sums_fixed::<4>(cols, n, k, labels),
+        _ => (0..k).flat_map(|c| (0..d).map(move |j| masked_lane_sum(&cols[j * n..(j + 1) * n], labels, c))).collect(),
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn cluster_sums_fixed<const D: usize>(cols: &[f64], n: usize, k: usize, labels: &[usize]) -> Vec<f64> {
+    let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
+    let mut acc = vec![[[0.0; LANES]; D]; k];
+    for (i, &c) in labels[..n].iter().enumerate() {
+        let lanes = &mut acc[c];
+        for j in 0..D {
+            lanes[j][i % LANES] += col[j][i];
+        }
+    }
+    acc.iter().flat_map(|a| a.iter().map(combine)).collect()
+}
+
 /// `x` where `keep`, else +0.
 #[inline(always)]
 #[allow(clippy::inline_always)]
@@ -249,6 +279,7 @@ fn seed_plus_plus<R: Rng + ?Sized>(cols: &[f64], n: usize, d: usize, k: usize, r
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     let trials = 2 + (k as f64).ln().floor() as usize;
     let mut trial_dist = vec![0.0; n];
+    let mut to_candidate = vec![0.0; n];
     let mut best_dist = vec![0.0; n];
     let mut blocks = Blocks::default();
     for c in 1..k {
@@ -258,9 +289,10 @@ fn seed_plus_plus<R: Rng + ?Sized>(cols: &[f64], n: usize, d: usize, k: usize, r
             let mut best: Option<(usize, f64)> = None;
             for _ in 0..trials {
                 let candidate = blocks.draw(&dist, rng.random::<f64>() * total);
-                sq_dists(cols, n, d, &sample(candidate), &mut trial_dist);
-                for (t, &di) in trial_dist.iter_mut().zip(&dist) {
-                    *t = if *t < di { *t } else { di };
+                sq_dists(cols, n, d, &sample(candidate), &mut to_candidate);
+                // Into another buffer: an in-place minimum compiles to a masked store, slow on some CPUs.
+                for ((t, &v), &di) in trial_dist.iter_mut().zip(&to_candidate).zip(&dist) {
+                    *t = if v < di { v } else { di };
                 }
                 let potential = lane_sum(&trial_dist);
                 if best.is_none_or(|(_, p)| potential < p) {
@@ -381,8 +413,9 @@ fn keep_nearer(c: usize, v: &[f64], labels: &mut [usize], dist: &mut [f64]) {
     }
 }
 
-/// [`assign`] for a compile-time dimension: the distance to each centre of all samples in one pass, the same
-/// arithmetic in the same order per sample as [`sq_dists`].
+/// [`assign`] for a compile-time dimension: per block of [`LANES`] samples, the distance to every centre with the
+/// best so far kept in registers (one store per sample, not one masked store per centre), the same arithmetic in
+/// the same order per sample as [`sq_dists`].
 #[inline(always)]
 #[allow(clippy::inline_always)]
 fn assign_fixed<const D: usize>(
@@ -395,17 +428,48 @@ fn assign_fixed<const D: usize>(
 ) {
     let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
     let (cs, _) = centers.as_chunks::<D>();
-    for (c, center) in cs.iter().enumerate().take(k) {
-        for (i, (label, best)) in labels.iter_mut().zip(dist.iter_mut()).enumerate() {
+    let cs = &cs[..k];
+    let (label_blocks, label_tail) = labels[..n].as_chunks_mut::<LANES>();
+    let (dist_blocks, dist_tail) = dist[..n].as_chunks_mut::<LANES>();
+    for (b, (label, best)) in label_blocks.iter_mut().zip(dist_blocks.iter_mut()).enumerate() {
+        let mut x = [[0.0; LANES]; D];
+        for (j, x_j) in x.iter_mut().enumerate() {
+            x_j.copy_from_slice(&col[j][b * LANES..(b + 1) * LANES]);
+        }
+        let mut nearest = [f64::INFINITY; LANES];
+        let mut which = [0usize; LANES];
+        for (c, center) in cs.iter().enumerate() {
+            let mut v = [0.0; LANES];
+            for j in 0..D {
+                for l in 0..LANES {
+                    let t = x[j][l] - center[j];
+                    v[l] += t * t;
+                }
+            }
+            for l in 0..LANES {
+                let better = v[l] < nearest[l];
+                nearest[l] = if better { v[l] } else { nearest[l] };
+                which[l] = if better { c } else { which[l] };
+            }
+        }
+        *label = which;
+        *best = nearest;
+    }
+    let start = n - label_tail.len();
+    for (i, (label, best)) in label_tail.iter_mut().zip(dist_tail.iter_mut()).enumerate() {
+        let (mut nearest, mut which) = (f64::INFINITY, 0);
+        for (c, center) in cs.iter().enumerate() {
             let mut v = 0.0;
             for j in 0..D {
-                let t = col[j][i] - center[j];
+                let t = col[j][start + i] - center[j];
                 v += t * t;
             }
-            let better = v < *best;
-            *best = if better { v } else { *best };
-            *label = if better { c } else { *label };
+            if v < nearest {
+                (nearest, which) = (v, c);
+            }
         }
+        *label = which;
+        *best = nearest;
     }
 }
 
@@ -426,9 +490,20 @@ fn update_centers(
     counts: &mut [usize],
     previous: &[f64],
 ) {
-    // One counting pass per cluster: compare-and-count vectorizes, an increment at `counts[label]` does not.
-    for (c, count) in counts.iter_mut().enumerate().take(k) {
-        *count = labels[..n].iter().filter(|&&l| l == c).count();
+    // Four counters per cluster, sample i counting in counter i mod 4: consecutive samples (often of one cluster)
+    // do not wait on each other's increment.
+    let mut lane_counts = vec![[0usize; 4]; k];
+    let (label_blocks, label_tail) = labels[..n].as_chunks::<4>();
+    for block in label_blocks {
+        for (l, &c) in block.iter().enumerate() {
+            lane_counts[c][l] += 1;
+        }
+    }
+    for &c in label_tail {
+        lane_counts[c][0] += 1;
+    }
+    for (count, lanes) in counts.iter_mut().zip(&lane_counts) {
+        *count = lanes.iter().sum();
     }
     for c in 0..k {
         if counts[c] > 0 {
@@ -449,6 +524,7 @@ fn update_centers(
             counts[c] = 1;
         }
     }
+    let sums = cluster_sums(cols, n, d, k, labels);
     for c in 0..k {
         let dst = &mut out[c * d..(c + 1) * d];
         if counts[c] == 0 {
@@ -456,8 +532,8 @@ fn update_centers(
             continue;
         }
         let inv = 1.0 / counts[c] as f64;
-        for (j, v) in dst.iter_mut().enumerate() {
-            *v = masked_lane_sum(&cols[j * n..(j + 1) * n], labels, c) * inv;
+        for (v, s) in dst.iter_mut().zip(&sums[c * d..(c + 1) * d]) {
+            *v = s * inv;
         }
     }
 }
@@ -614,5 +690,71 @@ mod tests {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
         let e = kmeans(&data, &KMeansParams::new(2), &mut rng).unwrap_err();
         assert_eq!(e, KMeansError::NonFiniteData { row: 5, col: 1 });
+    }
+
+    /// Column-major samples with negative values, exact zeros of both signs and repeated points, `n` not a multiple
+    /// of the lanes.
+    fn awkward_cols(n: usize, d: usize) -> Vec<f64> {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+        (0..n * d)
+            .map(|i| match i % 7 {
+                0 => 0.0,
+                1 => -0.0,
+                2 => 0.5,
+                _ => rng.random::<f64>() * 2.0 - 1.0,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn fixed_dimension_assignment_matches_general_path_bitwise() {
+        let (n, k) = (203, 5);
+        for d in 1..=4 {
+            let cols = awkward_cols(n, d);
+            // Centres: samples (so that exact ties occur) and one point off the data.
+            let mut centers: Vec<f64> =
+                [0, 7, 7, 50].iter().flat_map(|&i| (0..d).map(move |j| (i, j))).map(|(i, j)| cols[j * n + i]).collect();
+            centers.extend(std::iter::repeat_n(0.25, d));
+            let (mut fixed_labels, mut fixed_dist) = (vec![0; n], vec![0.0; n]);
+            let fixed = assign(&cols, n, d, &centers, k, &mut fixed_labels, &mut fixed_dist, &mut vec![0.0; n]);
+            let (mut labels, mut dist, mut scratch) = (vec![0; n], vec![f64::INFINITY; n], vec![0.0; n]);
+            for (c, center) in centers.chunks_exact(d).enumerate() {
+                sq_dists(&cols, n, d, center, &mut scratch);
+                keep_nearer(c, &scratch, &mut labels, &mut dist);
+            }
+            assert_eq!(fixed_labels, labels, "d = {d}");
+            assert_eq!(
+                fixed_dist.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                dist.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
+            assert_eq!(fixed.to_bits(), lane_sum(&dist).to_bits());
+        }
+    }
+
+    #[test]
+    fn one_pass_cluster_sums_match_masked_sums_bitwise() {
+        let (n, k) = (203, 4);
+        for d in 1..=4 {
+            let cols = awkward_cols(n, d);
+            // Runs of one cluster (as in time-ordered data), scattered labels, and an empty cluster 3.
+            let labels: Vec<usize> = (0..n)
+                .map(|i| {
+                    if i < 60 {
+                        0
+                    } else if i % 3 == 0 {
+                        1
+                    } else {
+                        2
+                    }
+                })
+                .collect();
+            let sums = cluster_sums(&cols, n, d, k, &labels);
+            for c in 0..k {
+                for j in 0..d {
+                    let masked = masked_lane_sum(&cols[j * n..(j + 1) * n], &labels, c);
+                    assert_eq!(sums[c * d + j].to_bits(), masked.to_bits(), "d = {d}, cluster {c}, dimension {j}");
+                }
+            }
+        }
     }
 }
