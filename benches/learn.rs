@@ -89,6 +89,7 @@ fn smoothing(c: &mut Criterion) {
         max_speed,
         max_acceleration: None,
         workspace: None,
+        keep_out: &[],
     };
     let solved = smooth(&problem(Some(0.6))).expect("solve");
     eprintln!("smooth with speed bounds: {} interior-point iterations", solved.iterations);

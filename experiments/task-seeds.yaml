@@ -3,9 +3,10 @@
 # mouse-4 (four demos), the moved-object variants (three demos, the file moved at 0.5 s, the bin at 2.2 s) and the
 # obstacle (two demos over each of three bar heights), each exactly as shipped but with generated demos; then the
 # remedy measured in `mouse-seeds` applied to them: the moved-object variants from ten demos and the obstacle, each
-# with K chosen by leave-one-demo-out reproduction.
+# with K chosen by leave-one-demo-out reproduction; last, that obstacle reproduction smoothed with the bar as an
+# obstacle to keep out of (`obstacle_smoothed`).
 name: task-seeds
-description: mouse-4, mouse-file-moved, mouse-bin-moved and obstacle over 10 demo seeds, and the moved-object and obstacle variants with K chosen by held-out reproduction
+description: mouse-4, mouse-file-moved, mouse-bin-moved and obstacle over 10 demo seeds, the moved-object and obstacle variants with K chosen by held-out reproduction, and that obstacle smoothed with the bar kept out
 seed: 0
 params:
   samples: 200
@@ -147,4 +148,9 @@ stages:
     params:
       start: [0.0, 0.0]
       objects: { obstacle: [0.4305, 0.3430], goal: [1.0, 0.0] }
+      obstacles: { obstacle: { bar_to: [0.5, 0.0], width: 0.03 } }
+  obstacle_smoothed:
+    kind: smooth
+    inputs: { trajectory: obstacle_chosen/trajectory }
+    params:
       obstacles: { obstacle: { bar_to: [0.5, 0.0], width: 0.03 } }

@@ -360,6 +360,37 @@ fn the_task_seed_table_in_the_readme_is_the_locked_result() {
     assert!(missing.is_empty(), "README lacks:\n{}", missing.join("\n"));
 }
 
+/// The README's figures for `task-seeds`' obstacle smoothed with the bar kept out are what the lock holds.
+#[test]
+fn the_smoothed_obstacle_figures_in_the_readme_are_the_locked_result() {
+    let lock = pipeline::lock::read(Path::new("experiments/task-seeds.lock")).unwrap();
+    let readme = std::fs::read_to_string("README.md").unwrap().split_whitespace().collect::<Vec<_>>().join(" ");
+    let mut rows: Vec<(u32, f64, f64, f64)> = lock
+        .stages
+        .iter()
+        .filter(|(l, _)| l.starts_with("obstacle_smoothed ["))
+        .map(|(l, s)| {
+            let v = &s.outputs["metrics"].value.as_ref().unwrap()["values"];
+            let get = |k: &str| v[k].as_f64().unwrap();
+            let seed = l.split("seed=").nth(1).unwrap().trim_end_matches(']').parse().unwrap();
+            (seed, get("clearance.obstacle"), get("end.goal.to_origin"), get("tracking.max_distance"))
+        })
+        .collect();
+    assert_eq!(rows.len(), 10);
+    let cleared = rows.iter().filter(|r| r.1 > 0.0).count();
+    let (seed, smallest) = rows.iter().map(|r| (r.0, r.1)).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
+    rows.sort_by(|a, b| a.2.total_cmp(&b.2));
+    let (median, worst) = (f64::midpoint(rows[4].2, rows[5].2), rows[9].2);
+    let departs = rows.iter().map(|r| r.3).fold(0.0, f64::max);
+    for claim in [
+        format!("clears the bar on {cleared} of 10 seeds by at least {smallest:.3} (seed {seed},"),
+        format!("ends within {worst:.3} of the goal at worst (median {median:.3})"),
+        format!("departs from the reproduction by at most {departs:.3}."),
+    ] {
+        assert!(readme.contains(&claim), "README lacks `{claim}`");
+    }
+}
+
 /// `mouse-4`'s leave-one-demo-out stage gives one error per demo, and the README quotes their range.
 #[test]
 fn leave_one_demo_out_reports_every_demo_and_the_readme_quotes_it() {

@@ -29,6 +29,7 @@
 use crate::algo::frames::{Rotation, WorldFromObject};
 use crate::algo::gmr::CovarianceConvention;
 use crate::algo::reproduce::{Combined, FrameTrack, combine, place};
+use crate::algo::smooth::segment_nearest;
 use crate::typed::TypedStage;
 use crate::types::{FramePath, GmrSet, Metrics, Reproduction, facts};
 use pipeline::{ParamError, Port, StageContext, StageError};
@@ -421,19 +422,11 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
             .mean
             .iter()
             .zip(&frame.origin)
-            .map(|(x, top)| segment_distance(x, top, &bar.bar_to) - bar.width / 2.0)
+            .map(|(x, top)| segment_nearest(x, top, &bar.bar_to).0 - bar.width / 2.0)
             .fold(f64::INFINITY, f64::min);
         metrics.values.insert(format!("clearance.{name}"), clearance);
     }
     Ok((traj, metrics))
-}
-
-/// Distance from point `x` to the segment from `a` to `b`.
-fn segment_distance(x: &[f64], a: &[f64], b: &[f64]) -> f64 {
-    let ab: Vec<f64> = a.iter().zip(b).map(|(a, b)| b - a).collect();
-    let len2: f64 = ab.iter().map(|v| v * v).sum();
-    let s = if len2 > 0.0 { (x.iter().zip(a).zip(&ab).map(|((x, a), d)| (x - a) * d).sum::<f64>() / len2).clamp(0.0, 1.0) } else { 0.0 };
-    x.iter().zip(a).zip(&ab).map(|((x, a), d)| (x - a - s * d).powi(2)).sum::<f64>().sqrt()
 }
 
 /// With `reach_tolerance`: fails naming the first frame the reproduction misses by more.
@@ -516,9 +509,9 @@ mod tests {
 
     #[test]
     fn distance_to_a_segment() {
-        assert_eq!(segment_distance(&[0.0, 1.0], &[-1.0, 0.0], &[1.0, 0.0]), 1.0);
-        assert_eq!(segment_distance(&[4.0, 4.0], &[-1.0, 0.0], &[1.0, 0.0]), 5.0);
-        assert_eq!(segment_distance(&[3.0, 0.0], &[1.0, 0.0], &[1.0, 0.0]), 2.0);
+        assert_eq!(segment_nearest(&[0.0, 1.0], &[-1.0, 0.0], &[1.0, 0.0]).0, 1.0);
+        assert_eq!(segment_nearest(&[4.0, 4.0], &[-1.0, 0.0], &[1.0, 0.0]).0, 5.0);
+        assert_eq!(segment_nearest(&[3.0, 0.0], &[1.0, 0.0], &[1.0, 0.0]).0, 2.0);
     }
     use crate::types::FrameGmr;
 

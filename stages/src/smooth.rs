@@ -1,12 +1,16 @@
 //! `smooth`: turns a reproduction's jagged product of Gaussians into a trajectory a robot can follow, by
 //! precision-weighted tracking with a control cost as a QP (`algo::smooth`, solved by clarabel): tight parts of the
 //! reproduction stay tight, loose parts give way to smoothness. Hard constraints: the start (the given one, else
-//! the start the reproduction was asked for, which its product of Gaussians may miss), rest at both ends, an optional goal, per-axis speed and acceleration bounds, and an
-//! optional workspace box. Works for 2-D and 3-D. Pure.
+//! the start the reproduction was asked for, which its product of Gaussians may miss), rest at both ends, an optional goal, per-axis speed and acceleration bounds, an
+//! optional workspace box, and obstacles to keep out of: bars from a frame's origin (its top, moving with the object)
+//! to a fixed base, as `reproduce` measures them, each step at least `clearance` from the bar's edge (the path goes
+//! over a bar it would cross). Works for 2-D and 3-D. Pure.
 //!
 //! Metrics: tracking error (largest distance, and the precision-weighted RMS), mean squared jerk and the largest
 //! turn between consecutive steps before and after, the largest speed and acceleration, and whether every bound
-//! holds (a bound that does not hold to 1e-6 fails the stage, keeping the outputs for the figures).
+//! holds (a bound that does not hold to 1e-6 fails the stage, keeping the outputs for the figures); per obstacle
+//! `clearance.NAME`, the smallest distance from a step to the bar's edge, before (`before.clearance.NAME`) and after;
+//! per frame `end.NAME.to_origin`, the distance from the last step to the frame's origin (the goal reached or not).
 //!
 //! ```yaml
 //! smoothed:
@@ -15,8 +19,8 @@
 //!   params: { control_weight: 1.0e-4, max_speed: 2.0, start: [0.0, 0.0] }
 //! ```
 
-use crate::algo::smooth::{Control, Problem, smooth};
-use crate::reproduce::mean_squared_jerk;
+use crate::algo::smooth::{Control, KeepOut, Problem, segment_nearest, smooth};
+use crate::reproduce::{Bar, mean_squared_jerk};
 use crate::typed::TypedStage;
 use crate::types::{Metrics, Reproduction};
 use pipeline::{ParamError, Port, StageContext, StageError};
@@ -55,7 +59,17 @@ pub struct Params {
     /// A box the whole motion stays in (default none).
     #[serde(default)]
     pub workspace: Option<Workspace>,
+    /// Obstacles every step keeps out of, by frame name, as in `reproduce`: a bar from the frame's origin (its top)
+    /// to a fixed point, `{ obstacle: { bar_to: [0.5, 0.0], width: 0.03 } }` (default none).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub obstacles: BTreeMap<String, Bar>,
+    /// Smallest distance from every step to each obstacle's edge (default 0.01).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clearance: Option<f64>,
 }
+
+/// Clearance kept from obstacles when `clearance` is not given.
+const DEFAULT_CLEARANCE: f64 = 0.01;
 
 /// An axis-aligned box.
 #[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
@@ -89,7 +103,8 @@ impl TypedStage for Smooth {
     type Params = Params;
     const KIND: &'static str = "smooth";
     // 2: the start defaults to the reproduction's `start` frame.
-    const VERSION: u32 = 2;
+    // 3: the distance from the end to every frame's origin (`end.NAME.to_origin`); obstacles to keep out of.
+    const VERSION: u32 = 3;
     const SUMMARY: &'static str =
         "Smooths a reproduction by precision-weighted tracking with a control cost, as a QP with hard bounds";
     const INPUTS: &'static [Port] = &[Port::new::<Reproduction>("trajectory", "the reproduction to follow")];
@@ -129,6 +144,19 @@ impl TypedStage for Smooth {
                 ParamError::new(&["workspace"], "`workspace` needs `min` below `max` on 2 or 3 axes")
                     .with_hint("e.g. `{ min: [0, 0], max: [1, 1] }`"),
             );
+        }
+        for (name, b) in &p.obstacles {
+            if !(2..=3).contains(&b.bar_to.len()) || !b.bar_to.iter().all(|v| v.is_finite()) {
+                e.push(ParamError::new(&["obstacles", name, "bar_to"], format!("`obstacles.{name}.bar_to` must be 2 or 3 finite numbers")));
+            }
+            if !(b.width.is_finite() && b.width >= 0.0) {
+                e.push(ParamError::new(&["obstacles", name, "width"], format!("`obstacles.{name}.width` must be ≥ 0, got {}", b.width)));
+            }
+        }
+        if let Some(c) = p.clearance
+            && !(c.is_finite() && c >= 0.0)
+        {
+            e.push(ParamError::new(&["clearance"], format!("`clearance` must be ≥ 0, got {c}")));
         }
         e
     }
@@ -184,6 +212,22 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
             .and_then(|f| f.origin.first().cloned())
             .unwrap_or_else(|| r.mean[0].clone())
     });
+    let mut keep_out = Vec::new();
+    for (name, bar) in &p.obstacles {
+        let Some(frame) = r.frames.iter().find(|f| &f.name == name) else {
+            let known: Vec<&str> = r.frames.iter().map(|f| f.name.as_str()).collect();
+            return Err(StageError::new(format!("`obstacles.{name}`: the trajectory has no frame `{name}`"))
+                .with_hint(format!("its frames are {}", known.join(", "))));
+        };
+        if bar.bar_to.len() != dims || frame.origin.len() != n {
+            return Err(StageError::new(format!("`obstacles.{name}.bar_to` has {} numbers, the trajectory is {dims}-D", bar.bar_to.len())));
+        }
+        keep_out.push(KeepOut {
+            top: frame.origin.clone(),
+            base: bar.bar_to.clone(),
+            radius: bar.width / 2.0 + p.clearance.unwrap_or(DEFAULT_CLEARANCE),
+        });
+    }
     let problem = Problem {
         dt,
         target: &r.mean,
@@ -199,6 +243,7 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
         max_speed: p.max_speed,
         max_acceleration: p.max_acceleration,
         workspace: p.workspace.as_ref().map(|w| (w.min.as_slice(), w.max.as_slice())),
+        keep_out: &keep_out,
     };
     let s = smooth(&problem).map_err(|e| {
         StageError::new(format!("smoothing failed: {e}"))
@@ -232,6 +277,21 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
     values.insert("max_acceleration".to_owned(), max_accel);
     values.insert("start.distance".to_owned(), dist(&x[0], &start));
     values.insert("solver_iterations".to_owned(), f64::from(s.iterations));
+    for f in &r.frames {
+        if let Some(o) = f.origin.last() {
+            values.insert(format!("end.{}.to_origin", f.name), dist(&x[n - 1], o));
+        }
+    }
+    let mut clear = true;
+    for ((name, bar), k) in p.obstacles.iter().zip(&keep_out) {
+        let edge = |path: &[Vec<f64>]| {
+            path.iter().zip(&k.top).map(|(x, top)| segment_nearest(x, top, &k.base).0 - bar.width / 2.0).fold(f64::INFINITY, f64::min)
+        };
+        let after = edge(x);
+        clear &= after >= p.clearance.unwrap_or(DEFAULT_CLEARANCE) - BOUND_TOLERANCE;
+        values.insert(format!("before.clearance.{name}"), edge(&r.mean));
+        values.insert(format!("clearance.{name}"), after);
+    }
     let within = |v: f64, bound: Option<f64>| bound.is_none_or(|b| v <= b * (1.0 + BOUND_TOLERANCE) + BOUND_TOLERANCE);
     let in_box = p.workspace.as_ref().is_none_or(|w| {
         x.iter().all(|q| {
@@ -243,6 +303,7 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
         && within(max_accel, p.max_acceleration)
         && in_box
         && goal_ok
+        && clear
         && dist(&x[0], &start) <= BOUND_TOLERANCE;
     values.insert("bounds_hold".to_owned(), if hold { 1.0 } else { 0.0 });
     let smoothed = Reproduction { mean: s.position, ..r.clone() };
@@ -322,6 +383,29 @@ mod tests {
         assert_eq!(paths(Params { max_speed: Some(-1.0), ..params() }), ["max_speed"]);
         let bad = Workspace { min: vec![0.0, 1.0], max: vec![1.0, 0.5] };
         assert_eq!(paths(Params { workspace: Some(bad), ..params() }), ["workspace"]);
+    }
+
+    #[test]
+    fn an_obstacle_is_kept_out_of_by_frame_name_and_measured() {
+        let mut r = jagged();
+        // A bar moving with a frame `post`: its top at (0.5, 0.05), its base on the ground below.
+        r.frames.push(FramePath { name: "post".into(), origin: vec![vec![0.5, 0.05]; 60], axis: vec![] });
+        let bar = Bar { bar_to: vec![0.5, -0.2], width: 0.02 };
+        let p = Params { obstacles: BTreeMap::from([("post".to_owned(), bar.clone())]), clearance: Some(0.02), ..params() };
+        let (s, m, hold) = run(&r, &p).unwrap();
+        assert!(hold);
+        assert!(m.values["before.clearance.post"] < 0.0, "{:?}", m.values);
+        assert!((m.values["clearance.post"] - 0.02).abs() < 1e-6, "{:?}", m.values);
+        let last = s.mean.last().unwrap();
+        assert!((m.values["end.post.to_origin"] - ((last[0] - 0.5).powi(2) + (last[1] - 0.05).powi(2)).sqrt()).abs() < 1e-12);
+        let p = Params { obstacles: BTreeMap::from([("nope".to_owned(), bar)]), ..params() };
+        let e = run(&r, &p).unwrap_err();
+        assert!(e.message.contains("the trajectory has no frame `nope`"), "{}", e.message);
+        assert!(e.hint.as_deref().is_some_and(|h| h.contains("start, post")), "{:?}", e.hint);
+        let bad = Bar { bar_to: vec![0.5], width: -1.0 };
+        let p = Params { obstacles: BTreeMap::from([("post".to_owned(), bad)]), clearance: Some(f64::NAN), ..params() };
+        let paths: Vec<String> = Smooth::validate(&p).into_iter().map(|e| e.path.join(".")).collect();
+        assert_eq!(paths, ["obstacles.post.bar_to", "obstacles.post.width", "clearance"]);
     }
 
     #[test]

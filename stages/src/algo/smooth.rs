@@ -9,9 +9,18 @@
 //! depend on the motion's duration either), written as a finite difference of positions: acceleration
 //! u_k = (x_{k+1} − 2x_k + x_{k−1}) / Δt² (a double integrator), or jerk u_k = (x_{k+2} − 3x_{k+1} + 3x_k − x_{k−1})
 //! / Δt³ (a triple one). Hard constraints: a start position, rest at both ends (zero first difference), a goal
-//! position, per-axis speed and acceleration bounds, and a workspace box. Without inequality bounds this is the
-//! closed form x = (W + r Δt DᵀD)⁻¹ W μ (Calinon's LQT with the state expressed by positions); with them it is
-//! solved by clarabel (an interior-point solver; the objective is ½xᵀPx + qᵀx with P's upper triangle).
+//! position, per-axis speed and acceleration bounds, a workspace box, and bars to keep out of. Without inequality
+//! bounds this is the closed form x = (W + r Δt DᵀD)⁻¹ W μ (Calinon's LQT with the state expressed by positions);
+//! with them it is solved by clarabel (an interior-point solver; the objective is ½xᵀPx + qᵀx with P's upper
+//! triangle).
+//!
+//! A bar (a segment from its top to its base, inflated by a radius) is not convex to stay out of; each step gets one
+//! half-space that lies outside it, found at the path of the previous round (sequential convex programming): the
+//! tangent half-space at the point of the bar nearest to the step, or, for a step inside the inflated bar below its
+//! top, the half-space beyond the top (the path goes over the bar, not through it). Every point of either half-space
+//! is at least the radius from the segment (the segment lies on the far side of the plane through its nearest point,
+//! normal to the direction to it), so each round's solution keeps out of every bar at every step; later rounds
+//! re-linearize at it, until the path stops moving (at most [`KEEP_OUT_ROUNDS`]).
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -53,6 +62,55 @@ pub struct Problem<'a> {
     pub max_acceleration: Option<f64>,
     /// Per axis: lowest and highest position.
     pub workspace: Option<(&'a [f64], &'a [f64])>,
+    /// Bars every step keeps out of.
+    pub keep_out: &'a [KeepOut],
+}
+
+/// A bar to keep out of: the segment from `top[t]` (at step `t`: the bar may move) to `base`, inflated by `radius`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KeepOut {
+    pub top: Vec<Vec<f64>>,
+    pub base: Vec<f64>,
+    pub radius: f64,
+}
+
+/// Most linearization rounds for [`Problem::keep_out`].
+pub const KEEP_OUT_ROUNDS: usize = 8;
+
+/// Distance from `x` to the segment from `a` to `b`, and the segment's point nearest to `x`.
+pub fn segment_nearest(x: &[f64], a: &[f64], b: &[f64]) -> (f64, Vec<f64>) {
+    let ab: Vec<f64> = a.iter().zip(b).map(|(a, b)| b - a).collect();
+    let len2: f64 = ab.iter().map(|v| v * v).sum();
+    let s = if len2 > 0.0 {
+        (x.iter().zip(a).zip(&ab).map(|((x, a), d)| (x - a) * d).sum::<f64>() / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let dist = x.iter().zip(a).zip(&ab).map(|((x, a), d)| (x - a - s * d).powi(2)).sum::<f64>().sqrt();
+    (dist, a.iter().zip(&ab).map(|(a, d)| a + s * d).collect())
+}
+
+impl KeepOut {
+    /// The half-space `n·x ≥ b` step `t` keeps to, linearized at `at` (see the module notes).
+    fn half_space(&self, t: usize, at: &[f64]) -> (Vec<f64>, f64) {
+        let top = &self.top[t];
+        let (dist, near) = segment_nearest(at, top, &self.base);
+        let along: Vec<f64> = top.iter().zip(&self.base).map(|(t, b)| t - b).collect();
+        let len = along.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let beyond_top = len > 0.0 && at.iter().zip(top).zip(&along).map(|((x, t), u)| (x - t) * u).sum::<f64>() > 0.0;
+        let (normal, through) = if dist >= self.radius && dist > 0.0 {
+            (at.iter().zip(&near).map(|(x, c)| (x - c) / dist).collect::<Vec<f64>>(), near)
+        } else if len > 0.0 && !beyond_top {
+            (along.iter().map(|u| u / len).collect(), top.clone())
+        } else if dist > 0.0 {
+            (at.iter().zip(&near).map(|(x, c)| (x - c) / dist).collect(), near)
+        } else {
+            // On the segment of a bar of no length: any direction; the first axis.
+            ((0..at.len()).map(|i| if i == 0 { 1.0 } else { 0.0 }).collect(), near)
+        };
+        let b = normal.iter().zip(&through).map(|(n, c)| n * c).sum::<f64>() + self.radius;
+        (normal, b)
+    }
 }
 
 /// Why a problem has no solution.
@@ -231,8 +289,38 @@ pub fn solve_qp(qp: &Qp, n: usize) -> Result<Solution, SmoothError> {
 pub fn smooth(p: &Problem<'_>) -> Result<Smoothed, SmoothError> {
     let qp = build(p)?;
     let d = p.target[0].len();
-    let sol = solve_qp(&qp, p.target.len() * d)?;
-    Ok(Smoothed { position: sol.x.chunks(d).map(<[f64]>::to_vec).collect(), iterations: sol.iterations })
+    let n = p.target.len() * d;
+    if p.keep_out
+        .iter()
+        .any(|k| k.top.len() != p.target.len() || k.base.len() != d || k.top.iter().any(|t| t.len() != d))
+    {
+        return Err(SmoothError::Shape(d));
+    }
+    if p.keep_out.is_empty() {
+        let sol = solve_qp(&qp, n)?;
+        return Ok(Smoothed { position: sol.x.chunks(d).map(<[f64]>::to_vec).collect(), iterations: sol.iterations });
+    }
+    let mut at: Vec<Vec<f64>> = p.target.to_vec();
+    let mut iterations = 0;
+    for _ in 0..KEEP_OUT_ROUNDS {
+        let mut round = Qp { p: qp.p.clone(), q: qp.q.clone(), eq: qp.eq.clone(), ineq: qp.ineq.clone() };
+        for k in p.keep_out {
+            for (t, x) in at.iter().enumerate() {
+                // n·x_t ≥ b, as −n·x_t ≤ −b.
+                let (normal, b) = k.half_space(t, x);
+                round.ineq.push((normal.iter().enumerate().map(|(a, v)| (t * d + a, -v)).collect(), -b));
+            }
+        }
+        let sol = solve_qp(&round, n)?;
+        iterations += sol.iterations;
+        let next: Vec<Vec<f64>> = sol.x.chunks(d).map(<[f64]>::to_vec).collect();
+        let moved = next.iter().flatten().zip(at.iter().flatten()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        at = next;
+        if moved < 1e-6 {
+            break;
+        }
+    }
+    Ok(Smoothed { position: at, iterations })
 }
 
 #[cfg(test)]
@@ -265,6 +353,7 @@ mod tests {
             max_speed: None,
             max_acceleration: None,
             workspace: None,
+            keep_out: &[],
         }
     }
 
@@ -361,5 +450,53 @@ mod tests {
         let mut bad = cov.clone();
         bad[3] = vec![vec![1.0, 2.0], vec![2.0, 1.0]];
         assert_eq!(smooth(&problem(&target, &bad)).unwrap_err(), SmoothError::Covariance(3));
+    }
+
+    /// A straight path at height 0.1 from x = 0 to 1, through a bar standing at x = 0.5 from the ground to 0.3.
+    type Path = Vec<Vec<f64>>;
+
+    fn through_a_bar() -> (Path, Vec<Path>, KeepOut) {
+        let t = 101;
+        let target: Vec<Vec<f64>> = (0..t).map(|i| vec![i as f64 / (t - 1) as f64, 0.1]).collect();
+        let cov = vec![vec![vec![1e-3, 0.0], vec![0.0, 1e-3]]; t];
+        let bar = KeepOut { top: vec![vec![0.5, 0.3]; t], base: vec![0.5, 0.0], radius: 0.025 };
+        (target, cov, bar)
+    }
+
+    #[test]
+    fn a_path_through_a_bar_goes_over_it_and_keeps_the_radius_at_every_step() {
+        let (target, cov, bar) = through_a_bar();
+        let (s, g) = ([0.0, 0.1], [1.0, 0.1]);
+        let keep_out = [bar.clone()];
+        let p = Problem { start: Some(&s), goal: Some(&g), keep_out: &keep_out, ..problem(&target, &cov) };
+        let out = smooth(&p).unwrap().position;
+        let closest = out.iter().map(|x| segment_nearest(x, &bar.top[0], &bar.base).0).fold(f64::INFINITY, f64::min);
+        assert!(closest >= bar.radius - 1e-7, "a step comes within {closest} of the bar");
+        // Over the top, not through the bar: no segment between steps meets the bar's line from (0.5, 0) to (0.5, 0.3).
+        let crossing = out.windows(2).find(|w| w[0][0] <= 0.5 && w[1][0] > 0.5).expect("the path crosses x = 0.5");
+        let (a, b) = (&crossing[0], &crossing[1]);
+        let y_at_bar = a[1] + (b[1] - a[1]) * (0.5 - a[0]) / (b[0] - a[0]);
+        assert!(y_at_bar > 0.3, "{crossing:?}");
+        // The ends stay where they were pinned.
+        assert!((out[0][1] - 0.1).abs() < 1e-8 && (out[100][0] - 1.0).abs() < 1e-8);
+    }
+
+    #[test]
+    fn a_bar_far_from_the_path_changes_nothing() {
+        let (target, cov, mut bar) = through_a_bar();
+        bar.top = vec![vec![0.5, -0.5]; target.len()];
+        bar.base = vec![0.5, -1.0];
+        let keep_out = [bar];
+        let free = smooth(&problem(&target, &cov)).unwrap().position;
+        let kept = smooth(&Problem { keep_out: &keep_out, ..problem(&target, &cov) }).unwrap().position;
+        let diff = free.iter().flatten().zip(kept.iter().flatten()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(diff < 1e-6, "{diff}");
+    }
+
+    #[test]
+    fn the_nearest_point_of_a_segment() {
+        assert_eq!(segment_nearest(&[0.0, 1.0], &[-1.0, 0.0], &[1.0, 0.0]), (1.0, vec![0.0, 0.0]));
+        assert_eq!(segment_nearest(&[4.0, 4.0], &[-1.0, 0.0], &[1.0, 0.0]), (5.0, vec![1.0, 0.0]));
+        assert_eq!(segment_nearest(&[3.0, 0.0], &[1.0, 0.0], &[1.0, 0.0]), (2.0, vec![1.0, 0.0]));
     }
 }
