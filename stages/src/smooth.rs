@@ -219,8 +219,14 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
             return Err(StageError::new(format!("`obstacles.{name}`: the trajectory has no frame `{name}`"))
                 .with_hint(format!("its frames are {}", known.join(", "))));
         };
-        if bar.bar_to.len() != dims || frame.origin.len() != n {
+        if bar.bar_to.len() != dims {
             return Err(StageError::new(format!("`obstacles.{name}.bar_to` has {} numbers, the trajectory is {dims}-D", bar.bar_to.len())));
+        }
+        if frame.origin.len() != n || frame.origin.iter().any(|o| o.len() != dims) {
+            return Err(StageError::new(format!(
+                "the trajectory's frame `{name}` has {} origins for {n} steps of {dims}-D",
+                frame.origin.len()
+            )));
         }
         keep_out.push(KeepOut {
             top: frame.origin.clone(),
@@ -247,7 +253,7 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
     };
     let s = smooth(&problem).map_err(|e| {
         StageError::new(format!("smoothing failed: {e}"))
-            .with_hint("check that the start and goal can be joined within the speed and acceleration bounds")
+            .with_hint("check that the start and goal can be joined within the speed and acceleration bounds, outside every obstacle")
     })?;
     let x = &s.position;
     let dist = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(u, v)| (u - v) * (u - v)).sum::<f64>().sqrt();

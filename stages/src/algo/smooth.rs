@@ -120,7 +120,9 @@ pub enum SmoothError {
     Shape(usize),
     #[error("the covariance at step {0} is not positive definite")]
     Covariance(usize),
-    #[error("the bounds cannot all hold (start, goal, speed, acceleration and workspace contradict each other)")]
+    #[error(
+        "the bounds cannot all hold (start, goal, speed, acceleration, workspace and obstacles contradict each other)"
+    )]
     Infeasible,
     #[error("the solver stopped without a solution: {0}")]
     Solver(String),
