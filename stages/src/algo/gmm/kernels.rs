@@ -13,6 +13,30 @@ use crate::algo::gaussian::EXP_FLUSH_BELOW;
 /// Partial sums kept per accumulated quantity.
 pub(super) const LANES: usize = 4;
 
+const LOG2E: f64 = std::f64::consts::LOG2_E;
+// fdlibm's split of ln 2: the high part has 32 trailing zero bits, so k·LN2_HI is exact for |k| < 2^20.
+const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
+const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
+// 1.5·2^52: adding it rounds to an integer held in the low mantissa bits.
+const SHIFT: f64 = 6_755_399_441_055_744.0;
+/// Taylor coefficients of `exp` to degree 13.
+const EXP_TAYLOR: [f64; 14] = [
+    1.0,
+    1.0,
+    1.0 / 2.0,
+    1.0 / 6.0,
+    1.0 / 24.0,
+    1.0 / 120.0,
+    1.0 / 720.0,
+    1.0 / 5_040.0,
+    1.0 / 40_320.0,
+    1.0 / 362_880.0,
+    1.0 / 3_628_800.0,
+    1.0 / 39_916_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 6_227_020_800.0,
+];
+
 /// `exp(x)` for `x ≤ 0` (or `-inf`), flushed to 0 below [`EXP_FLUSH_BELOW`]; `exp(0) = 1` exactly. Branch-free so
 /// that a loop of it vectorizes: `x = k·ln 2 + r` with `k` rounded to nearest (`|r| ≤ ln 2 / 2`, Cody & Waite's
 /// two-part `ln 2` keeps `r` exact), `exp(r)` by its Taylor polynomial of degree 13 (truncation below 5e-18), and
@@ -20,40 +44,53 @@ pub(super) const LANES: usize = 4;
 #[inline(always)]
 #[allow(clippy::inline_always)] // Must inline into the vectorized loops.
 pub(super) fn exp_nonpositive(x: f64) -> f64 {
-    const LOG2E: f64 = std::f64::consts::LOG2_E;
-    // fdlibm's split of ln 2: the high part has 32 trailing zero bits, so k·LN2_HI is exact for |k| < 2^20.
-    const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
-    const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
-    // 1.5·2^52: adding it rounds to an integer held in the low mantissa bits.
-    const SHIFT: f64 = 6_755_399_441_055_744.0;
-    const C: [f64; 14] = [
-        1.0,
-        1.0,
-        1.0 / 2.0,
-        1.0 / 6.0,
-        1.0 / 24.0,
-        1.0 / 120.0,
-        1.0 / 720.0,
-        1.0 / 5_040.0,
-        1.0 / 40_320.0,
-        1.0 / 362_880.0,
-        1.0 / 3_628_800.0,
-        1.0 / 39_916_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 6_227_020_800.0,
-    ];
     let xc = if x < EXP_FLUSH_BELOW { EXP_FLUSH_BELOW } else { x };
     let shifted = xc * LOG2E + SHIFT;
     let kf = shifted - SHIFT;
     let r = (xc - kf * LN2_HI) - kf * LN2_LO;
-    let mut p = C[13];
-    for c in C[..13].iter().rev() {
+    let mut p = EXP_TAYLOR[13];
+    for c in EXP_TAYLOR[..13].iter().rev() {
         p = p * r + c;
     }
     // The low bits of `shifted` are k (two's complement); 2^k has exponent field k + 1023 (≥ 1 here).
     let k = shifted.to_bits().wrapping_sub(SHIFT.to_bits());
     let scale = f64::from_bits(k.wrapping_add(1023) << 52);
     if x < EXP_FLUSH_BELOW { 0.0 } else { p * scale }
+}
+
+/// Values per call of [`exp_nonpositive_lanes`] in the E-step: four vectors of AVX2, two of AVX-512.
+pub(super) const EXP_WIDTH: usize = 16;
+
+/// [`exp_nonpositive`] of `W` values with the same operations per value (the same bits, tested), each step done for
+/// all values before the next: the polynomial is a chain of 13 dependent multiply-adds per value, and a loop over one
+/// vector at a time waits on it, while here the vectors' chains run side by side. The coefficients are read through a
+/// slice of unknown length, so that the compiler keeps the coefficient loop (whose body steps every value) instead
+/// of unrolling it into one chain after the other.
+#[inline(always)]
+#[allow(clippy::inline_always)] // Must inline into the vectorized loops.
+pub(super) fn exp_nonpositive_lanes<const W: usize>(x: &[f64; W]) -> [f64; W] {
+    let mut shifted = [0.0; W];
+    let mut r = [0.0; W];
+    for l in 0..W {
+        let xc = if x[l] < EXP_FLUSH_BELOW { EXP_FLUSH_BELOW } else { x[l] };
+        shifted[l] = xc * LOG2E + SHIFT;
+        let kf = shifted[l] - SHIFT;
+        r[l] = (xc - kf * LN2_HI) - kf * LN2_LO;
+    }
+    let mut p = [EXP_TAYLOR[13]; W];
+    let coefficients: &[f64] = std::hint::black_box(&EXP_TAYLOR[..13]);
+    for c in coefficients.iter().rev() {
+        for l in 0..W {
+            p[l] = p[l] * r[l] + c;
+        }
+    }
+    let mut out = [0.0; W];
+    for l in 0..W {
+        let k = shifted[l].to_bits().wrapping_sub(SHIFT.to_bits());
+        let scale = f64::from_bits(k.wrapping_add(1023) << 52);
+        out[l] = if x[l] < EXP_FLUSH_BELOW { 0.0 } else { p[l] * scale };
+    }
+    out
 }
 
 /// Sum of `f(i)` over `0..n` into [`LANES`] partial sums, added as `(l0 + l1) + (l2 + l3)`.
@@ -217,8 +254,22 @@ fn normalise(n: usize, resp: &mut [f64], w: &mut EWork) -> f64 {
         return f64::NEG_INFINITY;
     }
     sum.fill(0.0);
+    // `EXP_WIDTH` samples at a time, so that their exponentials run side by side.
     for r in resp.chunks_exact_mut(n) {
-        for ((v, &m), s) in r.iter_mut().zip(max.iter()).zip(sum.iter_mut()) {
+        let (r_chunks, r_tail) = r.as_chunks_mut::<EXP_WIDTH>();
+        let (m_chunks, m_tail) = max.as_chunks::<EXP_WIDTH>();
+        let (s_chunks, s_tail) = sum.as_chunks_mut::<EXP_WIDTH>();
+        for ((v, m), s) in r_chunks.iter_mut().zip(m_chunks).zip(s_chunks) {
+            let mut x = [0.0; EXP_WIDTH];
+            for l in 0..EXP_WIDTH {
+                x[l] = v[l] - m[l];
+            }
+            *v = exp_nonpositive_lanes(&x);
+            for l in 0..EXP_WIDTH {
+                s[l] += v[l];
+            }
+        }
+        for ((v, &m), s) in r_tail.iter_mut().zip(m_tail).zip(s_tail.iter_mut()) {
             *v = exp_nonpositive(*v - m);
             *s += *v;
         }

@@ -1,7 +1,9 @@
 //! Tests of GMM fitting: recovery, monotone EM, determinism, closed forms, every error.
 
 use super::em::{Start, run_em, run_start, run_start_body, state_from_labels, time_bin_labels};
-use super::kernels::{EWork, e_step, e_step_dyn, exp_nonpositive, scatter_dyn, scatter_fixed};
+use super::kernels::{
+    EWork, EXP_WIDTH, e_step, e_step_dyn, exp_nonpositive, exp_nonpositive_lanes, scatter_dyn, scatter_fixed,
+};
 use super::*;
 use crate::algo::gaussian;
 use rand::RngExt;
@@ -421,6 +423,19 @@ fn exp_kernel_is_within_two_ulp_of_libm() {
     assert_eq!(exp_nonpositive(0.0).to_bits(), 1.0_f64.to_bits());
     assert_eq!(exp_nonpositive(-708.5), 0.0);
     assert_eq!(exp_nonpositive(f64::NEG_INFINITY), 0.0);
+}
+
+#[test]
+fn exp_kernel_side_by_side_gives_the_same_bits() {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(6);
+    let special = [0.0, -0.0, -1e-300, -0.5 * std::f64::consts::LN_2, -708.0, -708.5, -1e300, f64::NEG_INFINITY];
+    let xs: Vec<f64> = special.into_iter().chain((0..20_000).map(|_| -rng.random::<f64>() * 750.0)).collect();
+    for chunk in xs.chunks_exact(EXP_WIDTH) {
+        let lanes = exp_nonpositive_lanes::<EXP_WIDTH>(chunk.try_into().unwrap());
+        for (x, got) in chunk.iter().zip(lanes) {
+            assert_eq!(got.to_bits(), exp_nonpositive(*x).to_bits(), "x = {x}");
+        }
+    }
 }
 
 #[test]
