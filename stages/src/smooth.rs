@@ -150,13 +150,13 @@ impl TypedStage for Smooth {
                 e.push(ParamError::new(&["obstacles", name, "bar_to"], format!("`obstacles.{name}.bar_to` must be 2 or 3 finite numbers")));
             }
             if !(b.width.is_finite() && b.width >= 0.0) {
-                e.push(ParamError::new(&["obstacles", name, "width"], format!("`obstacles.{name}.width` must be ≥ 0, got {}", b.width)));
+                e.push(ParamError::new(&["obstacles", name, "width"], format!("`obstacles.{name}.width` must be a finite number ≥ 0, got {}", b.width)));
             }
         }
         if let Some(c) = p.clearance
             && !(c.is_finite() && c >= 0.0)
         {
-            e.push(ParamError::new(&["clearance"], format!("`clearance` must be ≥ 0, got {c}")));
+            e.push(ParamError::new(&["clearance"], format!("`clearance` must be a finite number ≥ 0, got {c}")));
         }
         e
     }
@@ -224,7 +224,7 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
         }
         if frame.origin.len() != n || frame.origin.iter().any(|o| o.len() != dims) {
             return Err(StageError::new(format!(
-                "the trajectory's frame `{name}` has {} origins for {n} steps of {dims}-D",
+                "the trajectory's frame `{name}` does not give one {dims}-D origin per step ({} origins for {n} steps)",
                 frame.origin.len()
             )));
         }

@@ -20,7 +20,9 @@
 //! top, the half-space beyond the top (the path goes over the bar, not through it). Every point of either half-space
 //! is at least the radius from the segment (the segment lies on the far side of the plane through its nearest point,
 //! normal to the direction to it), so each round's solution keeps out of every bar at every step; later rounds
-//! re-linearize at it, until the path stops moving (at most [`KEEP_OUT_ROUNDS`]).
+//! re-linearize at it, until the path stops moving (at most [`KEEP_OUT_ROUNDS`]). The rule suits a bar standing
+//! on the ground, which a path can only pass over: a step inside the inflated bar anywhere below its top, even near
+//! its base, is sent over the top, so a way around a free-standing bar (in 3-D, or a hanging one) is not looked for.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -98,7 +100,9 @@ impl KeepOut {
         let along: Vec<f64> = top.iter().zip(&self.base).map(|(t, b)| t - b).collect();
         let len = along.iter().map(|v| v * v).sum::<f64>().sqrt();
         let beyond_top = len > 0.0 && at.iter().zip(top).zip(&along).map(|((x, t), u)| (x - t) * u).sum::<f64>() > 0.0;
-        let (normal, through) = if dist >= self.radius && dist > 0.0 {
+        // A step the last round left on the boundary may come back a solver tolerance inside it: it keeps its
+        // tangent half-space rather than being sent over the top.
+        let (normal, through) = if dist >= self.radius * (1.0 - 1e-6) && dist > 0.0 {
             (at.iter().zip(&near).map(|(x, c)| (x - c) / dist).collect::<Vec<f64>>(), near)
         } else if len > 0.0 && !beyond_top {
             (along.iter().map(|u| u / len).collect(), top.clone())
@@ -120,6 +124,8 @@ pub enum SmoothError {
     Shape(usize),
     #[error("the covariance at step {0} is not positive definite")]
     Covariance(usize),
+    #[error("keep-out bar {0} does not match the trajectory (one top per step of its dimensions, a finite radius ≥ 0)")]
+    KeepOut(usize),
     #[error(
         "the bounds cannot all hold (start, goal, speed, acceleration, workspace and obstacles contradict each other)"
     )]
@@ -292,11 +298,13 @@ pub fn smooth(p: &Problem<'_>) -> Result<Smoothed, SmoothError> {
     let qp = build(p)?;
     let d = p.target[0].len();
     let n = p.target.len() * d;
-    if p.keep_out
-        .iter()
-        .any(|k| k.top.len() != p.target.len() || k.base.len() != d || k.top.iter().any(|t| t.len() != d))
-    {
-        return Err(SmoothError::Shape(d));
+    if let Some(bad) = p.keep_out.iter().position(|k| {
+        k.top.len() != p.target.len()
+            || k.base.len() != d
+            || k.top.iter().any(|t| t.len() != d)
+            || !(k.radius.is_finite() && k.radius >= 0.0)
+    }) {
+        return Err(SmoothError::KeepOut(bad));
     }
     if p.keep_out.is_empty() {
         let sol = solve_qp(&qp, n)?;
@@ -493,6 +501,17 @@ mod tests {
         let kept = smooth(&Problem { keep_out: &keep_out, ..problem(&target, &cov) }).unwrap().position;
         let diff = free.iter().flatten().zip(kept.iter().flatten()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         assert!(diff < 1e-6, "{diff}");
+    }
+
+    #[test]
+    fn a_bar_that_does_not_fit_the_trajectory_is_named() {
+        let (target, cov, bar) = through_a_bar();
+        let short = KeepOut { top: bar.top[..3].to_vec(), ..bar.clone() };
+        let nan = KeepOut { radius: f64::NAN, ..bar.clone() };
+        for (keep_out, index) in [(vec![short], 0), (vec![bar, nan], 1)] {
+            let p = Problem { keep_out: &keep_out, ..problem(&target, &cov) };
+            assert_eq!(smooth(&p).unwrap_err(), SmoothError::KeepOut(index));
+        }
     }
 
     #[test]
