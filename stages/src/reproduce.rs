@@ -121,6 +121,21 @@ pub struct Bar {
     pub width: f64,
 }
 
+/// The field errors of `obstacles:` (here and in `smooth`): each bar's end 2 or 3 finite numbers, its width finite
+/// and ≥ 0.
+pub(crate) fn check_bars(obstacles: &BTreeMap<String, Bar>) -> Vec<ParamError> {
+    let mut errors = Vec::new();
+    for (name, b) in obstacles {
+        if !(2..=3).contains(&b.bar_to.len()) || !b.bar_to.iter().all(|v| v.is_finite()) {
+            errors.push(ParamError::new(&["obstacles", name, "bar_to"], format!("`obstacles.{name}.bar_to` must be 2 or 3 finite numbers")));
+        }
+        if !(b.width.is_finite() && b.width >= 0.0) {
+            errors.push(ParamError::new(&["obstacles", name, "width"], format!("`obstacles.{name}.width` must be a finite number ≥ 0, got {}", b.width)));
+        }
+    }
+    errors
+}
+
 /// An object pose from `at_secs` on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -219,14 +234,7 @@ impl TypedStage for Reproduce {
                     .with_hint("all positions of one reproduction live in the same 2-D or 3-D workspace"),
             );
         }
-        for (name, b) in &p.obstacles {
-            if !(2..=3).contains(&b.bar_to.len()) || !b.bar_to.iter().all(|v| v.is_finite()) {
-                errors.push(ParamError::new(&["obstacles", name, "bar_to"], format!("`obstacles.{name}.bar_to` must be 2 or 3 finite numbers")));
-            }
-            if !(b.width.is_finite() && b.width >= 0.0) {
-                errors.push(ParamError::new(&["obstacles", name, "width"], format!("`obstacles.{name}.width` must be ≥ 0, got {}", b.width)));
-            }
-        }
+        errors.extend(check_bars(&p.obstacles));
         if let Some(t) = p.reach_tolerance
             && !(t.is_finite() && t > 0.0)
         {

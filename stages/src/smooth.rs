@@ -20,7 +20,7 @@
 //! ```
 
 use crate::algo::smooth::{Control, KeepOut, Problem, segment_nearest, smooth};
-use crate::reproduce::{Bar, mean_squared_jerk};
+use crate::reproduce::{Bar, check_bars, mean_squared_jerk};
 use crate::typed::TypedStage;
 use crate::types::{Metrics, Reproduction};
 use pipeline::{ParamError, Port, StageContext, StageError};
@@ -145,14 +145,7 @@ impl TypedStage for Smooth {
                     .with_hint("e.g. `{ min: [0, 0], max: [1, 1] }`"),
             );
         }
-        for (name, b) in &p.obstacles {
-            if !(2..=3).contains(&b.bar_to.len()) || !b.bar_to.iter().all(|v| v.is_finite()) {
-                e.push(ParamError::new(&["obstacles", name, "bar_to"], format!("`obstacles.{name}.bar_to` must be 2 or 3 finite numbers")));
-            }
-            if !(b.width.is_finite() && b.width >= 0.0) {
-                e.push(ParamError::new(&["obstacles", name, "width"], format!("`obstacles.{name}.width` must be a finite number ≥ 0, got {}", b.width)));
-            }
-        }
+        e.extend(check_bars(&p.obstacles));
         if let Some(c) = p.clearance
             && !(c.is_finite() && c >= 0.0)
         {
