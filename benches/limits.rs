@@ -201,7 +201,7 @@ fn prepare(d: &Path) -> Vec<Case> {
     csv.push_str(",1\n1,1,1\n");
     write(&d.join("num/demo.csv"), &csv);
     write(&d.join("num.yaml"), &load.replace("%F%", "num/*.csv"));
-    cases.push(Case { name: "5 MB number in a CSV", expect: "exit 1, one screen", args: args(&["run", "num.yaml"]) });
+    cases.push(Case { name: "5 MB number in a CSV", expect: "exit 2, one screen", args: args(&["run", "num.yaml"]) });
     let mut lock = String::from("lfd_lock: 1\nexperiment: x\nseed: 0\nstages:\n  a:\n    kind: \"");
     lock.push_str(&"y".repeat(60_000_000));
     lock.push('\n');

@@ -2,7 +2,8 @@
 //! standing still and playing the roll-over demo, with multibody joints (what lfd uses) and with impulse joints
 //! (for comparison: their speed, how far their joints open, how well they track); and the report's 30-simulation
 //! PSO (`experiments/rollover-pso.yaml`) and a 12-particle swarm of the same search as the engine runs them at
-//! -j 1 and -j 2. Run with `cargo bench --bench sim`.
+//! -j 1 and -j 2; and how the results and the speed move with the step and the solver's substeps (the hand-set
+//! walk of `walk-baseline` and the roll-over demo, against a 3,200 Hz reference). Run with `cargo bench --bench sim`.
 
 use pipeline::Registry;
 use pipeline::exec::{Outcome, Quiet, RunOptions, Workspace, execute};
@@ -63,6 +64,7 @@ fn main() {
             );
         }
     }
+    steps_and_substeps(&urdf, &rollover);
     let registry = Registry::new(stages::all());
     let dir = tempfile::tempdir().expect("temp dir");
     for (label, overrides) in [
@@ -90,5 +92,58 @@ fn main() {
             );
         }
         println!("{label}: -j 2 gives {:.2}x the throughput of -j 1", secs[0] / secs[1]);
+    }
+}
+
+/// The torso's travel along +x from the trajectory's start to the end of the run (m).
+fn forward_travel(run: &stages::algo::sim::Run) -> f64 {
+    let torso = run.link_names.iter().position(|n| n == "torso").expect("a torso");
+    let start = run.time_secs.iter().position(|t| *t >= 0.0).expect("a start");
+    run.poses.last().expect("states")[torso][0] - run.poses[start][torso][0]
+}
+
+/// The largest distance between a link in `run` and the same link at the same recorded time in `reference` (m).
+fn worst_link_gap(run: &stages::algo::sim::Run, reference: &stages::algo::sim::Run) -> f64 {
+    run.poses
+        .iter()
+        .zip(&reference.poses)
+        .flat_map(|(a, b)| a.iter().zip(b))
+        .map(|(a, b)| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt())
+        .fold(0.0, f64::max)
+}
+
+/// Step rate and substeps against speed and result: the hand-set walk from standing (forward travel, tracking
+/// error) and the roll-over demo from the back (every link's largest distance from a 400 Hz x 8 reference run).
+fn steps_and_substeps(urdf: &str, rollover: &ServoTrajectory) {
+    use stages::algo::gait::{Legs, Walk, trajectory};
+    let robot = stages::algo::robot::parse_urdf(urdf).expect("the Nao");
+    let legs = Legs::of(&robot).expect("legs");
+    let limits = |n: &str| robot.joint(n).map(|k| (robot.joints[k].lower(), robot.joints[k].upper()));
+    let walk = trajectory(&Walk::default(), &legs, &limits).expect("the hand-set walk");
+    let at = |step_hz: f64, substeps: usize| Settings { step_hz, substeps, ..Settings::default() };
+    let reference_walk = simulate(urdf, &walk, InitialPose::Standing, &at(400.0, 8)).expect("simulates");
+    let reference_roll = simulate(urdf, rollover, InitialPose::Back, &at(400.0, 8)).expect("simulates");
+    println!(
+        "steps and substeps (reference 400 Hz x 8 substeps: the walk travels {:.4} m, tracking RMS {:.4} rad):",
+        forward_travel(&reference_walk),
+        reference_walk.tracking_rms
+    );
+    for (step_hz, substeps) in [(200.0, 4), (400.0, 4), (200.0, 8), (200.0, 3), (200.0, 2), (100.0, 4), (200.0, 1)] {
+        let s = at(step_hz, substeps);
+        let t = Instant::now();
+        let w = simulate(urdf, &walk, InitialPose::Standing, &s).expect("simulates");
+        let secs = t.elapsed().as_secs_f64();
+        let r = simulate(urdf, rollover, InitialPose::Back, &s).expect("simulates");
+        let simulated = walk.time_secs.last().copied().unwrap_or(0.0) + s.settle_secs + s.hold_secs;
+        println!(
+            "  {step_hz:.0} Hz x {substeps} (substep 1/{:.0} s){}: walk {:.1}x real time, travels {:.4} m, tracking \
+             RMS {:.4} rad; roll-over demo's links at most {:.1} mm from the reference",
+            step_hz * substeps as f64,
+            if (step_hz, substeps) == (200.0, stages::algo::sim::DEFAULT_SUBSTEPS) { " [default]" } else { "" },
+            simulated / secs,
+            forward_travel(&w),
+            w.tracking_rms,
+            worst_link_gap(&r, &reference_roll) * 1e3
+        );
     }
 }

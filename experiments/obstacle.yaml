@@ -35,9 +35,13 @@ stages:
         # The top of a bar of height 0.35 at x = 0.5, tilted by 0.2 rad: (0.5 - 0.35 sin 0.2, 0.35 cos 0.2).
         obstacle: [0.4305, 0.3430]
         goal: [1.0, 0.0]
+      # Measured, not enforced: the clearance from the bar (`clearance.obstacle` in the metrics).
+      obstacles: { obstacle: { bar_to: [0.5, 0.0], width: 0.03 } }
   smoothed:
     kind: smooth
     inputs: { trajectory: reproduction/trajectory }
+    # The bar from its top to its foot, 0.03 wide: every step stays 0.01 (the default clearance) from its edge.
+    params: { obstacles: { obstacle: { bar_to: [0.5, 0.0], width: 0.03 } } }
   figures:
     kind: figures
     # The obstacle is a bar standing at x = 0.5; each object is its top.

@@ -87,7 +87,7 @@ fn csv(name: &'static str, text: &str, place: &'static str) -> Case {
         setup: None,
         lock_edit: None,
         args: vec!["run", "exp.yaml", "-j", "1"],
-        code: 1,
+        code: 2,
         place,
     }
 }
@@ -99,7 +99,7 @@ fn gmm(name: &'static str, text: &str, place: &'static str) -> Case {
         setup: None,
         lock_edit: None,
         args: vec!["run", "exp.yaml", "-j", "1"],
-        code: 1,
+        code: 2,
         place,
     }
 }
@@ -292,7 +292,7 @@ fn cases() -> Vec<Case> {
         set("set value type", "aligned.samples=abc", "--set:1:17"),
         set("set value range", "aligned.samples=0", "--set:1:17"),
         set("set unknown param", "aligned.smaples=10", "--set:1:"),
-        // Demonstration CSVs (the stage fails: exit 1, naming the file and line).
+        // Demonstration CSVs (an input to fix: exit 2, naming the file and line).
         csv("ragged row", &format!("{HEADER}\n0,0.1,0.2,0.8,0.8,0.5,0.5\n0.1,0.1\n"), "`data/demo-02.csv` line 3"),
         csv("not a number", &format!("{HEADER}\n0,0.1,abc,0.8,0.8,0.5,0.5\n{}", rows(3)), "`data/demo-02.csv` line 2"),
         csv("NaN", &format!("{HEADER}\n0,0.1,NaN,0.8,0.8,0.5,0.5\n"), "`data/demo-02.csv` line 2"),
@@ -356,7 +356,6 @@ fn cases() -> Vec<Case> {
         Case {
             name: "no file matches",
             args: vec!["run", "exp.yaml"],
-            code: 1,
             ..base_with("", "files: data/*.csv", "files: data/*.tsv", "data/*.tsv")
         },
         #[cfg(unix)]

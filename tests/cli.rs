@@ -332,11 +332,12 @@ fn invalid_experiment_exits_2_with_every_problem() {
 }
 
 #[test]
-fn failing_stage_exits_1_names_the_stage_and_stops_downstream() {
+fn a_stage_failing_on_a_bad_demo_exits_2_names_the_stage_and_stops_downstream() {
     let dir = project();
     std::fs::write(dir.path().join("data/demo-02.csv"), "t,x,y\n0,1,2\n1,NaN,3\n").unwrap();
     let out = lfd(dir.path(), &["run", "exp.yaml", "-j", "1"]);
-    assert_eq!(out.status.code(), Some(1));
+    // A NaN in a demo is an input to fix: exit 2, as for a bad experiment.
+    assert_eq!(out.status.code(), Some(2));
     insta::assert_snapshot!("failed_run", stderr(&out));
     assert!(!dir.path().join("artifacts/demo/aligned").exists());
 }
@@ -347,6 +348,17 @@ fn dag_show_and_usage() {
     insta::assert_snapshot!("dag_text", stdout(&lfd(dir.path(), &["dag", "exp.yaml"])));
     insta::assert_snapshot!("dag_mermaid", stdout(&lfd(dir.path(), &["dag", "exp.yaml", "--format", "mermaid"])));
     insta::assert_snapshot!("dag_dot", stdout(&lfd(dir.path(), &["dag", "exp.yaml", "--format", "dot"])));
+    // A stage's `resources:` shows in the text graph over the kind's default.
+    let asked = EXPERIMENT.replacen(
+        "params: { samples: \"${params.samples}\", method: resample }",
+        "params: { samples: \"${params.samples}\", method: resample }\n    resources: { cores: 2, memory: 512M, time: 10m }",
+        1,
+    );
+    assert_ne!(asked, EXPERIMENT);
+    std::fs::write(dir.path().join("asked.yaml"), asked).unwrap();
+    let text = stdout(&lfd(dir.path(), &["dag", "asked.yaml"]));
+    assert!(text.contains("resampled (align) [2 cores, 512 MB, 10 min]"), "{text}");
+    assert!(text.contains("aligned (align) [1 core, 1024 MB, 30 min]"), "{text}");
     let not_run = lfd(dir.path(), &["show", "exp.yaml", "aligned/report"]);
     assert_eq!(not_run.status.code(), Some(1));
     assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
@@ -474,7 +486,7 @@ stages:
 ";
     std::fs::write(dir.path().join("branches.yaml"), exp).unwrap();
     let out = lfd(dir.path(), &["run", "branches.yaml", "-j", "1"]);
-    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(out.status.code(), Some(2));
     let err = stderr(&out);
     assert!(
         err.contains("error: stage `bad` failed: `broken/demo.csv` line 3: row has 2 fields, the header has 3"),

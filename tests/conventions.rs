@@ -348,7 +348,7 @@ fn files_take_several_globs_and_exclusions_for_leaving_a_demo_out() {
     // Excluding everything is an error that says so.
     std::fs::write(dir.path().join("loo.yaml"), exp("files: data/*.csv, exclude: [\"data/*\"]")).unwrap();
     let out = lfd(dir.path(), &["run", "loo.yaml"]);
-    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("every file that `data/*.csv` matches is excluded"), "{}", stderr(&out));
 }
 

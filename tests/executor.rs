@@ -138,7 +138,8 @@ fn a_failing_job_names_its_stage_its_job_and_its_log() {
     let state = dir.path().join("fake-slurm");
     let out = lfd(dir.path(), &["run", "failing.yaml", "--artifacts", "cluster", "--executor", "slurm"], Some(&state));
     let t = text(&out);
-    assert_eq!(out.status.code(), Some(1), "{t}");
+    // The demo's NaN is an input to fix (exit 2), also when its job ran on the cluster.
+    assert_eq!(out.status.code(), Some(2), "{t}");
     assert!(t.contains("error: stage `demos` failed: `bad/demo-01.csv` line 3, column `x`"), "{t}");
     let log = t.split("log ").nth(1).and_then(|r| r.split(')').next()).unwrap_or_default();
     assert!(Path::new(log).extension().is_some_and(|e| e == "log") && Path::new(log).is_file(), "no log in:\n{t}");

@@ -183,6 +183,13 @@ fn smoothing_the_obstacle_reproduction_removes_its_jags_and_keeps_to_it() {
         get("tracking.max_distance")
     );
     assert!(readme.contains(&claim), "README lacks `{claim}`");
+    // The bar is kept out of: the smoothed path keeps the default clearance, and the README quotes both paths'.
+    let raw = lock.stages["reproduction"].outputs["metrics"].value.as_ref().unwrap()["values"]["clearance.obstacle"]
+        .as_f64()
+        .unwrap();
+    assert!(get("clearance.obstacle") >= 0.01 - 1e-6, "{}", get("clearance.obstacle"));
+    let claim = format!("{raw:.3} from the 0.03-wide bar ({:.3} smoothed,", get("clearance.obstacle"));
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
 }
 
 fn thousands(x: f64) -> String {
@@ -487,6 +494,37 @@ fn the_simulation_claims_in_the_readme_are_the_locked_result() {
         large["robust.success_rate"]
     );
     assert!(readme.contains(&claim), "README lacks `{claim}`");
+}
+
+/// The README's stand-up row is `standup-pso`'s locked result: the demo stays on its back, the swarm sits the robot up.
+#[test]
+fn the_standup_claims_in_the_readme_are_the_locked_result() {
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let demo = locked("experiments/standup-pso.lock", "replay_demo");
+    let pso = locked("experiments/standup-pso.lock", "pso");
+    let best = locked("experiments/standup-pso.lock", "replay");
+    assert_eq!(pso["best"], best["standup"], "the replay scores what the swarm found");
+    assert!(best["standup"] > demo["standup"], "PSO improves on the demo");
+    // Sitting: the torso within 60° of upright, the head below standing height.
+    assert!(best["up_z_end"] > 0.5 && best["head_height_end"] < 0.4, "{best:?}");
+    let claims = [
+        format!(
+            "played as recorded stays on its back: `standup` {:.3} (head at {:.3} m",
+            demo["standup"], demo["head_height_end"]
+        ),
+        format!(
+            "reach `standup` {:.3}: the robot ends sitting upright with its legs out (torso tilted {:.0}°), in all 8 \
+             perturbed worlds (median {:.3}, worst {:.3}); it stands in none of them (success at 0.4 m: rate {})",
+            best["standup"],
+            best["up_z_end"].acos().to_degrees(),
+            best["robust.median"],
+            best["robust.worst"],
+            best["robust.success_rate"]
+        ),
+    ];
+    for claim in claims {
+        assert!(readme.contains(&claim), "README lacks `{claim}`");
+    }
 }
 
 /// Reading the demos from MCAP logs instead of CSV changes no number: from the task-space constraints on, every

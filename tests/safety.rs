@@ -206,7 +206,7 @@ fn closed_output_pipes_never_hang_or_panic() {
     }
     // A failing run keeps its exit code.
     std::fs::write(dir.path().join("data/demo-02.csv"), "t,x,y\n0,1\n").unwrap();
-    assert_eq!(with_closed_pipes(dir.path(), &["run", "exp.yaml", "-j", "2"]), Some(1));
+    assert_eq!(with_closed_pipes(dir.path(), &["run", "exp.yaml", "-j", "2"]), Some(2));
 }
 
 fn samples_in(path: &std::path::Path) -> usize {
@@ -237,7 +237,7 @@ fn runs_with_different_overrides_never_mix_and_a_failed_run_leaves_no_stale_outp
     assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(0));
     assert!(dir.path().join("artifacts/demo/aligned/demos.json").exists());
     std::fs::write(dir.path().join("data/demo-02.csv"), "t,x,y\n0,1\n").unwrap();
-    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(1));
+    assert_eq!(lfd(dir.path(), &["run", "exp.yaml"]).status.code(), Some(2));
     assert!(!dir.path().join("artifacts/demo/aligned/demos.json").exists());
     assert!(!dir.path().join("artifacts/demo/demos/demos.json").exists());
 }

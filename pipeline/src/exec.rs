@@ -164,7 +164,7 @@ pub fn read_files(plan: &Plan<'_>, node: NodeIndex) -> Result<Vec<FileInput>, St
         n.stage.file_patterns(&n.params).into_iter().partition(|p| p.starts_with('!'));
     let excludes: Vec<glob::Pattern> = excludes
         .iter()
-        .map(|p| glob::Pattern::new(&p[1..]).map_err(|e| StageError::new(format!("bad file pattern `{p}`: {e}"))))
+        .map(|p| glob::Pattern::new(&p[1..]).map_err(|e| StageError::invalid(format!("bad file pattern `{p}`: {e}"))))
         .collect::<Result<_, _>>()?;
     let excluded = |rel: &str| excludes.iter().any(|x| x.matches(rel));
     for pattern in includes {
@@ -172,7 +172,7 @@ pub fn read_files(plan: &Plan<'_>, node: NodeIndex) -> Result<Vec<FileInput>, St
         let base = glob::Pattern::escape(&plan.base_dir.to_string_lossy());
         let full_text = if base.is_empty() { pattern.clone() } else { format!("{base}/{pattern}") };
         let paths =
-            glob::glob(&full_text).map_err(|e| StageError::new(format!("bad file pattern `{pattern}`: {e}")))?;
+            glob::glob(&full_text).map_err(|e| StageError::invalid(format!("bad file pattern `{pattern}`: {e}")))?;
         let mut matched = Vec::new();
         for entry in paths {
             let path =
@@ -199,7 +199,7 @@ pub fn read_files(plan: &Plan<'_>, node: NodeIndex) -> Result<Vec<FileInput>, St
         }
         matched.sort();
         if matched.is_empty() {
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "no file matches `{pattern}` (looked in `{}`)",
                 display_dir(&plan.base_dir)
             ))
@@ -219,7 +219,7 @@ pub fn read_files(plan: &Plan<'_>, node: NodeIndex) -> Result<Vec<FileInput>, St
             files.push(FileInput::on_disk(rel, path, hash));
         }
         if files.len() == before && !excludes.is_empty() {
-            return Err(StageError::new(format!("every file that `{pattern}` matches is excluded"))
+            return Err(StageError::invalid(format!("every file that `{pattern}` matches is excluded"))
                 .with_hint("check the exclusions (patterns starting with `!`)"));
         }
     }

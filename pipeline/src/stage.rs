@@ -138,7 +138,9 @@ pub enum ErrorKind {
     /// Reading or writing files failed (exit code 3).
     Io,
     /// The workspace or the experiment's files are not acceptable (exit code 2): a path leaving the project,
-    /// a planted or dangling link.
+    /// a planted or dangling link, a pattern no file matches, a demo, log, model or robot file that does not read
+    /// (a bad header, a value that is not a number, a NaN), params that contradict the inputs (a joint the robot
+    /// lacks). The user fixes a file; a computation that fails on acceptable inputs is `Compute`.
     Invalid,
     /// The stage stopped because the user asked it to (Ctrl-C, exit code 130).
     Cancelled,
@@ -175,7 +177,8 @@ impl StageError {
         Self { kind: ErrorKind::Cancelled, ..Self::new("cancelled") }
     }
 
-    /// A path or link the engine refuses to follow.
+    /// An input the user must fix (exit code 2): a path or link the engine refuses to follow, a file that does not
+    /// read, a name the inputs lack ([`ErrorKind::Invalid`]).
     pub fn invalid(message: impl Into<String>) -> Self {
         Self { kind: ErrorKind::Invalid, ..Self::new(message) }
     }

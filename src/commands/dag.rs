@@ -1,4 +1,4 @@
-//! `lfd dag`: the stage graph as text, Mermaid or DOT.
+//! `lfd dag`: the stage graph as text (with what each instance asks of a cluster), Mermaid or DOT.
 
 use crate::cli::{Code, ExpArgs};
 use petgraph::dot::{Config, Dot, RankDir};
@@ -59,7 +59,17 @@ pub fn render(plan: &pipeline::Plan<'_>, format: Format) -> String {
     match format {
         Format::Text => {
             for node in plan.order() {
-                let _ = writeln!(out, "{} ({})", plan.label(node), plan.graph[node].stage.kind());
+                let r = plan.graph[node].resources;
+                let _ = writeln!(
+                    out,
+                    "{} ({}) [{} {}, {} MB, {} min]",
+                    plan.label(node),
+                    plan.graph[node].stage.kind(),
+                    r.cores,
+                    if r.cores == 1 { "core" } else { "cores" },
+                    r.memory_mb,
+                    r.time_minutes
+                );
                 if let Some(d) = &plan.graph[node].description {
                     let _ = writeln!(out, "  # {d}");
                 }

@@ -1,10 +1,10 @@
-//! `lfd generate`: writes synthetic demonstration CSVs (mouse and obstacle tasks, the Nao's arm) from a seed, for
-//! shipping as data.
+//! `lfd generate`: writes synthetic demonstration CSVs (mouse and obstacle tasks, the Nao's arm, its whole-body
+//! roll-over and stand-up) from a seed, for shipping as data.
 
 use crate::cli::Code;
 use stages::algo::synth::{
     Arm, MouseParams, NaoObstacleParams, NaoReachParams, ObstacleParams, RolloverParams, SynthDemo, mouse_demos,
-    nao_csv, nao_obstacle_demos, nao_reach_demos, obstacle_demos, rollover_csv, rollover_demos, to_csv,
+    nao_csv, nao_obstacle_demos, nao_reach_demos, obstacle_demos, rollover_csv, rollover_demos, standup_demos, to_csv,
 };
 use std::path::Path;
 
@@ -20,6 +20,8 @@ pub enum Task {
     NaoObstacle,
     /// The whole Nao rolling over from its back to its front: the 25 motors' angles over time.
     Rollover,
+    /// The whole Nao getting up from its back to standing: the 25 motors' angles over time.
+    Standup,
 }
 
 pub struct Options<'a> {
@@ -40,7 +42,7 @@ pub fn run(o: &Options<'_>) -> anyhow::Result<Code> {
             Ok(demos) => demos.iter().map(to_csv).collect(),
             Err(code) => return Ok(code),
         },
-        Task::NaoReach | Task::NaoObstacle | Task::Rollover => match nao(o) {
+        Task::NaoReach | Task::NaoObstacle | Task::Rollover | Task::Standup => match nao(o) {
             Ok(texts) => texts,
             Err(code) => return Ok(code),
         },
@@ -82,10 +84,14 @@ fn nao(o: &Options<'_>) -> Result<Vec<String>, Code> {
         say!("error: {e}");
         Code::Invalid
     };
-    if matches!(o.task, Task::Rollover) {
-        let demos = rollover_demos(&RolloverParams { demos: o.demos, ..RolloverParams::default() }, &robot, o.seed)
-            .map_err(fail)?;
-        return Ok(demos.iter().map(rollover_csv).collect());
+    if matches!(o.task, Task::Rollover | Task::Standup) {
+        let p = RolloverParams { demos: o.demos, ..RolloverParams::default() };
+        let demos = if matches!(o.task, Task::Rollover) {
+            rollover_demos(&p, &robot, o.seed)
+        } else {
+            standup_demos(&p, &robot, o.seed)
+        };
+        return Ok(demos.map_err(fail)?.iter().map(rollover_csv).collect());
     }
     let arm = Arm::right(&robot).map_err(fail)?;
     let demos = match o.task {
@@ -131,6 +137,6 @@ fn planar(o: &Options<'_>) -> Result<Vec<SynthDemo>, Code> {
             obstacle_demos(&p, o.seed)
         }
         // Written by `nao`.
-        Task::NaoReach | Task::NaoObstacle | Task::Rollover => Vec::new(),
+        Task::NaoReach | Task::NaoObstacle | Task::Rollover | Task::Standup => Vec::new(),
     })
 }

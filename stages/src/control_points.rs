@@ -162,7 +162,7 @@ pub fn summarize(
                 let j = r.joint(n).ok_or_else(|| {
                     let hint = pipeline::diag::nearest(n, r.joints.iter().map(|j| j.name.as_str()))
                         .map_or_else(|| "the joint names of the demos and the robot must match".to_owned(), |m| format!("did you mean `{m}`?"));
-                    StageError::new(format!("joint `{n}` is not in robot `{}`", r.name)).with_hint(hint)
+                    StageError::invalid(format!("joint `{n}` is not in robot `{}`", r.name)).with_hint(hint)
                 })?;
                 lo.push(r.joints[j].lower());
                 hi.push(r.joints[j].upper());

@@ -202,7 +202,7 @@ pub fn load_with(files: &[FileInput], p: &Params) -> Result<Demos, StageError> {
             }
             Some((first, first_path, demos)) => {
                 if !first.same_columns(&layout) {
-                    return Err(StageError::new(format!(
+                    return Err(StageError::invalid(format!(
                         "`{}` has columns [{}] but `{first_path}` has [{}]",
                         file.path,
                         layout.describe(),
@@ -214,7 +214,7 @@ pub fn load_with(files: &[FileInput], p: &Params) -> Result<Demos, StageError> {
             }
         }
     }
-    out.map(|(_, _, d)| d).ok_or_else(|| StageError::new("no demonstration files were given"))
+    out.map(|(_, _, d)| d).ok_or_else(|| StageError::invalid("no demonstration files were given"))
 }
 
 /// Where each quantity sits in a file's columns.
@@ -263,10 +263,10 @@ fn layout(path: &str, headers: &[String], rate_hz: Option<f64>) -> Result<Layout
     let find = |name: &str| headers.iter().position(|h| h == name);
     let convention = "columns are `t`, `x`, `y` [, `z`], optional `theta` or `qw qx qy qz`, `j.JOINT`, and `OBJ.x`, `OBJ.y` [, `OBJ.z`] with optional `OBJ.theta` or `OBJ.qw OBJ.qx OBJ.qy OBJ.qz`";
     let missing =
-        |name: &str| StageError::new(format!("`{path}` line 1: missing column `{name}`")).with_hint(convention);
+        |name: &str| StageError::invalid(format!("`{path}` line 1: missing column `{name}`")).with_hint(convention);
     let time = match (find("t"), rate_hz) {
         (Some(_), Some(_)) => {
-            return Err(StageError::new(format!("`{path}` line 1: the file has a `t` column and `rate_hz` is set"))
+            return Err(StageError::invalid(format!("`{path}` line 1: the file has a `t` column and `rate_hz` is set"))
                 .with_hint("drop `rate_hz` to use the file's times, or leave the column out with `ignore: [t]`"));
         }
         (Some(t), None) => Some(t),
@@ -300,7 +300,7 @@ fn layout(path: &str, headers: &[String], rate_hz: Option<f64>) -> Result<Layout
         if let Some(name) = h.strip_prefix("j.") {
             if name.is_empty() {
                 return Err(
-                    StageError::new(format!("`{path}` line 1: column `j.` has no joint name")).with_hint(convention)
+                    StageError::invalid(format!("`{path}` line 1: column `j.` has no joint name")).with_hint(convention)
                 );
             }
             joints.push((name.to_owned(), i));
@@ -308,16 +308,16 @@ fn layout(path: &str, headers: &[String], rate_hz: Option<f64>) -> Result<Layout
             continue;
         }
         let Some((obj, field)) = h.rsplit_once('.') else {
-            return Err(StageError::new(format!("`{path}` line 1: unknown column `{h}`")).with_hint(convention));
+            return Err(StageError::invalid(format!("`{path}` line 1: unknown column `{h}`")).with_hint(convention));
         };
         if obj.is_empty() || !(AXES.contains(&field) || QUAT.contains(&field) || field == "theta") {
-            return Err(StageError::new(format!("`{path}` line 1: unknown column `{h}`")).with_hint(convention));
+            return Err(StageError::invalid(format!("`{path}` line 1: unknown column `{h}`")).with_hint(convention));
         }
         if objects.iter().any(|o| o.name == obj) {
             continue;
         }
         if dims == 0 {
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "`{path}` line 1: object column `{h}` in a file without end-effector columns"
             ))
             .with_hint("add the end effector's `x`, `y` [, `z`] columns, or drop the object columns"));
@@ -328,7 +328,7 @@ fn layout(path: &str, headers: &[String], rate_hz: Option<f64>) -> Result<Layout
             position.push(find(&col).ok_or_else(|| missing(&col))?);
         }
         if dims == 2 && find(&format!("{obj}.z")).is_some() {
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "`{path}` line 1: object `{obj}` has a `z` column but the end effector is 2-D"
             ))
             .with_hint(format!("add a `z` column or remove `{obj}.z`")));
@@ -344,7 +344,7 @@ fn layout(path: &str, headers: &[String], rate_hz: Option<f64>) -> Result<Layout
         _ => Orientation::None,
     });
     if let Some(o) = objects.iter().find(|o| o.orientation.len() != object_orientation.width()) {
-        return Err(StageError::new(format!(
+        return Err(StageError::invalid(format!(
             "`{path}` line 1: object `{}` and object `{}` differ in orientation columns",
             o.name, objects[0].name
         ))
@@ -352,7 +352,7 @@ fn layout(path: &str, headers: &[String], rate_hz: Option<f64>) -> Result<Layout
     }
     let orientation = if orientation == Orientation::None { object_orientation } else { orientation };
     if object_orientation != Orientation::None && object_orientation != orientation {
-        return Err(StageError::new(format!(
+        return Err(StageError::invalid(format!(
             "`{path}` line 1: objects and end effector use different orientation columns"
         )));
     }
@@ -370,22 +370,22 @@ fn orientation_columns(
     let quat: Vec<Option<usize>> = QUAT.iter().map(|q| find(q)).collect();
     let any_quat = quat.iter().any(Option::is_some);
     match (theta, any_quat) {
-        (Some(_), true) => Err(StageError::new(format!(
+        (Some(_), true) => Err(StageError::invalid(format!(
             "`{path}` line 1: `{prefix}theta` and quaternion columns cannot both be given"
         ))),
         (Some(t), false) if dims == 2 => Ok((Orientation::Angle, vec![t])),
-        (Some(_), false) => Err(StageError::new(format!("`{path}` line 1: `{prefix}theta` is for 2-D data"))
+        (Some(_), false) => Err(StageError::invalid(format!("`{path}` line 1: `{prefix}theta` is for 2-D data"))
             .with_hint("3-D orientation is a quaternion `qw qx qy qz`")),
         (None, true) if dims == 3 => {
             let cols: Option<Vec<usize>> = quat.into_iter().collect();
             cols.map(|c| (Orientation::Quaternion, c)).ok_or_else(|| {
-                StageError::new(format!(
+                StageError::invalid(format!(
                     "`{path}` line 1: quaternion needs all of `{prefix}qw`, `{prefix}qx`, `{prefix}qy`, `{prefix}qz`"
                 ))
             })
         }
         (None, true) => {
-            Err(StageError::new(format!("`{path}` line 1: quaternion columns `{prefix}q*` are for 3-D data"))
+            Err(StageError::invalid(format!("`{path}` line 1: quaternion columns `{prefix}q*` are for 3-D data"))
                 .with_hint("2-D orientation is one angle `theta`"))
         }
         (None, false) => Ok((Orientation::None, Vec::new())),
@@ -396,7 +396,7 @@ fn parse_file(file: &FileInput, p: &Params) -> Result<(Layout, Demo), StageError
     let min_samples = p.min_samples;
     let path = file.path.as_str();
     let empty = || {
-        StageError::new(format!("`{path}` is empty"))
+        StageError::invalid(format!("`{path}` is empty"))
             .with_hint("a demo file needs a header row and at least two samples")
     };
     // Read in pieces: a log larger than memory is never held whole, only its numbers (8 bytes each).
@@ -406,7 +406,7 @@ fn parse_file(file: &FileInput, p: &Params) -> Result<(Layout, Demo), StageError
         .headers()
         .map_err(|e| match e.kind() {
             csv::ErrorKind::Io(_) => StageError::io(format!("`{path}`: {e}")),
-            _ => StageError::new(format!("`{path}` line 1: cannot read the header: {e}")),
+            _ => StageError::invalid(format!("`{path}` line 1: cannot read the header: {e}")),
         })?
         .iter()
         .map(str::to_owned)
@@ -420,7 +420,7 @@ fn parse_file(file: &FileInput, p: &Params) -> Result<(Layout, Demo), StageError
         match headers.iter().position(|h| h == theirs) {
             Some(i) => headers[i].clone_from(ours),
             None => {
-                return Err(StageError::new(format!(
+                return Err(StageError::invalid(format!(
                     "`{path}` line 1: column `{theirs}` (mapped to `{ours}` by `columns`) is missing"
                 ))
                 .with_hint(format!("the file's columns are: {}", headers.join(", "))));
@@ -430,7 +430,7 @@ fn parse_file(file: &FileInput, p: &Params) -> Result<(Layout, Demo), StageError
     let headers: Vec<String> =
         headers.into_iter().zip(&keep).map(|(h, k)| if *k { h } else { String::new() }).collect();
     if let Some(dup) = headers.iter().enumerate().find(|(i, h)| !h.is_empty() && headers[..*i].contains(h)) {
-        return Err(StageError::new(format!("`{path}` line 1: column `{}` appears twice", dup.1)));
+        return Err(StageError::invalid(format!("`{path}` line 1: column `{}` appears twice", dup.1)));
     }
     let layout = layout(path, &headers, p.rate_hz)?;
     let mut demo = Demo {
@@ -466,10 +466,10 @@ fn parse_file(file: &FileInput, p: &Params) -> Result<(Layout, Demo), StageError
                 continue;
             }
             let v: f64 = value.parse().map_err(|_| {
-                StageError::new(format!("`{path}` line {}, column `{name}`: `{value}` is not a number", line()))
+                StageError::invalid(format!("`{path}` line {}, column `{name}`: `{value}` is not a number", line()))
             })?;
             if !v.is_finite() {
-                return Err(StageError::new(format!(
+                return Err(StageError::invalid(format!(
                     "`{path}` line {}, column `{name}`: `{value}` is not finite",
                     line()
                 ))
@@ -488,7 +488,7 @@ fn parse_file(file: &FileInput, p: &Params) -> Result<(Layout, Demo), StageError
                 RepeatedTimes::First if t == prev => continue,
                 RepeatedTimes::Last if t == prev => demo.drop_last(),
                 _ => {
-                    return Err(StageError::new(format!(
+                    return Err(StageError::invalid(format!(
                         "`{path}` line {}, column `t`: time {t} does not increase (previous {prev})",
                         line()
                     ))
@@ -521,7 +521,7 @@ fn parse_file(file: &FileInput, p: &Params) -> Result<(Layout, Demo), StageError
         return Err(empty());
     }
     if demo.len() < min_samples {
-        return Err(StageError::new(format!(
+        return Err(StageError::invalid(format!(
             "`{path}` has {} samples, fewer than `min_samples` = {min_samples}",
             demo.len()
         )));
@@ -540,7 +540,7 @@ fn check_quaternion(path: &str, line: &dyn Fn() -> u64, prefix: &str, q: &[f64])
     if q.len() == 4 {
         let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
         if (norm - 1.0).abs() > 1e-3 {
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "`{path}` line {}: quaternion `{prefix}qw..{prefix}qz` has norm {norm:.6}, not 1",
                 line()
             )));
@@ -570,11 +570,11 @@ fn csv_error(file: &FileInput, e: &csv::Error) -> StageError {
     match e.kind() {
         csv::ErrorKind::UnequalLengths { pos, expected_len, len } => {
             let line = line_of(file, pos.as_ref().map_or(0, csv::Position::byte));
-            StageError::new(format!("`{path}` line {line}: row has {len} fields, the header has {expected_len}"))
+            StageError::invalid(format!("`{path}` line {line}: row has {len} fields, the header has {expected_len}"))
                 .with_hint("every row needs one value per column")
         }
         csv::ErrorKind::Io(_) => StageError::io(format!("`{path}`: {e}")),
-        _ => StageError::new(format!("`{path}`: {e}")),
+        _ => StageError::invalid(format!("`{path}`: {e}")),
     }
 }
 

@@ -64,7 +64,7 @@ impl TypedStage for LoadGmm {
     }
 
     fn compute(_p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
-        let file = ctx.files.first().ok_or_else(|| StageError::new("no model file was given"))?;
+        let file = ctx.files.first().ok_or_else(|| StageError::invalid("no model file was given"))?;
         ctx.output("model", &parse(&file.path, &file.read_all()?)?)
     }
 }
@@ -72,17 +72,17 @@ impl TypedStage for LoadGmm {
 /// Parses and validates a model file.
 pub fn parse(path: &str, bytes: &[u8]) -> Result<GmmSet, StageError> {
     let f: FileFormat = serde_json::from_slice(bytes).map_err(|e| {
-        StageError::new(format!("`{path}` line {}, column {}: {e}", e.line(), e.column())).with_hint(
+        StageError::invalid(format!("`{path}` line {}, column {}: {e}", e.line(), e.column())).with_hint(
             "expected `{ \"frames\": [ { \"name\": …, \"model\": { \"priors\", \"means\", \"covariances\" } } ] }`",
         )
     })?;
     if f.frames.is_empty() {
-        return Err(StageError::new(format!("`{path}` has no frames")));
+        return Err(StageError::invalid(format!("`{path}` has no frames")));
     }
     for fr in &f.frames {
-        fr.model.validate().map_err(|e| StageError::new(format!("`{path}`: frame `{}`: {e}", fr.name)))?;
+        fr.model.validate().map_err(|e| StageError::invalid(format!("`{path}`: frame `{}`: {e}", fr.name)))?;
         if fr.model.means.first().map_or(0, Vec::len) < 2 {
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "`{path}`: frame `{}` needs time plus at least one dimension",
                 fr.name
             )));
@@ -90,7 +90,7 @@ pub fn parse(path: &str, bytes: &[u8]) -> Result<GmmSet, StageError> {
     }
     let dims = f.frames[0].model.means.first().map_or(0, Vec::len);
     if let Some(fr) = f.frames.iter().find(|fr| fr.model.means.first().map_or(0, Vec::len) != dims) {
-        return Err(StageError::new(format!(
+        return Err(StageError::invalid(format!(
             "`{path}`: frame `{}` has {} dimensions but frame `{}` has {dims}",
             fr.name,
             fr.model.means.first().map_or(0, Vec::len),

@@ -46,7 +46,7 @@ impl TypedStage for LoadRobot {
     }
 
     fn compute(_p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
-        let file = ctx.files.first().ok_or_else(|| StageError::new("no robot file was given"))?;
+        let file = ctx.files.first().ok_or_else(|| StageError::invalid("no robot file was given"))?;
         ctx.output("robot", &parse(&file.path, &file.read_all()?)?)
     }
 }

@@ -59,6 +59,11 @@ pub struct Params {
     /// Physics steps per second (default 200).
     #[serde(default = "d_step")]
     pub step_hz: f64,
+    /// Solver substeps per step (1 to 64, default 4). Coarser substeps are not the same physics, and not reliably
+    /// faster either: see the module notes of `algo::sim` and `cargo bench --bench sim`.
+    #[serde(default = "d_substeps", skip_serializing_if = "is_default_substeps")]
+    #[schemars(range(min = 1, max = 64))]
+    pub substeps: usize,
     /// Motor stiffness and damping (rapier's acceleration-based model; defaults 1e5 and 1e3).
     #[serde(default = "d_stiffness")]
     pub stiffness: f64,
@@ -259,6 +264,13 @@ fn is_one(v: &f64) -> bool {
 fn d_step() -> f64 {
     200.0
 }
+fn d_substeps() -> usize {
+    crate::algo::sim::DEFAULT_SUBSTEPS
+}
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_default_substeps(v: &usize) -> bool {
+    *v == crate::algo::sim::DEFAULT_SUBSTEPS
+}
 fn d_stiffness() -> f64 {
     1e5
 }
@@ -279,6 +291,7 @@ impl Params {
     pub(crate) fn settings(&self) -> Settings {
         Settings {
             step_hz: self.step_hz,
+            substeps: self.substeps,
             stiffness: self.stiffness,
             damping: self.damping,
             friction: self.friction,
@@ -305,6 +318,9 @@ impl Params {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 e.push(ParamError::new(&path(k), format!("`{k}` must be in [{lo}, {hi}], got {v}")));
             }
+        }
+        if !(1..=64).contains(&self.substeps) {
+            e.push(ParamError::new(&path("substeps"), format!("`substeps` must be in 1..=64, got {}", self.substeps)));
         }
         if let Some(r) = &self.robustness {
             if !(1..=1000).contains(&r.worlds) {
@@ -490,7 +506,7 @@ pub(crate) fn sim_error(e: &crate::algo::sim::SimError, robot: &str) -> StageErr
     match e {
         SimError::UnknownJoint(_) | SimError::NonFiniteTrajectory { .. } => StageError::invalid(e.to_string()).with_hint(format!("the trajectory's joints must be moving joints of `{robot}`")),
         SimError::Urdf(_) | SimError::MissingLink(..) => StageError::invalid(format!("`{robot}`: {e}")),
-        SimError::Unstable { .. } => StageError::new(e.to_string()).with_hint("lower the motor `stiffness` or raise `step_hz`"),
+        SimError::Unstable { .. } => StageError::new(e.to_string()).with_hint("lower the motor `stiffness`, or raise `step_hz` or `substeps`"),
     }
 }
 
@@ -661,6 +677,24 @@ fn figure(run: &Run, size: (u32, u32)) -> Charts {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn substeps_default_to_four_stay_out_of_the_params_hash_and_are_range_checked() {
+        let p: Params = serde_json::from_value(serde_json::json!({ "robot": "nao.urdf", "initial": "back" })).unwrap();
+        assert_eq!(p.settings().substeps, 4);
+        assert!(p.check(&["replay"]).is_empty());
+        // Left out when at the default, so that the cache keys of experiments that do not set it stay as they were.
+        assert!(serde_json::to_value(&p).unwrap().get("substeps").is_none());
+        let two = Params { substeps: 2, ..p.clone() };
+        assert_eq!(serde_json::to_value(&two).unwrap()["substeps"], 2);
+        assert_eq!(two.settings().substeps, 2);
+        for bad in [0, 65] {
+            let e = Params { substeps: bad, ..p.clone() }.check(&["replay"]);
+            assert_eq!(e.len(), 1, "{e:?}");
+            assert_eq!(e[0].path, ["replay", "substeps"]);
+            assert!(e[0].message.contains(&format!("got {bad}")), "{}", e[0].message);
+        }
+    }
 
     #[test]
     fn perturbed_worlds_stay_within_their_bounds_differ_from_each_other_and_repeat() {

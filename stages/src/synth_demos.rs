@@ -1,6 +1,7 @@
 //! `synth_demos`: deterministic human-like demonstrations from the stage's seed: the 2-D mouse and obstacle tasks,
-//! and the Nao's right arm in 3-D (`nao_reach`: reach an object, carry it to a goal; `nao_obstacle`: over an
-//! obstacle), which need the robot (`robot` input, from `load_robot`). Pure.
+//! the Nao's right arm in 3-D (`nao_reach`: reach an object, carry it to a goal; `nao_obstacle`: over an
+//! obstacle) and the whole Nao in joint space (`rollover`: from its back to its front; `standup`: from its back to
+//! standing), which need the robot (`robot` input, from `load_robot`). Pure.
 //!
 //! The same generator writes the shipped CSVs (`lfd generate`). See `algo/synth` for the motion models
 //! (minimum-jerk segments, Flash & Hogan 1985, with per-demo timing, curvature and smooth noise; for the Nao,
@@ -14,7 +15,7 @@
 
 use crate::algo::synth::{
     Arm, MOTORS, MouseParams, NaoDemo, NaoObstacleParams, NaoReachParams, ObstacleParams, RolloverDemo, RolloverParams,
-    SynthDemo, mouse_demos, nao_obstacle_demos, nao_reach_demos, obstacle_demos, rollover_demos,
+    SynthDemo, mouse_demos, nao_obstacle_demos, nao_reach_demos, obstacle_demos, rollover_demos, standup_demos,
 };
 use crate::typed::TypedStage;
 use crate::types::{Demo, Demos, Orientation, RobotModel, Rows};
@@ -28,7 +29,8 @@ pub struct SynthDemos;
 #[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
-    /// `mouse` (start → file → bin), `obstacle` (over an obstacle to a goal), `nao_reach` or `nao_obstacle`.
+    /// `mouse` (start → file → bin), `obstacle` (over an obstacle to a goal), `nao_reach`, `nao_obstacle`,
+    /// `rollover` or `standup`.
     pub task: Task,
     /// Mouse-task settings (defaults documented in `lfd stages synth_demos`).
     #[serde(default)]
@@ -45,6 +47,9 @@ pub struct Params {
     /// Nao roll-over settings (all 25 motors).
     #[serde(default, skip_serializing_if = "is_default")]
     pub rollover: RolloverParams,
+    /// Nao stand-up settings (all 25 motors; the same settings as the roll-over's).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub standup: RolloverParams,
 }
 
 /// Settings left at their defaults stay out of the canonical params (and so out of older cache keys).
@@ -61,13 +66,16 @@ pub enum Task {
     NaoObstacle,
     /// The Nao rolling over from its back to its front: a full-body servo recording.
     Rollover,
+    /// The Nao getting up from its back to standing: a full-body servo recording.
+    Standup,
 }
 
 impl TypedStage for SynthDemos {
     type Params = Params;
     const KIND: &'static str = "synth_demos";
     const VERSION: u32 = 1;
-    const SUMMARY: &'static str = "Generates human-like demonstrations: 2-D mouse and obstacle tasks, the Nao's arm in 3-D";
+    const SUMMARY: &'static str =
+        "Generates human-like demonstrations: 2-D mouse and obstacle tasks, the Nao's arm in 3-D, its whole-body roll-over and stand-up";
     const INPUTS: &'static [Port] =
         &[Port::new::<RobotModel>("robot", "the robot, for the Nao tasks (from `load_robot`)").optional()];
     const OUTPUTS: &'static [Port] = &[Port::new::<Demos>("demos", "the generated demos")];
@@ -81,7 +89,7 @@ impl TypedStage for SynthDemos {
         let dims = match p.task {
             Task::Mouse | Task::Obstacle => "2",
             Task::NaoReach | Task::NaoObstacle => "3",
-            Task::Rollover => "0",
+            Task::Rollover | Task::Standup => "0",
         };
         vec![pipeline::Facts::new().with_values(crate::types::facts::DIMS, [dims])]
     }
@@ -93,6 +101,7 @@ impl TypedStage for SynthDemos {
             Task::NaoReach => p.nao_reach.check().map_err(|e| ("nao_reach", e)),
             Task::NaoObstacle => p.nao_obstacle.check().map_err(|e| ("nao_obstacle", e)),
             Task::Rollover => p.rollover.check().map_err(|e| ("rollover", e)),
+            Task::Standup => p.standup.check().map_err(|e| ("standup", e)),
         };
         match result {
             Ok(()) => Vec::new(),
@@ -104,12 +113,17 @@ impl TypedStage for SynthDemos {
         let raw = match p.task {
             Task::Mouse => mouse_demos(&p.mouse, ctx.seed()?),
             Task::Obstacle => obstacle_demos(&p.obstacle, ctx.seed()?),
-            Task::Rollover => {
+            Task::Rollover | Task::Standup => {
                 let robot = ctx.input_opt::<RobotModel>("robot")?.ok_or_else(|| {
-                    StageError::invalid("the roll-over needs the robot")
+                    StageError::invalid("the whole-body tasks need the robot")
                         .with_hint("wire `inputs: { robot: robot/robot }` from a `load_robot` stage")
                 })?;
-                let demos = rollover_demos(&p.rollover, &robot, ctx.seed()?).map_err(|e| StageError::invalid(e.to_string()))?;
+                let demos = if p.task == Task::Rollover {
+                    rollover_demos(&p.rollover, &robot, ctx.seed()?)
+                } else {
+                    standup_demos(&p.standup, &robot, ctx.seed()?)
+                };
+                let demos = demos.map_err(|e| StageError::invalid(e.to_string()))?;
                 return ctx.output("demos", &rollover_to_demos(&demos));
             }
             Task::NaoReach | Task::NaoObstacle => {

@@ -99,7 +99,7 @@ set +e
 "$LFD" run failing.yaml --artifacts "$work/failing" --executor slurm >"$work/failing.log" 2>&1
 code=$?
 set -e
-[ $code -eq 1 ] || { cat "$work/failing.log"; fail "a failing stage exited $code, not 1"; }
+[ $code -eq 2 ] || { cat "$work/failing.log"; fail "a stage failing on a demo with a NaN exited $code, not 2 (an input to fix)"; }
 grep -q "stage \`demos\` failed" "$work/failing.log" || { cat "$work/failing.log"; fail "the failure does not name the stage"; }
 grep -q "Slurm job [0-9]*_0, log .*\.log" "$work/failing.log" || { cat "$work/failing.log"; fail "the failure does not name the job and its log"; }
 pass "a failing job is reported: $(grep "stage \`demos\` failed" "$work/failing.log" | head -c 160)"

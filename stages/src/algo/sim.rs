@@ -16,7 +16,12 @@
 //! Contacts with the ground use Coulomb friction `friction`.
 //!
 //! **Timing.** A fixed step of 1/`step_hz` s (default 200 Hz: the Nao's servo loop is 100 Hz, and half of that step
-//! keeps the 5 kg body's contacts stable with 4 solver iterations). Before the trajectory the robot lies or stands
+//! keeps the 5 kg body's contacts stable), solved in `substeps` substeps (default 4: a substep of 1/800 s). The
+//! results have stopped moving there: halving the step again changes the hand-set walk's travel by 3 mm and its
+//! tracking error by 4 %. Coarser substeps do not: at 1/400 s the motors track the same walk six times better and it
+//! travels 0.46 m instead of 6 mm (an artifact of the step, not physics), and it is not even faster, since the
+//! walking feet make more contacts (`cargo bench --bench sim`). Most of a step's time is the multibody's mass matrix
+//! and its factorization, rebuilt at every substep inside rapier. Before the trajectory the robot lies or stands
 //! still for `settle_secs` at the trajectory's first posture; after its end the last posture is held for `hold_secs`.
 
 use crate::types::ServoTrajectory;
@@ -51,6 +56,8 @@ pub enum Joints {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Settings {
     pub step_hz: f64,
+    /// Solver substeps per step ([`DEFAULT_SUBSTEPS`]): the multibody's mass matrix is rebuilt at each.
+    pub substeps: usize,
     pub stiffness: f64,
     pub damping: f64,
     pub friction: f64,
@@ -78,6 +85,7 @@ impl Default for Settings {
     fn default() -> Self {
         Self {
             step_hz: 200.0,
+            substeps: DEFAULT_SUBSTEPS,
             stiffness: 1e5,
             damping: 1e3,
             friction: 0.8,
@@ -146,6 +154,9 @@ fn gravity(slope: [f64; 2]) -> Vector {
     let n = (slope[0] * slope[0] + slope[1] * slope[1] + 1.0).sqrt();
     Vector::new((-9.81 * slope[0] / n) as f32, (-9.81 * slope[1] / n) as f32, (-9.81 / n) as f32)
 }
+
+/// Solver substeps per step: with 200 Hz steps, a 1/800 s substep, where the results stop changing (module notes).
+pub const DEFAULT_SUBSTEPS: usize = 4;
 
 /// Fastest a link may move before the state counts as blown up (m/s).
 const MAX_SPEED: f32 = 100.0;
@@ -226,6 +237,7 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
     let mut world = PhysicsWorld::new();
     world.gravity = gravity(s.slope);
     world.integration_parameters.dt = (1.0 / s.step_hz) as f32;
+    world.integration_parameters.num_solver_iterations = s.substeps.max(1);
     let ground = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.1)));
     world.insert_collider(ColliderBuilder::cuboid(20.0, 20.0, 0.1).friction(s.friction as f32), Some(ground));
     let (links, joints): (Vec<UrdfLinkHandle>, Vec<Joint>) = match s.joints {
@@ -654,6 +666,31 @@ mod tests {
         });
         assert_eq!(a, again.0);
         assert_eq!(a, again.1);
+    }
+
+    #[test]
+    fn the_default_step_gives_what_a_step_twice_as_fine_gives_on_a_walk() {
+        // The hand-set walk of `walk-baseline`: its forward travel and the motors' tracking error barely move when
+        // the step is halved (coarser substeps than the default change both by far more: `cargo bench --bench sim`).
+        use crate::algo::gait::{Legs, Walk, trajectory};
+        let robot = crate::algo::robot::parse_urdf(NAO).unwrap();
+        let legs = Legs::of(&robot).unwrap();
+        let limits = |n: &str| robot.joint(n).map(|k| (robot.joints[k].lower(), robot.joints[k].upper()));
+        let walk = trajectory(&Walk::default(), &legs, &limits).unwrap();
+        let run = |step_hz| {
+            simulate(NAO, &walk, InitialPose::Standing, &Settings { step_hz, ..Settings::default() }).unwrap()
+        };
+        let travel = |r: &Run| {
+            let start = r.time_secs.iter().position(|t| *t >= 0.0).unwrap();
+            r.poses.last().unwrap()[0][0] - r.poses[start][0][0]
+        };
+        let (default, finer) = (run(200.0), run(400.0));
+        assert_eq!(default.link_names[0], "torso");
+        // Both shuffle about a centimetre at most; standing still would travel 0.
+        assert!((travel(&default) - travel(&finer)).abs() < 0.005, "{} against {}", travel(&default), travel(&finer));
+        assert!(travel(&default) > 0.001 && travel(&finer) > 0.001, "{} and {}", travel(&default), travel(&finer));
+        let ratio = default.tracking_rms / finer.tracking_rms;
+        assert!((0.9..1.1).contains(&ratio), "tracking RMS {} against {}", default.tracking_rms, finer.tracking_rms);
     }
 
     #[test]

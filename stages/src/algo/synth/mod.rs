@@ -26,6 +26,7 @@ mod mouse;
 mod nao;
 mod obstacle;
 mod rollover;
+mod standup;
 
 use motion::{
     GOAL_X, MAX_PLACEMENT_ATTEMPTS, TOP_X_MARGIN, curved_segment, dist, intervals, jittered, min_jerk, random_sign,
@@ -36,6 +37,7 @@ use obstacle::{plan_obstacle, render_obstacle};
 
 pub use nao::{Aabb, Arm, NaoDemo, NaoObstacleParams, NaoReachParams, nao_csv, nao_obstacle_demos, nao_reach_demos};
 pub use rollover::{MOTORS, RolloverDemo, RolloverParams, rollover_csv, rollover_demos};
+pub use standup::standup_demos;
 
 /// One synthetic demonstration, sampled at a constant rate.
 ///

@@ -17,7 +17,7 @@ use crate::algo::robot::RobotModel;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-/// Settings of the roll-over task.
+/// Settings of the whole-body tasks (the roll-over, and the stand-up of `standup.rs`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RolloverParams {
@@ -136,13 +136,26 @@ pub struct RolloverDemo {
 
 /// Generates `p.demos` roll-over recordings for `robot` (its limits clamp every angle).
 pub fn rollover_demos(p: &RolloverParams, robot: &RobotModel, seed: u64) -> Result<Vec<RolloverDemo>, SynthError> {
+    keyframe_demos(p, &KEYFRAMES, "the roll-over", robot, seed)
+}
+
+/// Recordings through `keyframes` (the first at rest for [`REST_SECS`], then one submovement into each of the
+/// others, the last held for [`REST_SECS`]), jittered and noisy as `p` says, within `robot`'s limits. `what` names
+/// the motion in errors.
+pub(super) fn keyframe_demos(
+    p: &RolloverParams,
+    keyframes: &[(f64, [f64; 25])],
+    what: &str,
+    robot: &RobotModel,
+    seed: u64,
+) -> Result<Vec<RolloverDemo>, SynthError> {
     p.check()?;
     let mut lower = [0.0; 25];
     let mut upper = [0.0; 25];
     for (i, name) in MOTORS.iter().enumerate() {
         let j = robot.joint(name).ok_or_else(|| {
             SynthError::Geometry(format!(
-                "robot `{}` has no joint `{name}` (the roll-over needs the Nao's 25 motors)",
+                "robot `{}` has no joint `{name}` ({what} needs the Nao's 25 motors)",
                 robot.name
             ))
         })?;
@@ -153,13 +166,19 @@ pub fn rollover_demos(p: &RolloverParams, robot: &RobotModel, seed: u64) -> Resu
     Ok((0..p.demos)
         .map(|_| {
             let mut rng = Xoshiro256PlusPlus::seed_from_u64(master.random::<u64>());
-            one(p, &lower, &upper, &mut rng)
+            one(p, keyframes, &lower, &upper, &mut rng)
         })
         .collect())
 }
 
-fn one(p: &RolloverParams, lower: &[f64; 25], upper: &[f64; 25], rng: &mut Xoshiro256PlusPlus) -> RolloverDemo {
-    let poses: Vec<[f64; 25]> = KEYFRAMES
+fn one(
+    p: &RolloverParams,
+    keyframes: &[(f64, [f64; 25])],
+    lower: &[f64; 25],
+    upper: &[f64; 25],
+    rng: &mut Xoshiro256PlusPlus,
+) -> RolloverDemo {
+    let poses: Vec<[f64; 25]> = keyframes
         .iter()
         .map(|(_, q)| {
             let mut q = *q;
@@ -173,7 +192,7 @@ fn one(p: &RolloverParams, lower: &[f64; 25], upper: &[f64; 25], rng: &mut Xoshi
     let mut starts = vec![0.0];
     let mut durations = vec![0.0];
     let mut t = REST_SECS;
-    for (secs, _) in &KEYFRAMES[1..] {
+    for (secs, _) in &keyframes[1..] {
         let d = jittered(rng, *secs, p.duration_jitter);
         starts.push(t);
         durations.push(d);
