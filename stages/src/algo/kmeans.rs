@@ -242,13 +242,24 @@ pub(crate) fn kmeans_cols<R: Rng + ?Sized>(
     let mut scratch = vec![0.0; n];
     let mut new_centers = vec![0.0; k * d];
     let mut counts = vec![0usize; k];
+    let mut bounds = Bounds::new(n);
     let mut iterations = 0;
     let mut converged = false;
     while iterations < params.max_iter {
         iterations += 1;
-        assign(cols, n, d, &centers, k, &mut labels, &mut dist, &mut scratch);
+        // Where the bounds prove a block's label unchanged it is not recomputed, and its `dist` is left stale; an
+        // empty cluster, whose re-seeding reads every sample's distance, gets the full assignment first.
+        let stale = assign_bounded(cols, n, d, &centers, k, &mut labels, &mut dist, &mut scratch, &mut bounds);
+        count_labels(&labels, &mut counts);
+        if counts.contains(&0) {
+            if stale {
+                assign(cols, n, d, &centers, k, &mut labels, &mut dist, &mut scratch);
+            }
+            bounds.forget();
+        }
         update_centers(cols, n, d, k, &mut labels, &mut dist, &mut new_centers, &mut counts, &centers);
         let shift: f64 = centers.iter().zip(&new_centers).map(|(a, b)| (a - b) * (a - b)).sum();
+        bounds.moved(&centers, &new_centers, d);
         std::mem::swap(&mut centers, &mut new_centers);
         if shift <= tol_abs {
             converged = true;
@@ -473,9 +484,209 @@ fn assign_fixed<const D: usize>(
     }
 }
 
-/// Recomputes centres as cluster means (each coordinate a lane sum over the cluster's samples). An empty cluster
-/// takes the sample farthest from its current centre (that sample is relabelled); if every distance is zero the
-/// cluster keeps its previous centre.
+/// Samples per cluster. Four counters per cluster, sample i counting in counter i mod 4: consecutive samples (often
+/// of one cluster) do not wait on each other's increment.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn count_labels(labels: &[usize], counts: &mut [usize]) {
+    let mut lane_counts = vec![[0usize; 4]; counts.len()];
+    let (label_blocks, label_tail) = labels.as_chunks::<4>();
+    for block in label_blocks {
+        for (l, &c) in block.iter().enumerate() {
+            lane_counts[c][l] += 1;
+        }
+    }
+    for &c in label_tail {
+        lane_counts[c][0] += 1;
+    }
+    for (count, lanes) in counts.iter_mut().zip(&lane_counts) {
+        *count = lanes.iter().sum();
+    }
+}
+
+/// Relative slack of every bound of [`Bounds`]: far above the rounding of a squared distance (a few units of
+/// 1e-16 relative, all its terms being non-negative) and of the bounds' own updates, so that a bound holds for the
+/// exact distances and a strict gap between bounds implies the same order of the computed squared distances.
+const BOUND_SLACK: f64 = 1e-9;
+
+/// Label for a block whose samples do not share one cluster, or whose bounds are not known.
+const NO_LABEL: usize = usize::MAX;
+
+/// Hamerly's bounds (Hamerly 2010, "Making k-means even faster"), kept per block of [`LANES`] samples that share a
+/// cluster (time-ordered data comes in runs of one cluster): `upper[b]` is at least the distance of each of the
+/// block's samples to its centre, `lower[b]` at most its distance to any other centre. Where `upper` is below
+/// `lower`, or below half the distance from the block's centre to the nearest other one, no sample of the block can
+/// have changed cluster, and the block is not recomputed; every other block is assigned as [`assign_fixed`] does,
+/// with the same arithmetic, so labels are those of the full assignment in every iteration.
+struct Bounds {
+    label: Vec<usize>,
+    upper: Vec<f64>,
+    lower: Vec<f64>,
+    /// Half the distance from each centre to its nearest other centre (lower bound).
+    half_gap: Vec<f64>,
+}
+
+impl Bounds {
+    fn new(n: usize) -> Self {
+        let blocks = n / LANES;
+        Self { label: vec![NO_LABEL; blocks], upper: vec![0.0; blocks], lower: vec![0.0; blocks], half_gap: Vec::new() }
+    }
+
+    /// Every block is recomputed at the next assignment.
+    fn forget(&mut self) {
+        self.label.fill(NO_LABEL);
+    }
+
+    /// Loosens the bounds by how far the centres moved from `old` to `new` (row-major, `d` per centre), and sets
+    /// the centres' half gaps for the next assignment.
+    #[inline(always)]
+    #[allow(clippy::inline_always)]
+    fn moved(&mut self, old: &[f64], new: &[f64], d: usize) {
+        let distance = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt();
+        let moves: Vec<f64> =
+            old.chunks_exact(d).zip(new.chunks_exact(d)).map(|(a, b)| distance(a, b) * (1.0 + BOUND_SLACK)).collect();
+        let most = moves.iter().fold(0.0, |m: f64, &v| m.max(v));
+        for ((label, upper), lower) in self.label.iter().zip(&mut self.upper).zip(&mut self.lower) {
+            if *label != NO_LABEL {
+                *upper = (*upper + moves[*label]) * (1.0 + BOUND_SLACK);
+                *lower = (*lower - most) * (1.0 - BOUND_SLACK);
+            }
+        }
+        let centres: Vec<&[f64]> = new.chunks_exact(d).collect();
+        self.half_gap = (0..centres.len())
+            .map(|a| {
+                let nearest = (0..centres.len())
+                    .filter(|&b| b != a)
+                    .map(|b| distance(centres[a], centres[b]))
+                    .fold(f64::INFINITY, f64::min);
+                0.5 * nearest * (1.0 - BOUND_SLACK)
+            })
+            .collect();
+    }
+
+    /// Whether block `b`'s labels are proven unchanged.
+    #[inline(always)]
+    #[allow(clippy::inline_always)]
+    fn holds(&self, b: usize) -> bool {
+        let label = self.label[b];
+        label != NO_LABEL && self.upper[b] < self.lower[b].max(self.half_gap[label])
+    }
+}
+
+/// [`assign`] that skips the blocks [`Bounds`] prove unchanged (their `dist` stays as it was) and renews the
+/// bounds of the others; returns whether any block was skipped. Dimensions above 4 take the full assignment.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn assign_bounded(
+    cols: &[f64],
+    n: usize,
+    d: usize,
+    centers: &[f64],
+    k: usize,
+    labels: &mut [usize],
+    dist: &mut [f64],
+    scratch: &mut [f64],
+    bounds: &mut Bounds,
+) -> bool {
+    match d {
+        1 => assign_bounded_fixed::<1>(cols, n, centers, k, labels, dist, bounds),
+        2 => assign_bounded_fixed::<2>(cols, n, centers, k, labels, dist, bounds),
+        3 => assign_bounded_fixed::<3>(cols, n, centers, k, labels, dist, bounds),
+        4 => assign_bounded_fixed::<4>(cols, n, centers, k, labels, dist, bounds),
+        _ => {
+            assign(cols, n, d, centers, k, labels, dist, scratch);
+            false
+        }
+    }
+}
+
+/// Nearest centre of each of a block's samples (lowest index on ties), its squared distance, and the squared
+/// distance to the second nearest: the arithmetic of [`assign_fixed`], in the same order.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn block_nearest<const D: usize>(
+    x: &[[f64; LANES]; D],
+    cs: &[[f64; D]],
+) -> ([f64; LANES], [usize; LANES], [f64; LANES]) {
+    let mut nearest = [f64::INFINITY; LANES];
+    let mut second = [f64::INFINITY; LANES];
+    let mut which = [0usize; LANES];
+    for (c, center) in cs.iter().enumerate() {
+        let mut v = [0.0; LANES];
+        for j in 0..D {
+            for l in 0..LANES {
+                let t = x[j][l] - center[j];
+                v[l] += t * t;
+            }
+        }
+        for l in 0..LANES {
+            let better = v[l] < nearest[l];
+            let runner_up = if v[l] < second[l] { v[l] } else { second[l] };
+            second[l] = if better { nearest[l] } else { runner_up };
+            nearest[l] = if better { v[l] } else { nearest[l] };
+            which[l] = if better { c } else { which[l] };
+        }
+    }
+    (nearest, which, second)
+}
+
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn assign_bounded_fixed<const D: usize>(
+    cols: &[f64],
+    n: usize,
+    centers: &[f64],
+    k: usize,
+    labels: &mut [usize],
+    dist: &mut [f64],
+    bounds: &mut Bounds,
+) -> bool {
+    let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
+    let (cs, _) = centers.as_chunks::<D>();
+    let cs = &cs[..k];
+    let (label_blocks, _) = labels[..n].as_chunks_mut::<LANES>();
+    let (dist_blocks, _) = dist[..n].as_chunks_mut::<LANES>();
+    let mut skipped = false;
+    for (b, (label, best)) in label_blocks.iter_mut().zip(dist_blocks.iter_mut()).enumerate() {
+        if bounds.holds(b) {
+            skipped = true;
+            continue;
+        }
+        let mut x = [[0.0; LANES]; D];
+        for (j, x_j) in x.iter_mut().enumerate() {
+            x_j.copy_from_slice(&col[j][b * LANES..(b + 1) * LANES]);
+        }
+        let (nearest, which, second) = block_nearest(&x, cs);
+        *label = which;
+        *best = nearest;
+        bounds.label[b] = if which.iter().all(|&c| c == which[0]) { which[0] } else { NO_LABEL };
+        bounds.upper[b] = nearest.iter().fold(0.0, |m: f64, &v| m.max(v)).sqrt() * (1.0 + BOUND_SLACK);
+        bounds.lower[b] = second.iter().fold(f64::INFINITY, |m: f64, &v| m.min(v)).sqrt() * (1.0 - BOUND_SLACK);
+    }
+    // The samples after the last whole block, as `assign_fixed` does them.
+    let start = n - n % LANES;
+    for i in start..n {
+        let (mut nearest, mut which) = (f64::INFINITY, 0);
+        for (c, center) in cs.iter().enumerate() {
+            let mut v = 0.0;
+            for j in 0..D {
+                let t = col[j][i] - center[j];
+                v += t * t;
+            }
+            if v < nearest {
+                (nearest, which) = (v, c);
+            }
+        }
+        labels[i] = which;
+        dist[i] = nearest;
+    }
+    skipped
+}
+
+/// Recomputes centres as cluster means (each coordinate a lane sum over the cluster's samples), given the samples
+/// per cluster ([`count_labels`]). An empty cluster takes the sample farthest from its current centre (that sample is
+/// relabelled, and `dist` must be exact); if every distance is zero the cluster keeps its previous centre.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 #[allow(clippy::inline_always)]
@@ -490,21 +701,6 @@ fn update_centers(
     counts: &mut [usize],
     previous: &[f64],
 ) {
-    // Four counters per cluster, sample i counting in counter i mod 4: consecutive samples (often of one cluster)
-    // do not wait on each other's increment.
-    let mut lane_counts = vec![[0usize; 4]; k];
-    let (label_blocks, label_tail) = labels[..n].as_chunks::<4>();
-    for block in label_blocks {
-        for (l, &c) in block.iter().enumerate() {
-            lane_counts[c][l] += 1;
-        }
-    }
-    for &c in label_tail {
-        lane_counts[c][0] += 1;
-    }
-    for (count, lanes) in counts.iter_mut().zip(&lane_counts) {
-        *count = lanes.iter().sum();
-    }
     for c in 0..k {
         if counts[c] > 0 {
             continue;
@@ -756,5 +952,111 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The Lloyd loop with the full assignment in every iteration: what [`kmeans_cols`] computes with its bounds.
+    fn kmeans_cols_full<R: Rng + ?Sized>(
+        cols: &[f64],
+        n: usize,
+        d: usize,
+        params: &KMeansParams,
+        rng: &mut R,
+    ) -> KMeansFit {
+        let k = params.k;
+        let mut centers = seed_plus_plus(cols, n, d, k, rng);
+        let tol_abs = params.tol * mean_variance(cols, n, d);
+        let (mut labels, mut dist, mut scratch) = (vec![0usize; n], vec![0.0; n], vec![0.0; n]);
+        let (mut new_centers, mut counts) = (vec![0.0; k * d], vec![0usize; k]);
+        let (mut iterations, mut converged) = (0, false);
+        while iterations < params.max_iter {
+            iterations += 1;
+            assign(cols, n, d, &centers, k, &mut labels, &mut dist, &mut scratch);
+            count_labels(&labels, &mut counts);
+            update_centers(cols, n, d, k, &mut labels, &mut dist, &mut new_centers, &mut counts, &centers);
+            let shift: f64 = centers.iter().zip(&new_centers).map(|(a, b)| (a - b) * (a - b)).sum();
+            std::mem::swap(&mut centers, &mut new_centers);
+            if shift <= tol_abs {
+                converged = true;
+                break;
+            }
+        }
+        let inertia = assign(cols, n, d, &centers, k, &mut labels, &mut dist, &mut scratch);
+        KMeansFit { labels, centers, inertia, iterations, converged }
+    }
+
+    /// Time-ordered demos: `demos` runs of `steps` samples of (t, a smooth curve), column-major, as the GMM stage
+    /// stacks them.
+    fn runs(demos: usize, steps: usize, d: usize, seed: u64) -> Vec<f64> {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let n = demos * steps;
+        let mut cols = vec![0.0; n * d];
+        for demo in 0..demos {
+            let phase: Vec<f64> = (0..d).map(|_| rng.random::<f64>()).collect();
+            for s in 0..steps {
+                let i = demo * steps + s;
+                let t = s as f64 / (steps - 1) as f64;
+                cols[i] = t;
+                for j in 1..d {
+                    cols[j * n + i] = (3.0 * t + phase[j]).sin() * (1.0 + 0.1 * phase[j]) + 0.01 * rng.random::<f64>();
+                }
+            }
+        }
+        cols
+    }
+
+    #[test]
+    fn bounded_assignment_gives_the_full_assignments_result_bitwise() {
+        let mut cases: Vec<(String, Vec<f64>, usize, usize, usize)> = Vec::new();
+        for d in 1..=5 {
+            cases.push((format!("runs d = {d}"), runs(9, 203, d, 3), 9 * 203, d, 8));
+            cases.push((format!("awkward d = {d}"), awkward_cols(203, d), 203, d, 5));
+        }
+        // Many duplicates: clusters empty out and are re-seeded.
+        let dup: Vec<f64> = (0..300).map(|i: i32| if i % 150 < 140 { 0.0 } else { f64::from(i % 7) }).collect();
+        cases.push(("duplicates".into(), dup, 150, 2, 6));
+        cases.push(("one cluster".into(), runs(3, 50, 3, 1), 150, 3, 1));
+        for (name, cols, n, d, k) in &cases {
+            for seed in 0..12 {
+                let params = KMeansParams::new(*k);
+                let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+                let fast = kmeans_cols(cols, *n, *d, &params, &mut rng);
+                let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+                let full = kmeans_cols_full(cols, *n, *d, &params, &mut rng);
+                assert_eq!(fast.labels, full.labels, "{name}, seed {seed}");
+                assert_eq!(
+                    fast.centers.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    full.centers.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "{name}, seed {seed}"
+                );
+                assert_eq!(fast.inertia.to_bits(), full.inertia.to_bits(), "{name}, seed {seed}");
+                assert_eq!((fast.iterations, fast.converged), (full.iterations, full.converged), "{name}, seed {seed}");
+            }
+        }
+    }
+
+    #[test]
+    fn bounds_skip_most_blocks_once_time_ordered_clusters_settle() {
+        let (n, d, k) = (9 * 203, 3, 8);
+        let cols = runs(9, 203, d, 3);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+        let mut centers = seed_plus_plus(&cols, n, d, k, &mut rng);
+        let (mut labels, mut dist, mut scratch) = (vec![0usize; n], vec![0.0; n], vec![0.0; n]);
+        let (mut new_centers, mut counts) = (vec![0.0; k * d], vec![0usize; k]);
+        let mut bounds = Bounds::new(n);
+        let blocks = n / LANES;
+        let mut recomputed = Vec::new();
+        for _ in 0..30 {
+            assign_bounded(&cols, n, d, &centers, k, &mut labels, &mut dist, &mut scratch, &mut bounds);
+            count_labels(&labels, &mut counts);
+            update_centers(&cols, n, d, k, &mut labels, &mut dist, &mut new_centers, &mut counts, &centers);
+            bounds.moved(&centers, &new_centers, d);
+            std::mem::swap(&mut centers, &mut new_centers);
+            recomputed.push((0..blocks).filter(|&b| !bounds.holds(b)).count());
+        }
+        // The first assignment computes every block; once the centres settle, only the blocks that straddle two
+        // clusters (or lie near the boundary) are computed again.
+        let last = recomputed[recomputed.len() - 1];
+        assert!(last < blocks / 4, "blocks recomputed per iteration: {recomputed:?} of {blocks}");
+        assert!(recomputed[0] > last, "{recomputed:?}");
     }
 }

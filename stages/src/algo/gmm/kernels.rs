@@ -58,8 +58,11 @@ pub(super) fn exp_nonpositive(x: f64) -> f64 {
     if x < EXP_FLUSH_BELOW { 0.0 } else { p * scale }
 }
 
-/// Values per call of [`exp_nonpositive_lanes`] in the E-step: four vectors of AVX2, two of AVX-512.
-pub(super) const EXP_WIDTH: usize = 16;
+/// Values per call of [`exp_nonpositive_lanes`] in the E-step: eight vectors of AVX2, four of AVX-512. A step of the
+/// polynomial is a multiply then an add (6 cycles of latency on the machines measured, two of each per cycle), so
+/// eight independent chains keep the units busy where four left them waiting; 32 was fastest of 16, 24, 32, 48 and
+/// 64 on the obstacle fit (AVX2: 16 → 32 took 6 % off the fit).
+pub(super) const EXP_WIDTH: usize = 32;
 
 /// [`exp_nonpositive`] of `W` values with the same operations per value (the same bits, tested), each step done for
 /// all values before the next: the polynomial is a chain of 13 dependent multiply-adds per value, and a loop over one
