@@ -440,47 +440,41 @@ fn assign_fixed<const D: usize>(
     let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
     let (cs, _) = centers.as_chunks::<D>();
     let cs = &cs[..k];
-    let (label_blocks, label_tail) = labels[..n].as_chunks_mut::<LANES>();
-    let (dist_blocks, dist_tail) = dist[..n].as_chunks_mut::<LANES>();
+    let (label_blocks, _) = labels[..n].as_chunks_mut::<LANES>();
+    let (dist_blocks, _) = dist[..n].as_chunks_mut::<LANES>();
     for (b, (label, best)) in label_blocks.iter_mut().zip(dist_blocks.iter_mut()).enumerate() {
-        let mut x = [[0.0; LANES]; D];
-        for (j, x_j) in x.iter_mut().enumerate() {
-            x_j.copy_from_slice(&col[j][b * LANES..(b + 1) * LANES]);
-        }
-        let mut nearest = [f64::INFINITY; LANES];
-        let mut which = [0usize; LANES];
-        for (c, center) in cs.iter().enumerate() {
-            let mut v = [0.0; LANES];
-            for j in 0..D {
-                for l in 0..LANES {
-                    let t = x[j][l] - center[j];
-                    v[l] += t * t;
-                }
-            }
-            for l in 0..LANES {
-                let better = v[l] < nearest[l];
-                nearest[l] = if better { v[l] } else { nearest[l] };
-                which[l] = if better { c } else { which[l] };
-            }
-        }
-        *label = which;
-        *best = nearest;
+        (*best, *label, _) = block_nearest(&block_of(&col, b), cs);
     }
-    let start = n - label_tail.len();
-    for (i, (label, best)) in label_tail.iter_mut().zip(dist_tail.iter_mut()).enumerate() {
+    assign_tail(&col, cs, labels, dist);
+}
+
+/// Block `b` of [`LANES`] samples, dimension by dimension.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn block_of<const D: usize>(col: &[&[f64]; D], b: usize) -> [[f64; LANES]; D] {
+    std::array::from_fn(|j| std::array::from_fn(|l| col[j][b * LANES + l]))
+}
+
+/// The samples after the last whole block of [`LANES`]: nearest centre (lowest index on ties) and its squared
+/// distance, with the arithmetic of [`block_nearest`] per sample.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn assign_tail<const D: usize>(col: &[&[f64]; D], cs: &[[f64; D]], labels: &mut [usize], dist: &mut [f64]) {
+    let n = col.first().map_or(labels.len(), |c| c.len());
+    for i in n - n % LANES..n {
         let (mut nearest, mut which) = (f64::INFINITY, 0);
         for (c, center) in cs.iter().enumerate() {
             let mut v = 0.0;
             for j in 0..D {
-                let t = col[j][start + i] - center[j];
+                let t = col[j][i] - center[j];
                 v += t * t;
             }
             if v < nearest {
                 (nearest, which) = (v, c);
             }
         }
-        *label = which;
-        *best = nearest;
+        labels[i] = which;
+        dist[i] = nearest;
     }
 }
 
@@ -602,7 +596,8 @@ fn assign_bounded(
 }
 
 /// Nearest centre of each of a block's samples (lowest index on ties), its squared distance, and the squared
-/// distance to the second nearest: the arithmetic of [`assign_fixed`], in the same order.
+/// distance to the second nearest: per sample the arithmetic of [`sq_dists`], in the same order (shared by
+/// [`assign_fixed`] and [`assign_bounded_fixed`]).
 #[inline(always)]
 #[allow(clippy::inline_always)]
 fn block_nearest<const D: usize>(
@@ -653,34 +648,14 @@ fn assign_bounded_fixed<const D: usize>(
             skipped = true;
             continue;
         }
-        let mut x = [[0.0; LANES]; D];
-        for (j, x_j) in x.iter_mut().enumerate() {
-            x_j.copy_from_slice(&col[j][b * LANES..(b + 1) * LANES]);
-        }
-        let (nearest, which, second) = block_nearest(&x, cs);
+        let (nearest, which, second) = block_nearest(&block_of(&col, b), cs);
         *label = which;
         *best = nearest;
         bounds.label[b] = if which.iter().all(|&c| c == which[0]) { which[0] } else { NO_LABEL };
         bounds.upper[b] = nearest.iter().fold(0.0, |m: f64, &v| m.max(v)).sqrt() * (1.0 + BOUND_SLACK);
         bounds.lower[b] = second.iter().fold(f64::INFINITY, |m: f64, &v| m.min(v)).sqrt() * (1.0 - BOUND_SLACK);
     }
-    // The samples after the last whole block, as `assign_fixed` does them.
-    let start = n - n % LANES;
-    for i in start..n {
-        let (mut nearest, mut which) = (f64::INFINITY, 0);
-        for (c, center) in cs.iter().enumerate() {
-            let mut v = 0.0;
-            for j in 0..D {
-                let t = col[j][i] - center[j];
-                v += t * t;
-            }
-            if v < nearest {
-                (nearest, which) = (v, c);
-            }
-        }
-        labels[i] = which;
-        dist[i] = nearest;
-    }
+    assign_tail(&col, cs, labels, dist);
     skipped
 }
 
