@@ -1,6 +1,6 @@
 //! The EM iterations on flat row-major buffers: initialization (time bins or k-means), restarts, stopping.
 
-use super::kernels::{EWork, e_step, m_step};
+use super::kernels::{EWork, e_step, m_step, m_step_labels};
 use super::{
     DMatrix, GmmError, GmmFitParams, GmmInit, KMEANS_INIT_MAX_ITER, KMeansParams, SeedableRng, Xoshiro256PlusPlus,
     cholesky_lower, invert_lower, kmeans_cols, log_normaliser, restart_seed,
@@ -149,10 +149,26 @@ pub(super) fn time_bin_labels(cols: &[f64], n: usize, k: usize, dim: usize) -> V
     .collect()
 }
 
-/// Initial parameters from hard assignments (one M-step on one-hot responsibilities); `cols` column-major.
+/// Initial parameters from hard assignments (one M-step on one-hot responsibilities, [`m_step_labels`]); `cols`
+/// column-major.
 #[inline(always)]
 #[allow(clippy::inline_always)] // Inlined into each instruction-set copy of [`run_start`].
 pub(super) fn state_from_labels(
+    cols: &[f64],
+    n: usize,
+    d: usize,
+    k: usize,
+    labels: &[usize],
+    reg: f64,
+) -> Result<EmState, GmmError> {
+    let mut state = EmState { weights: vec![0.0; k], means: vec![0.0; k * d], covs: vec![0.0; k * d * d] };
+    m_step_labels(cols, n, d, k, labels, reg, &mut state)?;
+    Ok(state)
+}
+
+/// [`state_from_labels`] by the general M-step on one-hot responsibilities (tests compare the two bitwise).
+#[cfg(test)]
+pub(super) fn state_from_one_hot(
     cols: &[f64],
     n: usize,
     d: usize,

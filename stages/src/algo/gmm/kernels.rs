@@ -354,7 +354,6 @@ pub(super) fn m_step(
     nk: &mut [f64],
     iteration: usize,
 ) -> Result<(), GmmError> {
-    let dd = d * d;
     for (a, r) in nk.iter_mut().zip(resp.chunks_exact(n)) {
         *a = lane_sum(n, |i| r[i]);
     }
@@ -371,6 +370,16 @@ pub(super) fn m_step(
         4 => scatter_fixed::<4>(cols, n, resp, nk, &mut s.means, &mut s.covs),
         _ => scatter_dyn(cols, n, d, resp, nk, &mut s.means, &mut s.covs),
     }
+    finish_covariances(d, nk, reg, s);
+    Ok(())
+}
+
+/// The end of an M-step: scatters (lower triangle) into symmetric covariances with `reg` on the diagonal, weights
+/// from the effective counts `nk`.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn finish_covariances(d: usize, nk: &[f64], reg: f64, s: &mut EmState) {
+    let dd = d * d;
     let total: f64 = nk.iter().sum();
     for ((cov, w), &n_c) in s.covs.chunks_exact_mut(dd).zip(&mut s.weights).zip(nk.iter()) {
         let inv = 1.0 / n_c;
@@ -384,7 +393,130 @@ pub(super) fn m_step(
         }
         *w = n_c / total;
     }
+}
+
+/// [`m_step`] on hard assignments (`labels[i]`, the one-hot responsibilities of the initial M-step) without
+/// building the `k × n` responsibilities: each sample is added to its own component's partial sums only. A weight of
+/// 1 multiplies exactly, and a weight of 0 adds ±0, which leaves a partial sum unchanged (one that starts at +0 is
+/// never −0), so the bits are those of [`m_step`] on the one-hot responsibilities (tested).
+#[inline(always)]
+#[allow(clippy::inline_always)] // Inlined into each instruction-set copy of an EM run (`em::run_start`).
+pub(super) fn m_step_labels(
+    cols: &[f64],
+    n: usize,
+    d: usize,
+    k: usize,
+    labels: &[usize],
+    reg: f64,
+    s: &mut EmState,
+) -> Result<(), GmmError> {
+    let mut nk = vec![0.0; k];
+    for &c in &labels[..n] {
+        nk[c] += 1.0;
+    }
+    let min_nk = COLLAPSE_FRACTION * n as f64;
+    for (c, &w) in nk.iter().enumerate() {
+        if !(w >= min_nk && w > 0.0) {
+            return Err(GmmError::ComponentCollapsed { component: c, iteration: 0, weight: w });
+        }
+    }
+    match d {
+        1 => labelled_scatter_fixed::<1>(cols, n, k, labels, &nk, &mut s.means, &mut s.covs),
+        2 => labelled_scatter_fixed::<2>(cols, n, k, labels, &nk, &mut s.means, &mut s.covs),
+        3 => labelled_scatter_fixed::<3>(cols, n, k, labels, &nk, &mut s.means, &mut s.covs),
+        4 => labelled_scatter_fixed::<4>(cols, n, k, labels, &nk, &mut s.means, &mut s.covs),
+        _ => labelled_scatter_dyn(cols, n, d, k, labels, &nk, &mut s.means, &mut s.covs),
+    }
+    finish_covariances(d, &nk, reg, s);
     Ok(())
+}
+
+/// [`scatter_fixed`] for hard assignments: sample `i` goes to lane `i mod LANES` of its own component's sums.
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn labelled_scatter_fixed<const D: usize>(
+    cols: &[f64],
+    n: usize,
+    k: usize,
+    labels: &[usize],
+    nk: &[f64],
+    means: &mut [f64],
+    covs: &mut [f64],
+) {
+    let col: [&[f64]; D] = std::array::from_fn(|j| &cols[j * n..(j + 1) * n]);
+    let mut sums = vec![[[0.0; LANES]; D]; k];
+    for (i, &c) in labels[..n].iter().enumerate() {
+        for j in 0..D {
+            sums[c][j][i % LANES] += col[j][i];
+        }
+    }
+    let mu: Vec<[f64; D]> = sums
+        .iter()
+        .zip(nk)
+        .map(|(acc, &w_total)| {
+            let inv = 1.0 / w_total;
+            std::array::from_fn(|j| combine(&acc[j]) * inv)
+        })
+        .collect();
+    let mut sc = vec![[[[0.0; LANES]; D]; D]; k];
+    for (i, &c) in labels[..n].iter().enumerate() {
+        let diff: [f64; D] = std::array::from_fn(|j| col[j][i] - mu[c][j]);
+        for a in 0..D {
+            for b in 0..=a {
+                sc[c][a][b][i % LANES] += diff[a] * diff[b];
+            }
+        }
+    }
+    for c in 0..k {
+        means[c * D..(c + 1) * D].copy_from_slice(&mu[c]);
+        for a in 0..D {
+            for b in 0..=a {
+                covs[c * D * D + a * D + b] = combine(&sc[c][a][b]);
+            }
+        }
+    }
+}
+
+/// [`labelled_scatter_fixed`] for a run-time dimension, with the arithmetic of [`scatter_dyn`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+#[allow(clippy::inline_always)]
+fn labelled_scatter_dyn(
+    cols: &[f64],
+    n: usize,
+    d: usize,
+    k: usize,
+    labels: &[usize],
+    nk: &[f64],
+    means: &mut [f64],
+    covs: &mut [f64],
+) {
+    let dd = d * d;
+    let mut sums = vec![[0.0; LANES]; k * d];
+    for (i, &c) in labels[..n].iter().enumerate() {
+        for j in 0..d {
+            sums[c * d + j][i % LANES] += cols[j * n + i];
+        }
+    }
+    for (c, &w_total) in nk.iter().enumerate().take(k) {
+        let inv = 1.0 / w_total;
+        for j in 0..d {
+            means[c * d + j] = combine(&sums[c * d + j]) * inv;
+        }
+    }
+    let mut sc = vec![[0.0; LANES]; k * dd];
+    for (i, &c) in labels[..n].iter().enumerate() {
+        let mu = &means[c * d..(c + 1) * d];
+        for a in 0..d {
+            let da = cols[a * n + i] - mu[a];
+            for b in 0..=a {
+                sc[c * dd + a * d + b][i % LANES] += da * (cols[b * n + i] - mu[b]);
+            }
+        }
+    }
+    for (cov, acc) in covs.iter_mut().zip(&sc) {
+        *cov = combine(acc);
+    }
 }
 
 /// Weighted means (normalised by `nk`) and un-normalised weighted scatter about them (lower triangle) for a

@@ -1,6 +1,6 @@
 //! Tests of GMM fitting: recovery, monotone EM, determinism, closed forms, every error.
 
-use super::em::{Start, run_em, run_start, run_start_body, state_from_labels, time_bin_labels};
+use super::em::{Start, run_em, run_start, run_start_body, state_from_labels, state_from_one_hot, time_bin_labels};
 use super::kernels::{
     EWork, EXP_WIDTH, e_step, e_step_dyn, exp_nonpositive, exp_nonpositive_lanes, scatter_dyn, scatter_fixed,
 };
@@ -365,6 +365,32 @@ fn error_invalid_model_names_component() {
     let mut bad = good;
     bad.priors[0] = f64::NAN;
     assert!(matches!(score_samples(&bad, &DMatrix::zeros(1, 2)), Err(GmmError::InvalidModel(_))));
+}
+
+#[test]
+fn initial_m_step_on_labels_is_the_one_hot_m_step_bitwise() {
+    // Dimensions 1-6 (fixed and run-time kernels), sample counts with and without a tail of fewer than four, labels
+    // scattered (not in runs) and negative coordinates (a weight of 0 times them is -0).
+    for (d, n) in [(1, 9), (2, 80), (3, 243), (4, 101), (5, 62), (6, 45)] {
+        let data = DMatrix::from_fn(n, d, |r, c| ((r * 7 + c * 3) as f64 * 0.37).sin() - 0.2 * c as f64);
+        let cols = checked_cols(&data).unwrap().to_vec();
+        let k = 3;
+        let labels: Vec<usize> = (0..n).map(|i| (i * i + i / 5) % k).collect();
+        let a = state_from_labels(&cols, n, d, k, &labels, 1e-6).unwrap();
+        let b = state_from_one_hot(&cols, n, d, k, &labels, 1e-6).unwrap();
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a.weights), bits(&b.weights), "d = {d}");
+        assert_eq!(bits(&a.means), bits(&b.means), "d = {d}");
+        assert_eq!(bits(&a.covs), bits(&b.covs), "d = {d}");
+    }
+    // An empty component is the same error either way.
+    let data = DMatrix::from_fn(12, 2, |r, c| (r + c) as f64);
+    let cols = checked_cols(&data).unwrap().to_vec();
+    let labels = vec![0; 12];
+    let e1 = state_from_labels(&cols, 12, 2, 2, &labels, 1e-6).unwrap_err();
+    let e2 = state_from_one_hot(&cols, 12, 2, 2, &labels, 1e-6).unwrap_err();
+    assert_eq!(e1.to_string(), e2.to_string());
+    assert!(matches!(e1, GmmError::ComponentCollapsed { component: 1, iteration: 0, .. }), "{e1}");
 }
 
 #[test]
