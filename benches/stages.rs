@@ -38,14 +38,14 @@ struct DataSet {
 
 /// Demos (time, positions) resampled to `steps` samples each, as constraints of one `world` frame over t ∈ [0, 1].
 fn one_frame(dims: usize, demos: &[(Vec<f64>, Vec<Vec<f64>>)], steps: usize) -> Constraints {
-    let per_demo: Vec<Vec<Vec<f64>>> = demos
+    let per_demo: Vec<stages::types::Rows> = demos
         .iter()
         .map(|(t, ee)| {
             let mut rows = stages::types::Rows::new(dims);
             for p in ee {
                 rows.push(p);
             }
-            resample(t, &rows, steps).iter().map(|p| p[..dims].to_vec()).collect()
+            resample(t, &rows, steps).iter().map(|p| p[..dims].to_vec()).collect::<stages::types::Rows>()
         })
         .collect();
     let n = per_demo.len();

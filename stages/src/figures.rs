@@ -730,7 +730,7 @@ mod tests {
     fn three_d_data_is_drawn_in_two_projections() {
         let frame = crate::types::FrameConstraint {
             name: "cup".into(),
-            demos: vec![vec![vec![0.0, 0.0, 0.0], vec![1.0, 1.0, 2.0]]],
+            demos: vec![crate::types::Rows::from(vec![vec![0.0, 0.0, 0.0], vec![1.0, 1.0, 2.0]])],
             origins: vec![vec![1.0, 1.0, 2.0]],
             axes: Vec::new(),
         };
@@ -738,7 +738,7 @@ mod tests {
             dims: 3,
             time_secs: vec![0.0, 1.0],
             frames: vec![frame],
-            demos_ee: vec![vec![vec![0.0, 0.0, 0.0], vec![1.0, 1.0, 2.0]]],
+            demos_ee: vec![crate::types::Rows::from(vec![vec![0.0, 0.0, 0.0], vec![1.0, 1.0, 2.0]])],
         };
         let shapes = std::collections::BTreeMap::new();
         let fig = DemosFigure { c: &c, size: (300, 200), shapes: &shapes };
@@ -752,7 +752,7 @@ mod tests {
     fn turned_object() -> Constraints {
         let frame = crate::types::FrameConstraint {
             name: "sheet".into(),
-            demos: vec![vec![vec![0.0, 0.0], vec![1.0, 1.0]]],
+            demos: vec![crate::types::Rows::from(vec![vec![0.0, 0.0], vec![1.0, 1.0]])],
             origins: vec![vec![0.5, 0.5]],
             axes: vec![vec![0.0, 1.0]],
         };
@@ -760,7 +760,7 @@ mod tests {
             dims: 2,
             time_secs: vec![0.0, 1.0],
             frames: vec![frame],
-            demos_ee: vec![vec![vec![0.0, 0.0], vec![1.0, 1.0]]],
+            demos_ee: vec![crate::types::Rows::from(vec![vec![0.0, 0.0], vec![1.0, 1.0]])],
         }
     }
 

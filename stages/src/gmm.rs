@@ -25,7 +25,7 @@
 use crate::algo::gmm::{GmmFitParams, GmmInit, GmmModel};
 use crate::algo::select::{Criterion, Env, FitJob, FrameData, JobResult, SelectError, Stop, select};
 use crate::typed::TypedStage;
-use crate::types::{Candidate, Constraints, FrameModel, GmmSet, facts};
+use crate::types::{Candidate, Constraints, FrameModel, GmmSet, Rows, facts};
 use nalgebra::DMatrix;
 use pipeline::{Facts, ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
@@ -365,7 +365,7 @@ fn fit_coupled_once(
     ks: &[usize],
     env: &dyn Env,
 ) -> Result<(crate::algo::gmm::GmmModel, crate::algo::gmm::FitReport, Vec<Candidate>), StageError> {
-    let views: Vec<&[Vec<Vec<f64>>]> = c.frames.iter().map(|f| f.demos.as_slice()).collect();
+    let views: Vec<&[Rows]> = c.frames.iter().map(|f| f.demos.as_slice()).collect();
     let mut stacked = crate::algo::tpgmm::stack(&views);
     if let Some(left) = left_out {
         stacked.remove(left);
@@ -417,7 +417,7 @@ fn fit_k(c: &Constraints, p: &Params, k: usize, left_out: Option<usize>, env: &d
             Err(e) => Err(e),
         };
     }
-    let train: Vec<Vec<Vec<Vec<f64>>>> = c
+    let train: Vec<Vec<Rows>> = c
         .frames
         .iter()
         .map(|f| f.demos.iter().enumerate().filter(|(d, _)| Some(*d) != left_out).map(|(_, v)| v.clone()).collect())
@@ -714,9 +714,7 @@ mod tests {
         // Every sample identical and no regularization: the covariance cannot be positive definite.
         let mut c = line_constraints(2);
         for demo in &mut c.frames[0].demos {
-            for y in demo.iter_mut() {
-                *y = vec![0.5, 0.5];
-            }
+            demo.for_each_mut(|y| y.copy_from_slice(&[0.5, 0.5]));
         }
         c.time_secs = vec![1.0; c.time_secs.len()];
         let p = Params { reg_covar: 0.0, ..base() };

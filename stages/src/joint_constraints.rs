@@ -92,7 +92,7 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
         dims: 1,
         time_secs: first.time_secs.clone(),
         frames,
-        demos_ee: demos.demos.iter().map(|d| d.ee.to_vecs()).collect(),
+        demos_ee: demos.demos.iter().map(|d| d.ee.clone()).collect(),
     })
 }
 

@@ -105,7 +105,7 @@ mod tests {
             time_secs: vec![0.0, 1.0],
             frames: vec![FrameConstraint {
                 name: "a".into(),
-                demos: vec![vec![vec![0.0], vec![2.0]]],
+                demos: vec![crate::types::Rows::from(vec![vec![0.0], vec![2.0]])],
                 origins: vec![vec![0.0]],
                 axes: Vec::new(),
             }],

@@ -14,7 +14,7 @@
 //! ```
 
 use crate::typed::TypedStage;
-use crate::types::{Constraints, Demo, Demos, FrameConstraint, Orientation, facts};
+use crate::types::{Constraints, Demo, Demos, FrameConstraint, Orientation, Rows, facts};
 use crate::algo::frames::{Rotation, WorldFromObject};
 use pipeline::{ParamError, Port, StageContext, StageError};
 use schemars::JsonSchema;
@@ -166,7 +166,7 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
     }
     let mut frames = Vec::new();
     if p.include_world {
-        let demos_y = demos.demos.iter().map(|d| d.ee.to_vecs()).collect();
+        let demos_y = demos.demos.iter().map(|d| d.ee.clone()).collect();
         let origins = demos.demos.iter().map(|_| vec![0.0; demos.dims]).collect();
         frames.push(FrameConstraint { name: "world".into(), demos: demos_y, origins, axes: Vec::new() });
     }
@@ -174,7 +174,7 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
         let demos_y = demos
             .demos
             .iter()
-            .map(|d| d.ee.iter().map(|x| x.iter().zip(&d.ee[0]).map(|(a, b)| a - b).collect()).collect())
+            .map(|d| d.ee.iter().map(|x| x.iter().zip(&d.ee[0]).map(|(a, b)| a - b).collect::<Vec<f64>>()).collect())
             .collect();
         let origins = demos.demos.iter().map(|d| d.ee[0].to_vec()).collect();
         frames.push(FrameConstraint { name: "start".into(), demos: demos_y, origins, axes: Vec::new() });
@@ -185,10 +185,10 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
         let mut origins = Vec::new();
         let mut axes = Vec::new();
         for d in &demos.demos {
-            let mut ys = Vec::with_capacity(d.len());
+            let mut ys = Rows::new(demos.dims);
             for t in 0..d.len() {
                 let at = if p.object_pose == ObjectPose::Initial { 0 } else { t };
-                ys.push(in_frame(demos, d, h, at, &d.ee[t]));
+                ys.push(&in_frame(demos, d, h, at, &d.ee[t]));
             }
             per_demo.push(ys);
             origins.push(d.objects[h][0].to_vec());
@@ -207,7 +207,7 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
         dims: demos.dims,
         time_secs: first.time_secs.clone(),
         frames,
-        demos_ee: demos.demos.iter().map(|d| d.ee.to_vecs()).collect(),
+        demos_ee: demos.demos.iter().map(|d| d.ee.clone()).collect(),
     })
 }
 
@@ -264,7 +264,7 @@ mod tests {
         let c = constraints(&d, &world).unwrap();
         assert_eq!(c.frames.len(), 1);
         assert_eq!(c.frames[0].name, "world");
-        assert_eq!(c.frames[0].demos[0], d.demos[0].ee.to_vecs(), "world coordinates are the end effector itself");
+        assert_eq!(c.frames[0].demos[0], d.demos[0].ee, "world coordinates are the end effector itself");
         assert_eq!(c.frames[0].origins[0], vec![0.0, 0.0]);
         // An object of the data named like a frame is refused instead of making two frames of one name.
         let mut named = d.clone();

@@ -124,8 +124,8 @@ impl Rows {
         self.len.checked_sub(1).and_then(|i| self.get(i))
     }
 
-    pub fn iter(&self) -> impl ExactSizeIterator<Item = &[f64]> + '_ {
-        (0..self.len).map(|i| &self.data[i * self.width..(i + 1) * self.width])
+    pub fn iter(&self) -> RowIter<'_> {
+        RowIter { rows: self, front: 0, back: self.len }
     }
 
     /// Applies `f` to every row in place.
@@ -138,6 +138,65 @@ impl Rows {
     /// The rows as nested vectors (for code written over `Vec<Vec<f64>>`).
     pub fn to_vecs(&self) -> Vec<Vec<f64>> {
         self.iter().map(<[f64]>::to_vec).collect()
+    }
+}
+
+/// The rows of a [`Rows`] as slices, in order.
+#[derive(Clone, Debug)]
+pub struct RowIter<'a> {
+    rows: &'a Rows,
+    front: usize,
+    back: usize,
+}
+
+impl<'a> Iterator for RowIter<'a> {
+    type Item = &'a [f64];
+    fn next(&mut self) -> Option<&'a [f64]> {
+        (self.front < self.back).then(|| {
+            self.front += 1;
+            &self.rows[self.front - 1]
+        })
+    }
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        (self.back - self.front, Some(self.back - self.front))
+    }
+}
+
+impl ExactSizeIterator for RowIter<'_> {}
+
+impl DoubleEndedIterator for RowIter<'_> {
+    fn next_back(&mut self) -> Option<Self::Item> {
+        (self.front < self.back).then(|| {
+            self.back -= 1;
+            &self.rows[self.back]
+        })
+    }
+}
+
+impl<'a> IntoIterator for &'a Rows {
+    type Item = &'a [f64];
+    type IntoIter = RowIter<'a>;
+    fn into_iter(self) -> RowIter<'a> {
+        self.iter()
+    }
+}
+
+/// Row by row against nested sequences (vectors or arrays of rows), so that a test can write the rows it expects.
+impl<R: AsRef<[f64]>> PartialEq<[R]> for Rows {
+    fn eq(&self, other: &[R]) -> bool {
+        self.len == other.len() && self.iter().zip(other).all(|(a, b)| a == b.as_ref())
+    }
+}
+
+impl<R: AsRef<[f64]>> PartialEq<Vec<R>> for Rows {
+    fn eq(&self, other: &Vec<R>) -> bool {
+        *self == other[..]
+    }
+}
+
+impl<R: AsRef<[f64]>, const N: usize> PartialEq<[R; N]> for Rows {
+    fn eq(&self, other: &[R; N]) -> bool {
+        *self == other[..]
     }
 }
 
@@ -169,7 +228,7 @@ impl Serialize for Rows {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         use serde::ser::SerializeSeq;
         let mut seq = s.serialize_seq(Some(self.len))?;
-        for row in self.iter() {
+        for row in self {
             seq.serialize_element(row)?;
         }
         seq.end()
@@ -290,7 +349,7 @@ pub struct Constraints {
     pub time_secs: Vec<f64>,
     pub frames: Vec<FrameConstraint>,
     /// The demos' end-effector paths (world frame), for figures.
-    pub demos_ee: Vec<Vec<Vec<f64>>>,
+    pub demos_ee: Vec<Rows>,
 }
 
 /// One frame's constraint: y = Rᵀ(x − o), per demo and sample.
@@ -300,7 +359,7 @@ pub struct FrameConstraint {
     /// Object name, or `start` for the demo's first end-effector position.
     pub name: String,
     /// Per demo, per sample: the end effector in this frame (`dims` numbers).
-    pub demos: Vec<Vec<Vec<f64>>>,
+    pub demos: Vec<Rows>,
     /// Per demo: the frame's origin (world) used for the constraint.
     pub origins: Vec<Vec<f64>>,
     /// Per demo: the frame's x axis in the world (a unit vector), when some demo's frame is turned; empty otherwise.
@@ -610,13 +669,13 @@ struct ConstraintsWireRef<'a> {
     dims: usize,
     time_secs: &'a [f64],
     frames: Vec<FrameWireRef<'a>>,
-    demos_ee: &'a [Vec<Vec<f64>>],
+    demos_ee: &'a [Rows],
 }
 
 #[derive(Serialize)]
 struct FrameWireRef<'a> {
     name: &'a str,
-    demos: &'a [Vec<Vec<f64>>],
+    demos: &'a [Rows],
     origins: &'a [Vec<f64>],
     axes: &'a [Vec<f64>],
 }
@@ -626,13 +685,13 @@ struct ConstraintsWire {
     dims: usize,
     time_secs: Vec<f64>,
     frames: Vec<FrameWire>,
-    demos_ee: Vec<Vec<Vec<f64>>>,
+    demos_ee: Vec<Rows>,
 }
 
 #[derive(Deserialize)]
 struct FrameWire {
     name: String,
-    demos: Vec<Vec<Vec<f64>>>,
+    demos: Vec<Rows>,
     origins: Vec<Vec<f64>>,
     axes: Vec<Vec<f64>>,
 }

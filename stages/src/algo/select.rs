@@ -7,6 +7,7 @@
 //! more components; held-out demos measure what generalizes (the default of the `gmm` stage).
 
 use crate::algo::gmm::{FitReport, GmmError, GmmFitParams, GmmModel, fit_gmm, log_likelihood};
+use crate::types::Rows;
 use nalgebra::DMatrix;
 
 /// How the kept K is chosen.
@@ -72,7 +73,7 @@ pub trait Env: Sync {
 pub struct FrameData<'a> {
     pub time: &'a [f64],
     /// Per demo, per sample: the constraint (without time).
-    pub demos: &'a [Vec<Vec<f64>>],
+    pub demos: &'a [Rows],
 }
 
 /// Scores of one candidate K.
@@ -192,13 +193,13 @@ pub fn select(
 }
 
 /// The (t, y) rows of the given demos of one frame, demo after demo.
-pub fn rows(time: &[f64], demos: &[Vec<Vec<f64>>], which: &[usize]) -> DMatrix<f64> {
-    let dims = demos.first().and_then(|d| d.first()).map_or(0, Vec::len);
+pub fn rows(time: &[f64], demos: &[Rows], which: &[usize]) -> DMatrix<f64> {
+    let dims = demos.first().map_or(0, Rows::width);
     let n = which.len() * time.len();
     let mut m = DMatrix::zeros(n, dims + 1);
     let mut r = 0;
     for &d in which {
-        for (t, y) in time.iter().zip(&demos[d]) {
+        for (t, y) in time.iter().zip(demos[d].iter()) {
             m[(r, 0)] = *t;
             for (j, v) in y.iter().enumerate() {
                 m[(r, j + 1)] = *v;
@@ -240,10 +241,9 @@ mod tests {
     use super::*;
     use crate::algo::gmm::GmmInit;
 
-    fn frame(demos: usize) -> (Vec<f64>, Vec<Vec<Vec<f64>>>) {
+    fn frame(demos: usize) -> (Vec<f64>, Vec<Rows>) {
         let time: Vec<f64> = (0..40).map(|i| f64::from(i) / 39.0).collect();
-        let d =
-            (0..demos).map(|d| time.iter().map(|t| vec![(3.0 * t).sin() + 0.02 * d as f64, t * t]).collect()).collect();
+        let d = (0..demos).map(|d| time.iter().map(|t| [(3.0 * t).sin() + 0.02 * d as f64, t * t]).collect()).collect();
         (time, d)
     }
 

@@ -22,14 +22,19 @@ use crate::algo::frames::WorldFromObject;
 use crate::algo::gaussian::product_of_gaussians;
 use crate::algo::gmm::GmmModel;
 use crate::algo::gmr::{CovarianceConvention, GmrRegressor};
+use crate::types::Rows;
 use nalgebra::{DMatrix, DVector};
 
 /// Every frame's coordinates side by side, per demo and sample: `frames[h][demo][sample]` (each `d` numbers) into
 /// `out[demo][sample]` (`frames.len() · d` numbers). The frames must have the same demos and samples.
-pub fn stack(frames: &[&[Vec<Vec<f64>>]]) -> Vec<Vec<Vec<f64>>> {
+pub fn stack(frames: &[&[Rows]]) -> Vec<Rows> {
     let Some(first) = frames.first() else { return Vec::new() };
     (0..first.len())
-        .map(|d| (0..first[d].len()).map(|s| frames.iter().flat_map(|f| f[d][s].iter().copied()).collect()).collect())
+        .map(|d| {
+            (0..first[d].len())
+                .map(|s| frames.iter().flat_map(|f| f[d][s].iter().copied()).collect::<Vec<f64>>())
+                .collect()
+        })
         .collect()
 }
 
@@ -165,9 +170,9 @@ mod tests {
 
     #[test]
     fn stacking_puts_frames_side_by_side() {
-        let a = vec![vec![vec![1.0, 2.0], vec![3.0, 4.0]]];
-        let b = vec![vec![vec![5.0, 6.0], vec![7.0, 8.0]]];
-        assert_eq!(stack(&[&a, &b]), vec![vec![vec![1.0, 2.0, 5.0, 6.0], vec![3.0, 4.0, 7.0, 8.0]]]);
+        let a = vec![Rows::from(vec![vec![1.0, 2.0], vec![3.0, 4.0]])];
+        let b = vec![Rows::from(vec![vec![5.0, 6.0], vec![7.0, 8.0]])];
+        assert_eq!(stack(&[&a, &b]), [[[1.0, 2.0, 5.0, 6.0], [3.0, 4.0, 7.0, 8.0]]]);
         let m = model(2, 5);
         let second = marginal(&m, 1, 2);
         assert_eq!(second.means[1], vec![m.means[1][0], m.means[1][3], m.means[1][4]]);
