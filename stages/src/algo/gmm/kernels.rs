@@ -264,8 +264,16 @@ fn normalise(n: usize, resp: &mut [f64], w: &mut EWork) -> f64 {
         let (s_chunks, s_tail) = sum.as_chunks_mut::<EXP_WIDTH>();
         for ((v, m), s) in r_chunks.iter_mut().zip(m_chunks).zip(s_chunks) {
             let mut x = [0.0; EXP_WIDTH];
+            let mut flushed = true;
             for l in 0..EXP_WIDTH {
                 x[l] = v[l] - m[l];
+                flushed &= x[l] < EXP_FLUSH_BELOW;
+            }
+            // A component far from every sample of the chunk (a quarter of the chunks on the obstacle data) gives
+            // exact zeros, which add nothing to the sums: the polynomial is skipped.
+            if flushed {
+                *v = [0.0; EXP_WIDTH];
+                continue;
             }
             *v = exp_nonpositive_lanes(&x);
             for l in 0..EXP_WIDTH {
