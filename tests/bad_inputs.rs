@@ -292,6 +292,16 @@ fn cases() -> Vec<Case> {
         set("set value type", "aligned.samples=abc", "--set:1:17"),
         set("set value range", "aligned.samples=0", "--set:1:17"),
         set("set unknown param", "aligned.smaples=10", "--set:1:"),
+        // A param naming what the data lack (an input to fix: exit 2, naming the stage and the name).
+        Case {
+            args: vec!["run", "exp.yaml", "-j", "1"],
+            ..base_with(
+                "object not in the demos",
+                "objects: [file, bin]",
+                "objects: [file, cup]",
+                "object `cup` is not in the demos",
+            )
+        },
         // Demonstration CSVs (an input to fix: exit 2, naming the file and line).
         csv("ragged row", &format!("{HEADER}\n0,0.1,0.2,0.8,0.8,0.5,0.5\n0.1,0.1\n"), "`data/demo-02.csv` line 3"),
         csv("not a number", &format!("{HEADER}\n0,0.1,abc,0.8,0.8,0.5,0.5\n{}", rows(3)), "`data/demo-02.csv` line 2"),

@@ -73,7 +73,7 @@ impl TypedStage for JointConstraints {
 pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError> {
     let first = crate::task_constraints::first_of_aligned(demos, "joint_constraints")?;
     if demos.joint_names.is_empty() {
-        return Err(StageError::new("the demos have no joint columns")
+        return Err(StageError::invalid("the demos have no joint columns")
             .with_hint("joint angles are read from `j.NAME` columns (radians)"));
     }
     let names = p.joints.clone().unwrap_or_else(|| demos.joint_names.clone());
@@ -82,9 +82,9 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
         let Some(k) = demos.joint_names.iter().position(|n| *n == name) else {
             let hint = pipeline::diag::nearest(&name, demos.joint_names.iter().map(String::as_str))
                 .map_or_else(|| format!("the demos have joints {}", demos.joint_names.join(", ")), |n| format!("did you mean `{n}`?"));
-            return Err(StageError::new(format!("joint `{name}` is not in the demos")).with_hint(hint));
+            return Err(StageError::invalid(format!("joint `{name}` is not in the demos")).with_hint(hint));
         };
-        let per_demo = demos.demos.iter().map(|d| d.joints.iter().map(|q| vec![q[k]]).collect()).collect();
+        let per_demo = demos.demos.iter().map(|d| d.joints.iter().map(|q| [q[k]]).collect()).collect();
         let origins = demos.demos.iter().map(|_| vec![0.0]).collect();
         frames.push(FrameConstraint { name, demos: per_demo, origins, axes: Vec::new() });
     }
@@ -131,6 +131,7 @@ mod tests {
         assert_eq!(only.frames.len(), 1);
         let e = constraints(&demos(), &Params { joints: Some(vec!["elbo".into()]) }).unwrap_err();
         assert_eq!((e.message.as_str(), e.hint.as_deref()), ("joint `elbo` is not in the demos", Some("did you mean `elbow`?")));
+        assert!(e.is_invalid());
         assert_eq!(JointConstraints::validate(&Params { joints: Some(vec![]) })[0].path, ["joints"]);
     }
 }

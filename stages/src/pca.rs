@@ -120,7 +120,7 @@ impl TypedStage for Pca {
 /// Fits the basis over every sample of every demo and projects each demo.
 pub fn analyse(demos: &Demos, p: &Params) -> Result<(PcaBasis, Latent, Metrics), StageError> {
     if demos.joint_names.is_empty() {
-        return Err(StageError::new("the demos have no joint columns").with_hint("joint angles are read from `j.NAME` columns (radians)"));
+        return Err(StageError::invalid("the demos have no joint columns").with_hint("joint angles are read from `j.NAME` columns (radians)"));
     }
     let names = p.joints.clone().unwrap_or_else(|| demos.joint_names.clone());
     let mut columns = Vec::with_capacity(names.len());
@@ -128,7 +128,7 @@ pub fn analyse(demos: &Demos, p: &Params) -> Result<(PcaBasis, Latent, Metrics),
         let Some(k) = demos.joint_names.iter().position(|n| n == name) else {
             let hint = pipeline::diag::nearest(name, demos.joint_names.iter().map(String::as_str))
                 .map_or_else(|| format!("the demos have joints {}", demos.joint_names.join(", ")), |n| format!("did you mean `{n}`?"));
-            return Err(StageError::new(format!("joint `{name}` is not in the demos")).with_hint(hint));
+            return Err(StageError::invalid(format!("joint `{name}` is not in the demos")).with_hint(hint));
         };
         columns.push(k);
     }
@@ -262,6 +262,7 @@ mod tests {
         assert_eq!((e.message.as_str(), e.hint.as_deref()), ("cannot fit PCA: cannot keep 4 of 3 components", Some("the demos have 3 joints")));
         let e = analyse(&demos(), &Params { joints: Some(vec!["bb".into()]), ..params(Components::Count(1)) }).unwrap_err();
         assert_eq!(e.hint.as_deref(), Some("did you mean `b`?"));
+        assert!(e.is_invalid());
     }
 
     #[test]

@@ -314,19 +314,19 @@ impl TypedStage for Reproduce {
 /// Combines the frames at every time step and measures the result.
 pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), StageError> {
     if set.inputs != [0] {
-        return Err(StageError::new(format!("the regression conditions on dimensions {:?}, not on time", set.inputs))
+        return Err(StageError::invalid(format!("the regression conditions on dimensions {:?}, not on time", set.inputs))
             .with_hint("wire a `gmr` with the default `inputs: [0]`"));
     }
     let dims = set.frames.first().and_then(|f| f.means.first()).map_or(0, Vec::len);
     let n = set.time_secs.len();
     for f in &set.frames {
         if f.means.len() != n || f.covariances.len() != n {
-            return Err(StageError::new(format!("frame `{}` has {} steps, the query has {n}", f.name, f.means.len())));
+            return Err(StageError::invalid(format!("frame `{}` has {} steps, the query has {n}", f.name, f.means.len())));
         }
         if f.means.iter().any(|m| m.len() != dims)
             || f.covariances.iter().any(|c| c.len() != dims || c.iter().any(|r| r.len() != dims))
         {
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "frame `{}` is not {dims}-D like frame `{}`",
                 f.name, set.frames[0].name
             )));
@@ -335,7 +335,7 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
     for name in p.objects.keys() {
         if !set.frames.iter().any(|f| &f.name == name) {
             let known: Vec<&str> = set.frames.iter().map(|f| f.name.as_str()).collect();
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "`objects.{name}`: the model has no frame `{name}` (frames: {})",
                 known.join(", ")
             )));
@@ -350,7 +350,7 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
             match &p.start {
                 Some(s) => vec![Move { at_secs: f64::NEG_INFINITY, position: s.clone(), angle: 0.0, quaternion: None }],
                 None => {
-                    return Err(StageError::new("the model has a `start` frame but `start` is not given")
+                    return Err(StageError::invalid("the model has a `start` frame but `start` is not given")
                         .with_hint("add `start: [x, y]`"));
                 }
             }
@@ -358,7 +358,7 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
             match p.objects.get(&f.name) {
                 Some(spec) => spec.moves(),
                 None => {
-                    return Err(StageError::new(format!("no position for object `{}`", f.name))
+                    return Err(StageError::invalid(format!("no position for object `{}`", f.name))
                         .with_hint(format!("add `objects: {{ {}: [x, y] }}`", f.name)));
                 }
             }
@@ -366,13 +366,13 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
         if moves.iter().any(|m| m.quaternion.is_some()) && dims != 3
             || moves.iter().any(|m| m.angle != 0.0) && dims != 2
         {
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "frame `{}`: `angle` is for 2-D models and `quaternion` for 3-D; the model is {dims}-D",
                 f.name
             )));
         }
         if let Some(m) = moves.iter().find(|m| m.position.len() != dims) {
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "frame `{}`: position has {} numbers, the model is {dims}-D",
                 f.name,
                 m.position.len()
@@ -421,10 +421,10 @@ pub fn reproduce(set: &GmrSet, p: &Params) -> Result<(Reproduction, Metrics), St
     let mut metrics = measure(set, &traj, &combined.targets);
     for (name, bar) in &p.obstacles {
         let Some(frame) = traj.frames.iter().find(|f| &f.name == name) else {
-            return Err(StageError::new(format!("`obstacles.{name}`: the model has no frame `{name}`")));
+            return Err(StageError::invalid(format!("`obstacles.{name}`: the model has no frame `{name}`")));
         };
         if bar.bar_to.len() != dims {
-            return Err(StageError::new(format!("`obstacles.{name}.bar_to` has {} numbers, the model is {dims}-D", bar.bar_to.len())));
+            return Err(StageError::invalid(format!("`obstacles.{name}.bar_to` has {} numbers, the model is {dims}-D", bar.bar_to.len())));
         }
         let clearance = traj
             .mean
@@ -579,11 +579,15 @@ mod tests {
     fn missing_objects_and_tolerance() {
         let mut p = params(ObjectSpec::Position(vec![1.0, 0.0]));
         p.objects.remove("b");
-        assert_eq!(reproduce(&set(), &p).unwrap_err().message, "no position for object `b`");
+        let e = reproduce(&set(), &p).unwrap_err();
+        assert_eq!(e.message, "no position for object `b`");
+        assert!(e.is_invalid(), "an input to fix: exit 2");
         let mut far = params(ObjectSpec::Position(vec![1.0, 0.0]));
         far.reach_tolerance = Some(1e-9);
         let (_, metrics) = reproduce(&set(), &far).unwrap();
-        assert!(check_reach(&set(), &metrics, &far).unwrap_err().message.starts_with("the reproduction misses"));
+        let e = check_reach(&set(), &metrics, &far).unwrap_err();
+        assert!(e.message.starts_with("the reproduction misses"));
+        assert!(!e.is_invalid(), "a failed computation: exit 1");
     }
 
     #[test]

@@ -174,27 +174,27 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
     let n = r.time_secs.len();
     let dims = r.mean.first().map_or(0, Vec::len);
     if n < 4 {
-        return Err(StageError::new(format!("the trajectory has {n} steps; smoothing needs at least 4")));
+        return Err(StageError::invalid(format!("the trajectory has {n} steps; smoothing needs at least 4")));
     }
     if n > MAX_STEPS {
-        return Err(StageError::new(format!("the trajectory has {n} steps; at most {MAX_STEPS} are smoothed"))
+        return Err(StageError::invalid(format!("the trajectory has {n} steps; at most {MAX_STEPS} are smoothed"))
             .with_hint("reproduce at fewer `gmr` samples"));
     }
     let dt = (r.time_secs[n - 1] - r.time_secs[0]) / (n - 1) as f64;
     if !(dt > 0.0) || r.time_secs.windows(2).any(|w| ((w[1] - w[0]) - dt).abs() > 1e-9 * dt.max(1.0)) {
-        return Err(StageError::new("the trajectory's time steps are not evenly spaced"));
+        return Err(StageError::invalid("the trajectory's time steps are not evenly spaced"));
     }
     for (name, v) in [("start", &p.start), ("goal", &p.goal)] {
         if let Some(v) = v
             && v.len() != dims
         {
-            return Err(StageError::new(format!("`{name}` has {} numbers, the trajectory is {dims}-D", v.len())));
+            return Err(StageError::invalid(format!("`{name}` has {} numbers, the trajectory is {dims}-D", v.len())));
         }
     }
     if let Some(w) = &p.workspace
         && w.min.len() != dims
     {
-        return Err(StageError::new(format!("`workspace` has {} axes, the trajectory is {dims}-D", w.min.len())));
+        return Err(StageError::invalid(format!("`workspace` has {} axes, the trajectory is {dims}-D", w.min.len())));
     }
     // The start asked of the reproduction (its `start` frame's origin) unless given here; the reproduction's
     // first point only when neither is known.
@@ -209,14 +209,14 @@ pub fn run(r: &Reproduction, p: &Params) -> Result<(Reproduction, Metrics, bool)
     for (name, bar) in &p.obstacles {
         let Some(frame) = r.frames.iter().find(|f| &f.name == name) else {
             let known: Vec<&str> = r.frames.iter().map(|f| f.name.as_str()).collect();
-            return Err(StageError::new(format!("`obstacles.{name}`: the trajectory has no frame `{name}`"))
+            return Err(StageError::invalid(format!("`obstacles.{name}`: the trajectory has no frame `{name}`"))
                 .with_hint(format!("its frames are {}", known.join(", "))));
         };
         if bar.bar_to.len() != dims {
-            return Err(StageError::new(format!("`obstacles.{name}.bar_to` has {} numbers, the trajectory is {dims}-D", bar.bar_to.len())));
+            return Err(StageError::invalid(format!("`obstacles.{name}.bar_to` has {} numbers, the trajectory is {dims}-D", bar.bar_to.len())));
         }
         if frame.origin.len() != n || frame.origin.iter().any(|o| o.len() != dims) {
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "the trajectory's frame `{name}` does not give one {dims}-D origin per step ({} origins for {n} steps)",
                 frame.origin.len()
             )));
@@ -375,8 +375,12 @@ mod tests {
         let r = jagged();
         let e = run(&r, &Params { max_speed: Some(0.01), goal: Some(vec![5.0, 0.0]), ..params() }).unwrap_err();
         assert!(e.message.contains("the bounds cannot all hold"), "{}", e.message);
+        // Bounds that cannot hold are a failed computation (exit 1); a param that does not fit the input is an
+        // input to fix (exit 2).
+        assert!(!e.is_invalid());
         let e = run(&r, &Params { start: Some(vec![0.0, 0.0, 0.0]), ..params() }).unwrap_err();
         assert!(e.message.contains("`start` has 3 numbers, the trajectory is 2-D"));
+        assert!(e.is_invalid());
         let paths = |p: Params| Smooth::validate(&p).into_iter().map(|e| e.path.join(".")).collect::<Vec<_>>();
         assert_eq!(paths(Params { control_weight: 0.0, ..params() }), ["control_weight"]);
         assert_eq!(paths(Params { max_speed: Some(-1.0), ..params() }), ["max_speed"]);

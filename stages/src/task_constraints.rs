@@ -116,7 +116,7 @@ impl TypedStage for TaskConstraints {
     fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
         let demos: Demos = ctx.input("demos")?;
         if demos.dims == 0 {
-            return Err(StageError::new("the demos have no end-effector columns (a joint-space recording)")
+            return Err(StageError::invalid("the demos have no end-effector columns (a joint-space recording)")
                 .with_hint("task-space constraints need `x`, `y` [, `z`]; use `joint_constraints` or `pca` for joints"));
         }
         ctx.output("constraints", &constraints(&demos, p)?)
@@ -125,9 +125,9 @@ impl TypedStage for TaskConstraints {
 
 /// The first demo, once every demo is known to have as many samples (what `align` guarantees).
 pub(crate) fn first_of_aligned<'a>(demos: &'a Demos, stage: &str) -> Result<&'a Demo, StageError> {
-    let first = demos.demos.first().ok_or_else(|| StageError::new("no demos"))?;
+    let first = demos.demos.first().ok_or_else(|| StageError::invalid("no demos"))?;
     if let Some(d) = demos.demos.iter().find(|d| d.len() != first.len()) {
-        return Err(StageError::new(format!(
+        return Err(StageError::invalid(format!(
             "demo `{}` has {} samples but `{}` has {}",
             d.name,
             d.len(),
@@ -148,7 +148,7 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
                 if !demos.object_names.contains(o) {
                     let known =
                         if demos.object_names.is_empty() { "none".into() } else { demos.object_names.join(", ") };
-                    return Err(StageError::new(format!("object `{o}` is not in the demos (objects: {known})")));
+                    return Err(StageError::invalid(format!("object `{o}` is not in the demos (objects: {known})")));
                 }
             }
             list.clone()
@@ -158,7 +158,7 @@ pub fn constraints(demos: &Demos, p: &Params) -> Result<Constraints, StageError>
     // An object of the data may not take a frame name of its own (two frames would share it).
     for (reserved, on) in [("start", p.include_start), ("world", p.include_world)] {
         if on && names.iter().any(|n| n == reserved) {
-            return Err(StageError::new(format!(
+            return Err(StageError::invalid(format!(
                 "the demos have an object `{reserved}`, which is also the name of the {reserved} frame"
             ))
             .with_hint(format!("rename its columns (`load_demos` `columns`), or set `include_{reserved}: false`")));
@@ -304,13 +304,17 @@ mod tests {
     #[test]
     fn unknown_object_and_unequal_lengths_are_errors() {
         let e = constraints(&demos(Orientation::None, 0.0), &Params { objects: Some(vec!["cup".into()]), ..params() });
-        assert_eq!(e.unwrap_err().message, "object `cup` is not in the demos (objects: box)");
+        let e = e.unwrap_err();
+        assert_eq!(e.message, "object `cup` is not in the demos (objects: box)");
+        assert!(e.is_invalid());
         let mut d = demos(Orientation::None, 0.0);
         let mut other = d.demos[0].clone();
         other.time_secs.push(2.0);
         other.name = "e".into();
         d.demos.push(other);
-        assert!(constraints(&d, &params()).unwrap_err().message.starts_with("demo `e` has 3 samples"));
+        let e = constraints(&d, &params()).unwrap_err();
+        assert!(e.message.starts_with("demo `e` has 3 samples"));
+        assert!(e.is_invalid());
     }
 
     #[test]

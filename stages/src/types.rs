@@ -63,11 +63,18 @@ pub struct Demo {
 
 /// Rows of equally many numbers, stored flat (one allocation, 8 bytes a number, so a 10⁷-sample log stays
 /// small), indexed and iterated as slices, and written in JSON as a list of lists exactly as `Vec<Vec<f64>>` is.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default)]
 pub struct Rows {
     width: usize,
     len: usize,
     data: Vec<f64>,
+}
+
+/// Equal rows are equal `Rows`: the width of no rows (which their JSON cannot carry) does not count.
+impl PartialEq for Rows {
+    fn eq(&self, other: &Self) -> bool {
+        self.len == other.len && (self.len == 0 || self.width == other.width) && self.data == other.data
+    }
 }
 
 impl Rows {
@@ -134,11 +141,6 @@ impl Rows {
             self.data.chunks_exact_mut(self.width).for_each(&mut f);
         }
     }
-
-    /// The rows as nested vectors (for code written over `Vec<Vec<f64>>`).
-    pub fn to_vecs(&self) -> Vec<Vec<f64>> {
-        self.iter().map(<[f64]>::to_vec).collect()
-    }
 }
 
 /// The rows of a [`Rows`] as slices, in order.
@@ -163,6 +165,8 @@ impl<'a> Iterator for RowIter<'a> {
 }
 
 impl ExactSizeIterator for RowIter<'_> {}
+
+impl std::iter::FusedIterator for RowIter<'_> {}
 
 impl DoubleEndedIterator for RowIter<'_> {
     fn next_back(&mut self) -> Option<Self::Item> {
@@ -814,5 +818,32 @@ mod tests {
         // A real difference survives canonical ordering.
         b["frames"][0]["model"]["priors"] = json!([0.6, 0.4]);
         assert!(!compare(&a2, &b, ToleranceSpec::default()).within());
+    }
+
+    #[test]
+    fn rows_iterate_both_ways_and_compare_by_their_rows() {
+        let rows = Rows::from(vec![vec![1.0, 2.0], vec![3.0, 4.0], vec![5.0, 6.0]]);
+        let mut it = rows.iter();
+        assert_eq!(it.size_hint(), (3, Some(3)));
+        assert_eq!(it.next(), Some(&[1.0, 2.0][..]));
+        assert_eq!(it.next_back(), Some(&[5.0, 6.0][..]));
+        assert_eq!(it.len(), 1);
+        assert_eq!(it.next(), Some(&[3.0, 4.0][..]));
+        assert_eq!((it.next(), it.next_back()), (None, None));
+        assert_eq!(rows.iter().rev().map(|r| r[0]).collect::<Vec<_>>(), [5.0, 3.0, 1.0]);
+        assert_eq!((&rows).into_iter().count(), 3);
+        // Rows of width 0 still count, and yield empty slices.
+        let empty = Rows::empty_rows(2);
+        assert_eq!(empty.iter().collect::<Vec<_>>(), [&[] as &[f64], &[]]);
+        // Equal to nested vectors and arrays row by row; no rows are equal whatever width they were made for,
+        // as their JSON (`[]`) cannot tell.
+        assert_eq!(rows, [[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]]);
+        assert_ne!(rows, vec![vec![1.0, 2.0], vec![3.0, 4.0]]);
+        assert_ne!(rows, [[1.0, 2.0], [3.0, 4.0], [5.0, 7.0]]);
+        assert_eq!(Rows::new(3), Rows::new(0));
+        assert_ne!(Rows::empty_rows(2), Rows::from(vec![vec![], vec![], vec![]]));
+        let json = serde_json::to_string(&rows).unwrap();
+        assert_eq!(json, "[[1.0,2.0],[3.0,4.0],[5.0,6.0]]");
+        assert_eq!(serde_json::from_str::<Rows>(&json).unwrap(), rows);
     }
 }

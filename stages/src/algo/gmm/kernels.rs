@@ -365,12 +365,7 @@ pub(super) fn m_step(
     for (a, r) in nk.iter_mut().zip(resp.chunks_exact(n)) {
         *a = lane_sum(n, |i| r[i]);
     }
-    let min_nk = COLLAPSE_FRACTION * n as f64;
-    for (c, &w) in nk.iter().enumerate().take(k) {
-        if !(w >= min_nk && w > 0.0) {
-            return Err(GmmError::ComponentCollapsed { component: c, iteration, weight: w });
-        }
-    }
+    check_collapse(&nk[..k], n, iteration)?;
     match d {
         1 => scatter_fixed::<1>(cols, n, resp, nk, &mut s.means, &mut s.covs),
         2 => scatter_fixed::<2>(cols, n, resp, nk, &mut s.means, &mut s.covs),
@@ -380,6 +375,15 @@ pub(super) fn m_step(
     }
     finish_covariances(d, nk, reg, s);
     Ok(())
+}
+
+/// The first component whose effective count `nk` fell below [`COLLAPSE_FRACTION`] of the `n` samples, as an error.
+fn check_collapse(nk: &[f64], n: usize, iteration: usize) -> Result<(), GmmError> {
+    let min_nk = COLLAPSE_FRACTION * n as f64;
+    match nk.iter().position(|&w| !(w >= min_nk && w > 0.0)) {
+        Some(c) => Err(GmmError::ComponentCollapsed { component: c, iteration, weight: nk[c] }),
+        None => Ok(()),
+    }
 }
 
 /// The end of an M-step: scatters (lower triangle) into symmetric covariances with `reg` on the diagonal, weights
@@ -406,7 +410,8 @@ fn finish_covariances(d: usize, nk: &[f64], reg: f64, s: &mut EmState) {
 /// [`m_step`] on hard assignments (`labels[i]`, the one-hot responsibilities of the initial M-step) without
 /// building the `k × n` responsibilities: each sample is added to its own component's partial sums only. A weight of
 /// 1 multiplies exactly, and a weight of 0 adds ±0, which leaves a partial sum unchanged (one that starts at +0 is
-/// never −0), so the bits are those of [`m_step`] on the one-hot responsibilities (tested).
+/// never −0), so the bits are those of [`m_step`] on the one-hot responsibilities (tested; for finite `x − μ`, as
+/// every fit's are, since a zero weight times an infinite difference would be NaN there).
 #[inline(always)]
 #[allow(clippy::inline_always)] // Inlined into each instruction-set copy of an EM run (`em::run_start`).
 pub(super) fn m_step_labels(
@@ -422,12 +427,7 @@ pub(super) fn m_step_labels(
     for &c in &labels[..n] {
         nk[c] += 1.0;
     }
-    let min_nk = COLLAPSE_FRACTION * n as f64;
-    for (c, &w) in nk.iter().enumerate() {
-        if !(w >= min_nk && w > 0.0) {
-            return Err(GmmError::ComponentCollapsed { component: c, iteration: 0, weight: w });
-        }
-    }
+    check_collapse(&nk, n, 0)?;
     match d {
         1 => labelled_scatter_fixed::<1>(cols, n, k, labels, &nk, &mut s.means, &mut s.covs),
         2 => labelled_scatter_fixed::<2>(cols, n, k, labels, &nk, &mut s.means, &mut s.covs),
