@@ -14,12 +14,12 @@ stages:
     kind: gait
     inputs: { robot: robot/robot }
     params:
-      step_length: 0.08
-      step_height: 0.022578424220922762
+      step_length: 0.0771697324704498
+      step_height: 0.016324968557979762
       step_period: 0.25
-      hip_roll: 0.05333297193884015
-      torso_offset: 0.02907537542650148
-      sway: 0.008250795333392898
+      hip_roll: 0.09272981334631256
+      torso_offset: 0.014617281041793502
+      sway: 0.01582505857292925
   replay:
     kind: simulate
     inputs: { trajectory: walk/trajectory }

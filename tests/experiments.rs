@@ -474,7 +474,10 @@ fn the_rollover_claims_in_the_readme_are_the_locked_result() {
 fn the_simulation_claims_in_the_readme_are_the_locked_result() {
     let readme = std::fs::read_to_string("README.md").unwrap();
     let replay = locked("experiments/rollover-replay.lock", "replay_demo");
-    let claim = format!("`rollover` {:.4} (front axis z {:.4} at the end)", replay["rollover"], replay["front_z_end"]);
+    let claim = format!(
+        "`rollover` {:.4} (front axis z {:.4} at the end), as the report found, with the motors tracking it to {:.3} rad rms",
+        replay["rollover"], replay["front_z_end"], replay["tracking_rms"]
+    );
     assert!(readme.contains(&claim), "README lacks `{claim}`");
     // The report: the demonstration replayed does not roll the robot over.
     assert!(replay["rollover"] < 0.05, "{replay:?}");
@@ -509,8 +512,8 @@ fn the_standup_claims_in_the_readme_are_the_locked_result() {
     assert!(best["up_z_end"] > 0.5 && best["head_height_end"] < 0.4, "{best:?}");
     let claims = [
         format!(
-            "played as recorded stays on its back: `standup` {:.3} (head at {:.3} m",
-            demo["standup"], demo["head_height_end"]
+            "played as recorded stays on its back: `standup` {:.3} (head at {:.3} m at the end, {:.3} m at most",
+            demo["standup"], demo["head_height_end"], demo["head_height_max"]
         ),
         format!(
             "reach `standup` {:.3}: the robot ends sitting upright with its legs out (torso tilted {:.0}°), in all 8 \
@@ -555,7 +558,7 @@ fn the_walking_claims_in_the_readme_are_the_locked_result() {
     let readme = std::fs::read_to_string("README.md").unwrap();
     let base = locked("experiments/walk-baseline.lock", "replay");
     let claim = format!(
-        "shuffles in place: {:.3} m in 10 s, upright (largest tilt {:.3} rad)",
+        "walks {:.3} m in 10 s, upright (largest tilt {:.3} rad)",
         base["walk.distance"], base["walk.tilt_max"]
     );
     assert!(readme.contains(&claim), "README lacks `{claim}`");
@@ -564,8 +567,8 @@ fn the_walking_claims_in_the_readme_are_the_locked_result() {
     let claim = format!("`walk_distance` {:.4} → {:.3} m in 10 s without falling", pso["start"], pso["best"]);
     assert!(readme.contains(&claim), "README lacks `{claim}`");
     assert_eq!(pso["start"], base["walk_distance"], "the baseline is the first particle");
-    // A large factor, and a score above 0 means it did not fall.
-    assert!(pso["best"] > 100.0 * pso["start"], "{pso:?}");
+    // Several times as far, and a score above 0 means it did not fall.
+    assert!(pso["best"] > 5.0 * pso["start"], "{pso:?}");
     let replay = locked("experiments/walk-pso.lock", "replay");
     assert_eq!(replay["walk_distance"], pso["best"], "the rebuilt best walk scores what the swarm found");
     let claim = format!(

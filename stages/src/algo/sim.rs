@@ -5,7 +5,7 @@
 //!
 //! **Model.** Multibody joints (reduced coordinates) by default: a multibody cannot violate its joints, which is what a
 //! servo-driven robot does (rapier's docs recommend it for robotics). Impulse joints ([`Joints::Impulse`]) are there
-//! to compare: on the Nao they were not faster, opened by millimetres under load and let the standing robot fall
+//! to compare: on the Nao they were 7x faster, but opened by millimetres under load and let the standing robot fall
 //! (`cargo bench --bench sim`). The links keep
 //! the URDF's masses and inertias and its collision shapes; adjacent links do not collide, nor do pairs whose
 //! shapes already touch in the zero pose (a shoulder inside the torso's box, the soles side by side); other pairs
@@ -17,12 +17,13 @@
 //!
 //! **Timing.** A fixed step of 1/`step_hz` s (default 200 Hz: the Nao's servo loop is 100 Hz, and half of that step
 //! keeps the 5 kg body's contacts stable), solved in `substeps` substeps (default 4: a substep of 1/800 s). The
-//! results have stopped moving there: halving the step again changes the hand-set walk's travel by 3 mm and its
-//! tracking error by 4 %. Coarser substeps do not: at 1/400 s the motors track the same walk six times better and it
-//! travels 0.46 m instead of 6 mm (an artifact of the step, not physics), and it is not even faster, since the
-//! walking feet make more contacts (`cargo bench --bench sim`). Most of a step's time is the multibody's mass matrix
-//! and its factorization, rebuilt at every substep inside rapier. Before the trajectory the robot lies or stands
-//! still for `settle_secs` at the trajectory's first posture; after its end the last posture is held for `hold_secs`.
+//! hand-set walk's travel converges as the substep shrinks: at the default it is 14 % above a 1/3200 s reference
+//! (the tracking error within 17 %), at 1/1600 s within 5 % at half the speed, at 1/400 s 50 % above
+//! (`cargo bench --bench sim`). Most of a step's time is the multibody's mass matrix and its factorization, rebuilt
+//! at every substep inside rapier. Before the trajectory the robot lies or stands still for `settle_secs` at the
+//! trajectory's first posture; after its end the last posture is held for `hold_secs`. The robot's bodies never
+//! sleep: rapier puts a body at rest to sleep and a new motor target does not wake a multibody, so a robot lying
+//! still while settling would ignore its trajectory.
 
 use crate::types::ServoTrajectory;
 use rapier3d::math::{Pose, Vector};
@@ -262,6 +263,9 @@ pub fn simulate(urdf: &str, trajectory: &ServoTrajectory, initial: InitialPose, 
         }
     };
     for h in &links {
+        // A servo-driven robot is never asleep: rapier puts bodies at rest to sleep, and a new motor target does not
+        // wake a multibody, so a robot that lay still while settling would ignore its whole trajectory.
+        *world.bodies[h.body].activation_mut() = RigidBodyActivation::cannot_sleep();
         for c in &h.colliders {
             if let Some(co) = world.colliders.get_mut(c.handle) {
                 co.set_friction(s.friction as f32);
@@ -670,8 +674,9 @@ mod tests {
 
     #[test]
     fn the_default_step_gives_what_a_step_twice_as_fine_gives_on_a_walk() {
-        // The hand-set walk of `walk-baseline`: its forward travel and the motors' tracking error barely move when
-        // the step is halved (coarser substeps than the default change both by far more: `cargo bench --bench sim`).
+        // The hand-set walk of `walk-baseline`: its forward travel and the motors' tracking error move little when
+        // the step is halved (coarser substeps than the default change the travel by far more: `cargo bench --bench
+        // sim`, where the default's travel is 14 % above a 1/3200 s reference and 19 % above the 1/1600 s step).
         use crate::algo::gait::{Legs, Walk, trajectory};
         let robot = crate::algo::robot::parse_urdf(NAO).unwrap();
         let legs = Legs::of(&robot).unwrap();
@@ -686,11 +691,12 @@ mod tests {
         };
         let (default, finer) = (run(200.0), run(400.0));
         assert_eq!(default.link_names[0], "torso");
-        // Both shuffle about a centimetre at most; standing still would travel 0.
-        assert!((travel(&default) - travel(&finer)).abs() < 0.005, "{} against {}", travel(&default), travel(&finer));
-        assert!(travel(&default) > 0.001 && travel(&finer) > 0.001, "{} and {}", travel(&default), travel(&finer));
+        // Both walk about 0.3 m in the 10 s; standing still would travel 0.
+        let (d, f) = (travel(&default), travel(&finer));
+        assert!((d - f).abs() < 0.25 * f, "{d} against {f}");
+        assert!(d > 0.2 && f > 0.2, "{d} and {f}");
         let ratio = default.tracking_rms / finer.tracking_rms;
-        assert!((0.9..1.1).contains(&ratio), "tracking RMS {} against {}", default.tracking_rms, finer.tracking_rms);
+        assert!((0.85..1.15).contains(&ratio), "tracking RMS {} against {}", default.tracking_rms, finer.tracking_rms);
     }
 
     #[test]
@@ -733,6 +739,27 @@ mod tests {
             largest = largest.max(q(&poses[torso]).angle_to(&q(&poses[head])));
         }
         assert!(largest > 2.0 && largest < 2.0857 + 0.01, "head yaw reached {largest}");
+    }
+
+    #[test]
+    fn a_robot_that_lay_still_while_settling_still_plays_its_trajectory() {
+        // Lying on the back, the arms along the body, still for the settle time: then both arms swing up over the
+        // chest (free space, no load but the arm's weight) and the head turns. Every joint follows; a robot put to
+        // sleep at rest would not move at all (tracking error = the whole swing, 1.4 rad).
+        let names = ["LShoulderPitch", "RShoulderPitch", "HeadYaw"];
+        let t = ServoTrajectory {
+            time_secs: vec![0.0, 1.0, 2.0],
+            joint_names: names.iter().map(|n| (*n).to_owned()).collect(),
+            positions: vec![vec![1.4, 1.4, 0.0], vec![0.0, 0.0, 0.5], vec![0.0, 0.0, 0.5]],
+        };
+        let r = simulate(NAO, &t, InitialPose::Back, &Settings { settle_secs: 2.0, ..Settings::default() }).unwrap();
+        assert!(r.tracking_max < 0.35, "worst {} rad at {:?}", r.tracking_max, r.tracking_worst);
+        assert!(r.tracking_rms < 0.1, "rms {}", r.tracking_rms);
+        let torso = r.link_names.iter().position(|n| n == "torso").unwrap();
+        let hand = r.link_names.iter().position(|n| n == "l_wrist").unwrap();
+        let (a, b) = (&r.poses[r.poses.len() - 1][hand], &r.poses[r.poses.len() - 1][torso]);
+        // The arm points up from the chest at the end: the hand well above the torso's centre.
+        assert!(a[2] - b[2] > 0.1, "hand {} m above the torso", a[2] - b[2]);
     }
 
     #[test]
