@@ -499,6 +499,20 @@ fn the_simulation_claims_in_the_readme_are_the_locked_result() {
     assert!(readme.contains(&claim), "README lacks `{claim}`");
 }
 
+/// The README's `rollover-keyframes` row is its locked result: the keyframe search's roll-over rolls the robot onto
+/// its front and holds in at least 80 % of the perturbed worlds.
+#[test]
+fn the_keyframe_rollover_claims_are_the_locked_result() {
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let r = locked("experiments/rollover-keyframes.lock", "replay");
+    let claim = format!(
+        "`rollover` {:.3} (front axis z {:.2}: on its front); in the 8 perturbed worlds median {:.3}, worst {:.3}, success rate {}",
+        r["rollover"], r["front_z_end"], r["robust.median"], r["robust.worst"], r["robust.success_rate"]
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    assert!(r["rollover"] >= 0.9 && r["robust.success_rate"] >= 0.8, "{r:?}");
+}
+
 /// The README's stand-up row is `standup-pso`'s locked result: the demo stays on its back, the swarm sits the robot up.
 #[test]
 fn the_standup_claims_in_the_readme_are_the_locked_result() {

@@ -36,7 +36,7 @@
 //!   params: { robot: robots/nao.urdf, initial: back }
 //! ```
 
-use crate::algo::sim::{InitialPose, Run, Settings, simulate};
+use crate::algo::sim::{InitialPose, Perturbation, Run, Settings, simulate};
 use crate::charts::{Charts, Panel, Series};
 use crate::figures::{Figure, PALETTE, rasterize};
 use crate::typed::TypedStage;
@@ -446,28 +446,8 @@ impl TypedStage for Simulate {
 
 /// Settings of perturbed world `w`: factors drawn from the stage seed and the world's number.
 fn perturbed(base: &Settings, r: &Robustness, links: usize, seed: u64, w: u64) -> Settings {
-    use rand::{RngExt, SeedableRng};
-    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed ^ w.wrapping_mul(0x9e37_79b9_7f4a_7c15));
-    let mut factor = |f: f64| 1.0 + f * (2.0 * rng.random::<f64>() - 1.0);
-    let friction = factor(r.friction);
-    let gains = factor(r.gains);
-    let mass_scales = (0..links).map(|_| factor(r.masses)).collect();
-    // Drawn after the others, and only when asked, so that worlds without a slope stay as they were.
-    let slope = if r.slope_deg > 0.0 {
-        let angle = r.slope_deg.to_radians() * (0.5 + 0.5 * rng.random::<f64>());
-        let toward = std::f64::consts::TAU * rng.random::<f64>();
-        [angle.tan() * toward.cos(), angle.tan() * toward.sin()]
-    } else {
-        base.slope
-    };
-    Settings {
-        friction: base.friction * friction,
-        stiffness: base.stiffness * gains,
-        damping: base.damping * gains,
-        mass_scales,
-        slope,
-        ..base.clone()
-    }
+    let by = Perturbation { friction: r.friction, gains: r.gains, masses: r.masses, slope_deg: r.slope_deg };
+    base.perturbed(&by, links, seed, w)
 }
 
 /// The `q` quantile of `v`, linear between order statistics (numpy's default).
@@ -524,7 +504,7 @@ fn first_demo(d: &Demos) -> Result<ServoTrajectory, StageError> {
 }
 
 /// The `rollover` score: (1 − z of the torso's front axis at the end) / 2.
-pub(crate) fn rollover_score(run: &Run) -> f64 {
+pub fn rollover_score(run: &Run) -> f64 {
     (1.0 - run.front_z.last().copied().unwrap_or(1.0)) / 2.0
 }
 

@@ -103,6 +103,47 @@ impl Default for Settings {
     }
 }
 
+/// How far a perturbed world may differ from the nominal one: the largest relative change of friction, of the
+/// motor gains (stiffness and damping together) and of each link's mass, and the ground's largest slope (degrees;
+/// 0: level).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Perturbation {
+    pub friction: f64,
+    pub gains: f64,
+    pub masses: f64,
+    pub slope_deg: f64,
+}
+
+impl Settings {
+    /// Perturbed world `w` of `by`: factors drawn uniformly in 1 ± the fractions of `by` (one mass factor for each
+    /// of `links` links) from `seed` and `w`; a slope of [½, 1] × `by.slope_deg` toward a uniform direction.
+    #[must_use]
+    pub fn perturbed(&self, by: &Perturbation, links: usize, seed: u64, w: u64) -> Settings {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(seed ^ w.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        let mut factor = |f: f64| 1.0 + f * (2.0 * rng.random::<f64>() - 1.0);
+        let friction = factor(by.friction);
+        let gains = factor(by.gains);
+        let mass_scales = (0..links).map(|_| factor(by.masses)).collect();
+        // Drawn after the others, and only when asked, so that worlds without a slope stay as they were.
+        let slope = if by.slope_deg > 0.0 {
+            let angle = by.slope_deg.to_radians() * (0.5 + 0.5 * rng.random::<f64>());
+            let toward = std::f64::consts::TAU * rng.random::<f64>();
+            [angle.tan() * toward.cos(), angle.tan() * toward.sin()]
+        } else {
+            self.slope
+        };
+        Settings {
+            friction: self.friction * friction,
+            stiffness: self.stiffness * gains,
+            damping: self.damping * gains,
+            mass_scales,
+            slope,
+            ..self.clone()
+        }
+    }
+}
+
 /// What a simulation gives back.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Run {

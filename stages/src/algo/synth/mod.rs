@@ -36,7 +36,7 @@ use mouse::{plan_mouse, render_mouse};
 use obstacle::{plan_obstacle, render_obstacle};
 
 pub use nao::{Aabb, Arm, NaoDemo, NaoObstacleParams, NaoReachParams, nao_csv, nao_obstacle_demos, nao_reach_demos};
-pub use rollover::{MOTORS, RolloverDemo, RolloverParams, rollover_csv, rollover_demos};
+pub use rollover::{MOTORS, RolloverDemo, RolloverParams, keyframe_demos, rollover_csv, rollover_demos};
 pub use standup::standup_demos;
 
 /// One synthetic demonstration, sampled at a constant rate.

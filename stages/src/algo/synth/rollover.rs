@@ -142,7 +142,7 @@ pub fn rollover_demos(p: &RolloverParams, robot: &RobotModel, seed: u64) -> Resu
 /// Recordings through `keyframes` (the first at rest for [`REST_SECS`], then one submovement into each of the
 /// others, the last held for [`REST_SECS`]), jittered and noisy as `p` says, within `robot`'s limits. `what` names
 /// the motion in errors.
-pub(super) fn keyframe_demos(
+pub fn keyframe_demos(
     p: &RolloverParams,
     keyframes: &[(f64, [f64; 25])],
     what: &str,
