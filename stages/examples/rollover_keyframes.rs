@@ -2,9 +2,9 @@
 //! joints (head yaw, shoulders, elbows, hips, knees) and the three moves' durations, not held to any
 //! demonstration's subspace: the robot starts lying on its back in the roll-over demo's first posture, moves through
 //! the three keyframes by minimum-jerk submovements (the roll-over generator's), holds the last, and is scored by
-//! `rollover` ((1 − z of the torso's front axis) / 2). The best motion is then replayed in 8 perturbed worlds
-//! (friction ±20 %, motor gains ±20 %, link masses ±10 %, as `simulate`'s robustness check) and counted a success
-//! at 0.9.
+//! `rollover` ((1 − z of the torso's front axis) / 2, as `simulate` scores it). The best motion is then replayed
+//! in 8 perturbed worlds (friction ±20 %, motor gains ±20 %, link masses ±10 %, drawn as `simulate`'s robustness
+//! check draws them, but from SEED: other worlds than an experiment's) and counted a success at 0.9.
 //!
 //! `cargo run --release -p lfd-stages --example rollover_keyframes -- [PARTICLES [ITERATIONS [SEED [CSV]]]]`
 //! (defaults 24, 25, 3): prints the swarm's best per iteration, the best keyframes and the scores in the perturbed

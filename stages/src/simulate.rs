@@ -59,8 +59,9 @@ pub struct Params {
     /// Physics steps per second (default 200).
     #[serde(default = "d_step")]
     pub step_hz: f64,
-    /// Solver substeps per step (1 to 64, default 4). Coarser substeps are not the same physics, and not reliably
-    /// faster either: see the module notes of `algo::sim` and `cargo bench --bench sim`.
+    /// Solver substeps per step (1 to 64, default 4). Coarser substeps are faster but move the results (the
+    /// hand-set walk travels 9 % to 110 % farther than at the default): see the module notes of `algo::sim` and
+    /// `cargo bench --bench sim`.
     #[serde(default = "d_substeps", skip_serializing_if = "is_default_substeps")]
     #[schemars(range(min = 1, max = 64))]
     pub substeps: usize,
@@ -504,7 +505,7 @@ fn first_demo(d: &Demos) -> Result<ServoTrajectory, StageError> {
 }
 
 /// The `rollover` score: (1 − z of the torso's front axis at the end) / 2.
-pub fn rollover_score(run: &Run) -> f64 {
+pub(crate) fn rollover_score(run: &Run) -> f64 {
     (1.0 - run.front_z.last().copied().unwrap_or(1.0)) / 2.0
 }
 

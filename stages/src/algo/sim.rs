@@ -714,10 +714,10 @@ mod tests {
     }
 
     #[test]
-    fn the_default_step_gives_what_a_step_twice_as_fine_gives_on_a_walk() {
-        // The hand-set walk of `walk-baseline`: its forward travel and the motors' tracking error move little when
-        // the step is halved (coarser substeps than the default change the travel by far more: `cargo bench --bench
-        // sim`, where the default's travel is 14 % above a 1/3200 s reference and 19 % above the 1/1600 s step).
+    fn the_default_step_walks_close_to_a_step_twice_as_fine() {
+        // The hand-set walk of `walk-baseline`: its forward travel and the motors' tracking error stay close when
+        // the step is halved (`cargo bench --bench sim`: the default's travel is 14 % above a 1/3200 s reference and
+        // 19 % above the 1/1600 s step; substeps of 1/400 s and coarser move it by 30 % to 110 %).
         use crate::algo::gait::{Legs, Walk, trajectory};
         let robot = crate::algo::robot::parse_urdf(NAO).unwrap();
         let legs = Legs::of(&robot).unwrap();

@@ -139,8 +139,8 @@ pub fn rollover_demos(p: &RolloverParams, robot: &RobotModel, seed: u64) -> Resu
     keyframe_demos(p, &KEYFRAMES, "the roll-over", robot, seed)
 }
 
-/// Recordings through `keyframes` (the first at rest for [`REST_SECS`], then one submovement into each of the
-/// others, the last held for [`REST_SECS`]), jittered and noisy as `p` says, within `robot`'s limits. `what` names
+/// Recordings through `keyframes` (the first at rest for `REST_SECS`, then one submovement into each of the
+/// others, the last held for `REST_SECS`), jittered and noisy as `p` says, within `robot`'s limits. `what` names
 /// the motion in errors.
 pub fn keyframe_demos(
     p: &RolloverParams,
