@@ -504,7 +504,9 @@ fn the_simulation_claims_in_the_readme_are_the_locked_result() {
 #[test]
 fn the_keyframe_rollover_claims_are_the_locked_result() {
     let readme = std::fs::read_to_string("README.md").unwrap();
+    let pso = locked("experiments/rollover-keyframes.lock", "pso");
     let r = locked("experiments/rollover-keyframes.lock", "replay");
+    assert_eq!(pso["best"], r["rollover"], "the replay scores what the swarm found");
     let claim = format!(
         "`rollover` {:.3} (front axis z {:.2}: on its front); in the 8 perturbed worlds median {:.3}, worst {:.3}, success rate {}",
         r["rollover"], r["front_z_end"], r["robust.median"], r["robust.worst"], r["robust.success_rate"]

@@ -1,5 +1,6 @@
-//! The simulator end to end: a trajectory naming a joint the robot lacks is an exit-2 error naming it, and a swarm
-//! scored by simulation is bit-identical at -j 1 and -j 2.
+//! The simulator end to end: a trajectory naming a joint the robot lacks is an exit-2 error naming it, a swarm
+//! scored by simulation is bit-identical at -j 1 and -j 2, and a swarm over keyframe postures is rebuilt as the
+//! motion it scored.
 
 mod browser;
 mod common;
@@ -135,4 +136,44 @@ fn a_gait_the_legs_cannot_make_is_invalid_and_says_why() {
     assert!(stderr(&out).contains("ankle would be"), "{}", stderr(&out));
     assert!(stderr(&out).contains("beyond the leg's reach of 0.2029 m"), "{}", stderr(&out));
     assert!(!dir.path().join("artifacts/sim/walk/trajectory.json").exists());
+}
+
+/// A swarm over keyframe postures, as `rollover-keyframes` runs it but small.
+fn keyframe_experiment(keyframes: &str, box_: &str) -> String {
+    format!(
+        "name: sim\nseed: 2\nstages:\n  robot:\n    kind: load_robot\n    params: {{ file: nao.urdf }}\n  pso:\n    kind: pso\n    params: {{ fitness: {{ sim: rollover, robot: nao.urdf, initial: back, keyframes: {keyframes} }}, goal: maximize, particles: 2, iterations: 2{box_} }}\n  roll:\n    kind: keyframes\n    inputs: {{ robot: robot/robot, best: pso/result }}\n    params: {keyframes}\n  replay:\n    kind: simulate\n    inputs: {{ trajectory: roll/trajectory }}\n    params: {{ robot: nao.urdf, initial: back }}\n"
+    )
+}
+
+#[test]
+fn a_keyframe_search_is_rebuilt_as_the_motion_it_scored() {
+    let keyframes = "{ rest: { LShoulderPitch: 1.4, RShoulderPitch: 1.4 }, joints: [HeadYaw, LHipPitch], keys: 1, durations: [0.3, 0.6] }";
+    let dir = project(&keyframe_experiment(keyframes, ""), "t,j.HeadYaw\n0,0\n");
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let read = |path: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(dir.path().join("artifacts/sim").join(path)).unwrap()).unwrap()
+    };
+    let result = read("pso/result.json");
+    let best: Vec<f64> = serde_json::from_value(result["best"].clone()).unwrap();
+    assert_eq!(best.len(), 3, "two angles and one duration");
+    assert!((0.3..=0.6).contains(&best[2]), "{best:?}");
+    let keys = &read("roll/metrics.json")["values"];
+    assert_eq!((keys["key1.HeadYaw"].as_f64(), keys["key1.secs"].as_f64()), (Some(best[0]), Some(best[2])));
+    // The replayed motion is the one the swarm scored.
+    assert_eq!(read("replay/metrics.json")["values"]["rollover"].as_f64(), result["best_fitness"].as_f64());
+}
+
+#[test]
+fn a_keyframe_search_naming_no_motor_or_with_a_box_is_invalid_and_named() {
+    let unknown = "{ joints: [HeadYaw, Tail] }";
+    let dir = project(&keyframe_experiment(unknown, ""), "t,j.HeadYaw\n0,0\n");
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("`Tail` is not one of the Nao's 25 motors"), "{}", stderr(&out));
+    let dir = project(&keyframe_experiment("{ joints: [HeadYaw] }", ", lower: -1, upper: 1"), "t,j.HeadYaw\n0,0\n");
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("the box of a keyframe search is the joints' limits"), "{}", stderr(&out));
+    assert!(!dir.path().join("artifacts/sim/pso/result.json").exists());
 }

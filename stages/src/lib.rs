@@ -81,6 +81,7 @@ stage_kinds! {
     pso::Pso,
     servo_trajectory::ServoTrajectoryStage,
     gait::Gait,
+    keyframes::KeyframesStage,
     export_mcap::ExportMcap,
     export_servo_text::ExportServoText,
     #[cfg(feature = "sim")]

@@ -144,7 +144,8 @@ pub fn analyse(demos: &Demos, p: &Params) -> Result<(PcaBasis, Latent, Metrics),
             crate::algo::pca::PcaError::BadCount { dims, .. } => format!("the demos have {dims} joints"),
             _ => "check the demos' joint columns".to_owned(),
         };
-        StageError::new(format!("cannot fit PCA: {e}")).with_hint(hint)
+        // Every way a fit fails is the demos' or the params' doing: an input to fix (exit 2).
+        StageError::invalid(format!("cannot fit PCA: {e}")).with_hint(hint)
     })?;
     let latent = Latent {
         demos: demos
@@ -260,6 +261,7 @@ mod tests {
         assert!(all.values["reconstruction_rms_worst"] < 1e-12, "{all:?}");
         let e = analyse(&demos(), &params(Components::Count(4))).unwrap_err();
         assert_eq!((e.message.as_str(), e.hint.as_deref()), ("cannot fit PCA: cannot keep 4 of 3 components", Some("the demos have 3 joints")));
+        assert!(e.is_invalid());
         let e = analyse(&demos(), &Params { joints: Some(vec!["bb".into()]), ..params(Components::Count(1)) }).unwrap_err();
         assert_eq!(e.hint.as_deref(), Some("did you mean `b`?"));
         assert!(e.is_invalid());

@@ -126,6 +126,12 @@ pub struct FitnessSpec {
     #[cfg(feature = "sim")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub walk: Option<crate::fitness::WalkSearch>,
+    /// With `sim`: a whole-body motion as keyframe postures (`rest`, the `joints` each of `keys` keyframes sets, the
+    /// moves' `durations`) whose angles and durations the candidates set; the box is the joints' limits on `robot`
+    /// and `durations`, so the stage takes no `start`, `dims`, `lower` or `upper`.
+    #[cfg(feature = "sim")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keyframes: Option<crate::algo::keyframes::Keyframes>,
     /// With `sim: reach`: the link and the world point it should reach.
     #[cfg(feature = "sim")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -272,6 +278,22 @@ impl TypedStage for Pso {
             e.extend(w.score.check(&["fitness", "walk", "score"]));
         }
         #[cfg(feature = "sim")]
+        if let Some(k) = &f.keyframes {
+            for i in k.check() {
+                let path: Vec<&str> = ["fitness", "keyframes"].into_iter().chain(i.field.iter().map(String::as_str)).collect();
+                e.push(ParamError::new(&path, i.message));
+            }
+            if f.walk.is_some() {
+                e.push(ParamError::new(&["fitness", "keyframes"], "a search is over `walk` parameters or over `keyframes`, not both"));
+            }
+            if p.dims.is_some() || p.lower.is_some() || p.upper.is_some() {
+                e.push(
+                    ParamError::new(&["fitness", "keyframes"], "the box of a keyframe search is the joints' limits and `durations`")
+                        .with_hint("drop `dims`, `lower` and `upper`"),
+                );
+            }
+        }
+        #[cfg(feature = "sim")]
         {
             if let Some(r) = &f.reach {
                 e.extend(r.check(&["fitness"]));
@@ -393,7 +415,11 @@ struct FarmRequest {
 /// What a run of the stage searches and scores against, from its params, inputs and files.
 fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness>), StageError> {
         let start: Option<ControlPoints> = ctx.input_opt("start")?;
-        let problem = Problem::new(p, start)?;
+        #[cfg(feature = "sim")]
+        let keyframe_box = keyframe_box(p, ctx)?;
+        #[cfg(not(feature = "sim"))]
+        let keyframe_box = None;
+        let problem = Problem::new(p, start, keyframe_box)?;
         let fitness: Box<dyn Fitness> = match (&p.fitness.benchmark, &p.fitness.command) {
             (Some(b), _) => Box::new(*b),
             (None, Some(argv)) => {
@@ -410,20 +436,20 @@ fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness
             (None, None) if p.fitness.sim.is_some() => {
                 let robot = p.fitness.robot.clone().unwrap_or_default();
                 let urdf = crate::simulate::urdf_text(ctx.files, &robot)?;
-                let gait = match &p.fitness.walk {
-                    Some(search) => Some(crate::fitness::GaitSpace {
-                        search: search.clone(),
-                        model: crate::algo::robot::parse_urdf(&urdf)
-                            .map_err(|e| StageError::invalid(format!("`{robot}`: {e}")))?,
-                    }),
-                    None => None,
+                let model = if p.fitness.walk.is_some() || p.fitness.keyframes.is_some() {
+                    Some(crate::algo::robot::parse_urdf(&urdf).map_err(|e| StageError::invalid(format!("`{robot}`: {e}")))?)
+                } else {
+                    None
                 };
+                let gait = p.fitness.walk.clone().zip(model.clone()).map(|(search, model)| crate::fitness::GaitSpace { search, model });
+                let keyframes = p.fitness.keyframes.clone().zip(model).map(|(search, model)| crate::fitness::KeyframeSpace { search, model });
                 Box::new(crate::fitness::SimFitness {
                     robot,
                     initial: p.fitness.initial.unwrap_or(crate::algo::sim::InitialPose::Back),
                     score: p.fitness.sim.unwrap_or(crate::fitness::SimScore::Rollover),
                     settings: crate::algo::sim::Settings::default(),
                     gait,
+                    keyframes,
                     reach: p.fitness.reach.clone(),
                     urdf,
                 })
@@ -433,7 +459,22 @@ fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness
     Ok((problem, fitness))
 }
 
-/// What is searched: a box, or control points around their demo values.
+/// A box's lower and upper bounds.
+type Bounds = (Vec<f64>, Vec<f64>);
+
+/// A keyframe search's box: the searched joints' limits on the fitness's robot, and the moves' durations.
+#[cfg(feature = "sim")]
+fn keyframe_box(p: &Params, ctx: &StageContext<'_>) -> Result<Option<Bounds>, StageError> {
+    let Some(k) = &p.fitness.keyframes else { return Ok(None) };
+    let robot = p.fitness.robot.clone().unwrap_or_default();
+    let model = crate::algo::robot::parse_urdf(&crate::simulate::urdf_text(ctx.files, &robot)?)
+        .map_err(|e| StageError::invalid(format!("`{robot}`: {e}")))?;
+    k.bounds(&model)
+        .map(Some)
+        .map_err(|e| StageError::invalid(format!("`{robot}`: {e}")).with_hint("a keyframe search sets the Nao's motors"))
+}
+
+/// What is searched: a box, a keyframe search's box, or control points around their demo values.
 struct Problem {
     lower: Vec<f64>,
     upper: Vec<f64>,
@@ -442,9 +483,15 @@ struct Problem {
 }
 
 impl Problem {
-    fn new(p: &Params, start: Option<ControlPoints>) -> Result<Self, StageError> {
-        match start {
-            Some(cp) => {
+    /// `keyframe_box`: the box of a keyframe search, from the robot.
+    fn new(p: &Params, start: Option<ControlPoints>, keyframe_box: Option<Bounds>) -> Result<Self, StageError> {
+        match (start, keyframe_box) {
+            (Some(cp), _) => {
+                #[cfg(feature = "sim")]
+                if p.fitness.keyframes.is_some() {
+                    return Err(StageError::invalid("`pso` has a `start` and a keyframe search")
+                        .with_hint("a keyframe search starts from no demo: drop `inputs: { start: … }`"));
+                }
                 if p.lower.is_some() || p.dims.is_some() {
                     return Err(StageError::invalid("`pso` has a `start` and a box (`dims`, `lower`, `upper`)")
                         .with_hint("with control points the box is ± `span` around them; drop `dims`, `lower` and `upper`"));
@@ -466,7 +513,8 @@ impl Problem {
                 let start = cp.points.iter().flatten().copied().collect();
                 Ok(Self { lower, upper, start: Some(start), points: Some(cp) })
             }
-            None => {
+            (None, Some((lower, upper))) => Ok(Self { lower, upper, start: None, points: None }),
+            (None, None) => {
                 let (Some(lo), Some(hi)) = (&p.lower, &p.upper) else {
                     return Err(StageError::invalid("`pso` has nothing to search: no `start` input and no box")
                         .with_hint("wire `inputs: { start: points/points }`, or give `dims`, `lower` and `upper`"));
@@ -475,7 +523,7 @@ impl Problem {
                 #[cfg(feature = "sim")]
                 let start = p.fitness.walk.as_ref().map(crate::fitness::WalkSearch::start);
                 #[cfg(not(feature = "sim"))]
-                let start = None;
+                let start: Option<Vec<f64>> = None;
                 if let Some(s) = &start
                     && s.len() != dims
                 {

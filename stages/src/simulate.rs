@@ -420,7 +420,7 @@ impl TypedStage for Simulate {
                 if ctx.cancelled() {
                     return Err(StageError::cancelled());
                 }
-                let settings = perturbed(&p.settings(), r, links, seed, w);
+                let settings = p.settings().perturbed(&r.perturbation(), links, seed, w);
                 let run = simulate(&urdf, &trajectory, p.initial, &settings).map_err(|e| sim_error(&e, &p.robot))?;
                 crate::fitness::sim_score(r.score, &run, &scoring)
             });
@@ -445,10 +445,11 @@ impl TypedStage for Simulate {
     }
 }
 
-/// Settings of perturbed world `w`: factors drawn from the stage seed and the world's number.
-fn perturbed(base: &Settings, r: &Robustness, links: usize, seed: u64, w: u64) -> Settings {
-    let by = Perturbation { friction: r.friction, gains: r.gains, masses: r.masses, slope_deg: r.slope_deg };
-    base.perturbed(&by, links, seed, w)
+impl Robustness {
+    /// How far the perturbed worlds stray from the nominal one.
+    fn perturbation(&self) -> Perturbation {
+        Perturbation { friction: self.friction, gains: self.gains, masses: self.masses, slope_deg: self.slope_deg }
+    }
 }
 
 /// The `q` quantile of `v`, linear between order statistics (numpy's default).
@@ -689,7 +690,7 @@ mod tests {
             masses: 0.1,
             slope_deg: 0.0,
         };
-        let worlds: Vec<Settings> = (0..8).map(|w| perturbed(&base, &r, 30, 7, w)).collect();
+        let worlds: Vec<Settings> = (0..8).map(|w| base.perturbed(&r.perturbation(), 30, 7, w)).collect();
         for s in &worlds {
             assert!((s.friction / base.friction - 1.0).abs() <= 0.2);
             let g = s.stiffness / base.stiffness;
@@ -700,13 +701,13 @@ mod tests {
             assert!(s.mass_scales.iter().all(|m| (m - 1.0).abs() <= 0.1));
         }
         assert!(worlds.windows(2).all(|w| w[0] != w[1]));
-        assert_eq!(worlds[3], perturbed(&base, &r, 30, 7, 3));
-        assert_ne!(worlds[3], perturbed(&base, &r, 30, 8, 3));
+        assert_eq!(worlds[3], base.perturbed(&r.perturbation(), 30, 7, 3));
+        assert_ne!(worlds[3], base.perturbed(&r.perturbation(), 30, 8, 3));
         assert!(worlds.iter().all(|w| w.slope == [0.0, 0.0]));
         // With a slope: the other factors are drawn as before, and the ground's slope lies in [1°, 2°].
         let sloped = Robustness { slope_deg: 2.0, ..r };
         for (w, level) in worlds.iter().enumerate() {
-            let s = perturbed(&base, &sloped, 30, 7, w as u64);
+            let s = base.perturbed(&sloped.perturbation(), 30, 7, w as u64);
             assert_eq!((s.friction, &s.mass_scales), (level.friction, &level.mass_scales));
             let angle = s.slope[0].hypot(s.slope[1]).atan().to_degrees();
             assert!((1.0 - 1e-9..=2.0 + 1e-9).contains(&angle), "{angle}");

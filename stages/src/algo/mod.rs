@@ -8,6 +8,7 @@ pub mod gaussian;
 pub mod gmm;
 pub mod gmr;
 pub mod ik;
+pub mod keyframes;
 pub mod kmeans;
 pub mod pca;
 pub mod pso;

@@ -8,7 +8,9 @@ mod sim;
 
 pub(crate) use command::CommandFitness;
 #[cfg(feature = "sim")]
-pub(crate) use sim::{GaitSpace, Score as SimScore, Scoring, SimFitness, WalkSearch, score as sim_score};
+pub(crate) use sim::{
+    GaitSpace, KeyframeSpace, Score as SimScore, Scoring, SimFitness, WalkSearch, score as sim_score,
+};
 
 use crate::algo::pso::Benchmark;
 use crate::types::ServoTrajectory;

@@ -61,6 +61,12 @@ pub(crate) struct GaitSpace {
     pub model: crate::algo::robot::RobotModel,
 }
 
+/// The motion of a `pso` over keyframe postures: the search, and the robot's joint limits.
+pub(crate) struct KeyframeSpace {
+    pub search: crate::algo::keyframes::Keyframes,
+    pub model: crate::algo::robot::RobotModel,
+}
+
 pub(crate) struct SimFitness {
     pub urdf: String,
     pub robot: String,
@@ -69,6 +75,8 @@ pub(crate) struct SimFitness {
     pub settings: Settings,
     /// When set, a candidate is a vector of walk parameters, not control points.
     pub gait: Option<GaitSpace>,
+    /// When set, a candidate is a vector of keyframe angles and durations.
+    pub keyframes: Option<KeyframeSpace>,
     /// The point to reach, for `reach`.
     pub reach: Option<crate::simulate::ReachTarget>,
 }
@@ -76,8 +84,12 @@ pub(crate) struct SimFitness {
 impl Fitness for SimFitness {
     fn evaluate(&self, c: &Candidate<'_>, _: &(dyn Fn() -> bool + Sync)) -> Result<f64, Failure> {
         let walked;
-        let t = match (&self.gait, c.trajectory) {
-            (Some(g), _) => {
+        let t = match (&self.gait, &self.keyframes, c.trajectory) {
+            (None, Some(k), _) => {
+                walked = k.search.trajectory(c.x, &k.model).map_err(|e| Failure::Fatal(StageError::invalid(e)))?;
+                &walked
+            }
+            (Some(g), _, _) => {
                 let legs = crate::algo::gait::Legs::of(&g.model).map_err(|e| Failure::Fatal(StageError::invalid(e)))?;
                 let model = &g.model;
                 let limits = |n: &str| model.joint(n).map(|k| (model.joints[k].lower(), model.joints[k].upper()));
@@ -85,11 +97,13 @@ impl Fitness for SimFitness {
                     .map_err(|e| Failure::Candidate(e.to_string()))?;
                 &walked
             }
-            (None, Some(t)) => t,
-            (None, None) => {
+            (None, None, Some(t)) => t,
+            (None, None, None) => {
                 return Err(Failure::Fatal(
-                    StageError::invalid("a `sim` fitness scores motions: `pso` needs control points or a `walk`")
-                        .with_hint("wire `inputs: { start: points/points }` from a `control_points` stage"),
+                    StageError::invalid(
+                        "a `sim` fitness scores motions: `pso` needs control points, a `walk` or `keyframes`",
+                    )
+                    .with_hint("wire `inputs: { start: points/points }` from a `control_points` stage"),
                 ));
             }
         };
