@@ -4,7 +4,7 @@
 # elbows, hips, knees) and the three moves' durations, not held to any demonstration: the robot starts lying on its
 # back in the roll-over demo's first posture, moves into each keyframe by a minimum-jerk submovement and holds the
 # last; fitness = rollover. 24 particles x 25 iterations (600 simulations). The best motion is then rebuilt
-# (`roll`) and replayed, also in 8 perturbed worlds (friction +-20 %, motor gains +-20 %, link masses +-10 %).
+# (`roll`, from the search's own settings) and replayed, also in 8 perturbed worlds (friction +-20 %, motor gains +-20 %, link masses +-10 %).
 # Success: rollover >= 0.9.
 name: rollover-keyframes
 description: A roll-over searched by PSO over three keyframe postures of 14 joints and their durations, with simulated fitness, re-scored in 8 perturbed worlds
@@ -20,7 +20,7 @@ stages:
         sim: rollover
         robot: robots/nao.urdf
         initial: back
-        keyframes: &keyframes
+        keyframes:
           # The roll-over demo's first posture: lying on the back, arms along the body.
           rest:
             LShoulderPitch: 1.4
@@ -56,7 +56,6 @@ stages:
   roll:
     kind: keyframes
     inputs: { robot: robot/robot, best: pso/result }
-    params: *keyframes
   replay:
     kind: simulate
     inputs: { trajectory: roll/trajectory }

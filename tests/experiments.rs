@@ -513,6 +513,10 @@ fn the_keyframe_rollover_claims_are_the_locked_result() {
     );
     assert!(readme.contains(&claim), "README lacks `{claim}`");
     assert!(r["rollover"] >= 0.9 && r["robust.success_rate"] >= 0.8, "{r:?}");
+    let keys = locked("experiments/rollover-keyframes.lock", "roll");
+    let claim =
+        format!("in moves of {:.2}, {:.2} and {:.2} s", keys["key1.secs"], keys["key2.secs"], keys["key3.secs"]);
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
 }
 
 /// The README's stand-up row is `standup-pso`'s locked result: the demo stays on its back, the swarm sits the robot up.

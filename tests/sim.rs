@@ -141,13 +141,13 @@ fn a_gait_the_legs_cannot_make_is_invalid_and_says_why() {
 /// A swarm over keyframe postures, as `rollover-keyframes` runs it but small.
 fn keyframe_experiment(keyframes: &str, box_: &str) -> String {
     format!(
-        "name: sim\nseed: 2\nstages:\n  robot:\n    kind: load_robot\n    params: {{ file: nao.urdf }}\n  pso:\n    kind: pso\n    params: {{ fitness: {{ sim: rollover, robot: nao.urdf, initial: back, keyframes: {keyframes} }}, goal: maximize, particles: 2, iterations: 2{box_} }}\n  roll:\n    kind: keyframes\n    inputs: {{ robot: robot/robot, best: pso/result }}\n    params: {keyframes}\n  replay:\n    kind: simulate\n    inputs: {{ trajectory: roll/trajectory }}\n    params: {{ robot: nao.urdf, initial: back }}\n"
+        "name: sim\nseed: 2\nstages:\n  robot:\n    kind: load_robot\n    params: {{ file: nao.urdf }}\n  pso:\n    kind: pso\n    params: {{ fitness: {{ sim: rollover, robot: nao.urdf, initial: back, keyframes: {keyframes} }}, goal: maximize, particles: 2, iterations: 2{box_} }}\n  roll:\n    kind: keyframes\n    inputs: {{ robot: robot/robot, best: pso/result }}\n  replay:\n    kind: simulate\n    inputs: {{ trajectory: roll/trajectory }}\n    params: {{ robot: nao.urdf, initial: back }}\n"
     )
 }
 
 #[test]
 fn a_keyframe_search_is_rebuilt_as_the_motion_it_scored() {
-    let keyframes = "{ rest: { LShoulderPitch: 1.4, RShoulderPitch: 1.4 }, joints: [HeadYaw, LHipPitch], keys: 1, durations: [0.3, 0.6] }";
+    let keyframes = "{ rest: { LShoulderPitch: 1.4, RShoulderPitch: 1.4 }, joints: [HeadYaw, LHipPitch], keys: 2, durations: [0.3, 0.6] }";
     let dir = project(&keyframe_experiment(keyframes, ""), "t,j.HeadYaw\n0,0\n");
     let out = lfd(dir.path(), &["run", "exp.yaml"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
@@ -156,10 +156,16 @@ fn a_keyframe_search_is_rebuilt_as_the_motion_it_scored() {
     };
     let result = read("pso/result.json");
     let best: Vec<f64> = serde_json::from_value(result["best"].clone()).unwrap();
-    assert_eq!(best.len(), 3, "two angles and one duration");
-    assert!((0.3..=0.6).contains(&best[2]), "{best:?}");
+    assert_eq!(best.len(), 6, "two keyframes of two angles, then two durations");
+    assert!(best[4..].iter().all(|d| (0.3..=0.6).contains(d)), "{best:?}");
+    // The rebuilt keyframes are the best candidate's, read in the search's layout.
     let keys = &read("roll/metrics.json")["values"];
-    assert_eq!((keys["key1.HeadYaw"].as_f64(), keys["key1.secs"].as_f64()), (Some(best[0]), Some(best[2])));
+    let named: Vec<Option<f64>> =
+        ["key1.HeadYaw", "key1.LHipPitch", "key2.HeadYaw", "key2.LHipPitch", "key1.secs", "key2.secs"]
+            .iter()
+            .map(|k| keys[k].as_f64())
+            .collect();
+    assert_eq!(named, best.iter().map(|v| Some(*v)).collect::<Vec<_>>());
     // The replayed motion is the one the swarm scored.
     assert_eq!(read("replay/metrics.json")["values"]["rollover"].as_f64(), result["best_fitness"].as_f64());
 }
@@ -171,6 +177,12 @@ fn a_keyframe_search_naming_no_motor_or_with_a_box_is_invalid_and_named() {
     let out = lfd(dir.path(), &["run", "exp.yaml"]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("`Tail` is not one of the Nao's 25 motors"), "{}", stderr(&out));
+    // Pointed at in the experiment, on the line of its params.
+    assert!(
+        stderr(&out).contains("error: stage `pso`") && stderr(&out).contains("--> exp.yaml:9:"),
+        "{}",
+        stderr(&out)
+    );
     let dir = project(&keyframe_experiment("{ joints: [HeadYaw] }", ", lower: -1, upper: 1"), "t,j.HeadYaw\n0,0\n");
     let out = lfd(dir.path(), &["run", "exp.yaml"]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));

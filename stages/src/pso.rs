@@ -1,6 +1,7 @@
-//! `pso`: particle swarm optimization of a vector against a named fitness: a box given in params, or a demo's
+//! `pso`: particle swarm optimization of a vector against a named fitness: a box given in params, a demo's
 //! control points (`start` input, from `control_points`) within ± `span` of their values, as the report searched
-//! "random perturbations of the control points" (its §3.3, Fig 3.4). Pure apart from the `command` fitness,
+//! "random perturbations of the control points" (its §3.3, Fig 3.4), or (with a `sim` fitness) walk parameters or
+//! keyframe postures (`fitness.walk`, `fitness.keyframes`). Pure apart from the `command` fitness,
 //! which runs a program in the experiment's folder when the run allows it (`--allow-commands`).
 //!
 //! The swarm is `algo::pso` (SPSO-2011 constants, global-best or ring topology, named boundary strategies,
@@ -114,7 +115,7 @@ pub struct FitnessSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub command: Option<Vec<String>>,
     /// A simulated score of the candidate's motion: `rollover`, `standup`, `walk_distance`, `walk_time` or `reach`
-    /// (needs `robot` and `initial`, and control points or a `walk` to optimize).
+    /// (needs `robot` and `initial`, and control points, a `walk` or `keyframes` to optimize).
     #[cfg(feature = "sim")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sim: Option<crate::fitness::SimScore>,
@@ -286,9 +287,12 @@ impl TypedStage for Pso {
             if f.walk.is_some() {
                 e.push(ParamError::new(&["fitness", "keyframes"], "a search is over `walk` parameters or over `keyframes`, not both"));
             }
-            if p.dims.is_some() || p.lower.is_some() || p.upper.is_some() {
+            if f.sim.is_none() {
+                e.push(ParamError::new(&["fitness", "keyframes"], "`keyframes` are a motion for a `sim` fitness to score").with_hint("add `sim: rollover` (or another simulated score)"));
+            }
+            if let Some(key) = [("dims", p.dims.is_some()), ("lower", p.lower.is_some()), ("upper", p.upper.is_some())].iter().find(|(_, set)| *set).map(|(k, _)| *k) {
                 e.push(
-                    ParamError::new(&["fitness", "keyframes"], "the box of a keyframe search is the joints' limits and `durations`")
+                    ParamError::new(&[key], "the box of a keyframe search is the joints' limits and `durations`")
                         .with_hint("drop `dims`, `lower` and `upper`"),
                 );
             }
@@ -703,6 +707,7 @@ fn memo_key(prefix: &[u8], x: &[f64]) -> Vec<u8> {
 /// files and, for control points, what turns a candidate into a trajectory.
 fn memo_prefix(p: &Params, problem: &Problem, ctx: &StageContext<'_>) -> Vec<u8> {
     let mut key = b"lfd-pso-evaluation-v1\0".to_vec();
+    key.extend_from_slice(&<Pso as TypedStage>::VERSION.to_le_bytes());
     key.extend_from_slice(serde_json::to_string(&p.fitness).unwrap_or_default().as_bytes());
     for f in ctx.files {
         key.extend_from_slice(f.path.as_bytes());

@@ -89,8 +89,15 @@ impl Keyframes {
         for _ in 0..self.keys {
             for n in &self.joints {
                 let j = robot.joint(n).ok_or_else(|| format!("robot `{}` has no joint `{n}`", robot.name))?;
-                lower.push(robot.joints[j].lower());
-                upper.push(robot.joints[j].upper());
+                let (lo, hi) = (robot.joints[j].lower(), robot.joints[j].upper());
+                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                    return Err(format!(
+                        "joint `{n}` of robot `{}` has no finite range to search ([{lo}, {hi}])",
+                        robot.name
+                    ));
+                }
+                lower.push(lo);
+                upper.push(hi);
             }
         }
         lower.extend(std::iter::repeat_n(self.durations[0], self.keys));
@@ -168,43 +175,55 @@ mod tests {
     fn search() -> Keyframes {
         Keyframes {
             rest: BTreeMap::from([("LShoulderPitch".to_owned(), 1.4)]),
-            joints: vec!["HeadYaw".into(), "LShoulderPitch".into()],
+            joints: vec!["HeadYaw".into(), "LHipPitch".into()],
             keys: 2,
             durations: [0.2, 1.2],
         }
     }
 
     #[test]
-    fn the_box_is_the_joint_limits_then_the_durations() {
+    fn the_box_is_the_joint_limits_keyframe_after_keyframe_then_the_durations() {
         let robot = nao();
         let (lo, hi) = search().bounds(&robot).unwrap();
-        let head = &robot.joints[robot.joint("HeadYaw").unwrap()];
-        assert_eq!(lo.len(), 6);
-        assert_eq!((lo[0], hi[0], lo[2], hi[2]), (head.lower(), head.upper(), head.lower(), head.upper()));
-        assert_eq!((&lo[4..], &hi[4..]), (&[0.2, 0.2][..], &[1.2, 1.2][..]));
+        let limits = |n: &str| {
+            let j = &robot.joints[robot.joint(n).unwrap()];
+            (j.lower(), j.upper())
+        };
+        let ((h0, h1), (p0, p1)) = (limits("HeadYaw"), limits("LHipPitch"));
+        assert_ne!(h0, p0, "the two joints' limits tell the layout apart");
+        assert_eq!(lo, [h0, p0, h0, p0, 0.2, 0.2]);
+        assert_eq!(hi, [h1, p1, h1, p1, 1.2, 1.2]);
     }
 
     #[test]
     fn the_motion_rests_then_reaches_each_keyframe_and_holds_the_last() {
         let s = search();
-        // Keyframe 1: head 0.5, shoulder 0 in 0.44 s; keyframe 2: head -0.5, shoulder 1.0 in 0.84 s.
-        let x = [0.5, 0.0, -0.5, 1.0, 0.44, 0.84];
+        // Keyframe 1: head 0.5, hip 0 in 0.44 s; keyframe 2: head -0.5, hip -1.0 in 0.84 s.
+        let x = [0.5, 0.0, -0.5, -1.0, 0.44, 0.84];
         let t = s.trajectory(&x, &nao()).unwrap();
         let at = |secs: f64, joint: &str| {
             let k = t.time_secs.iter().position(|x| (x - secs).abs() < 1e-9).unwrap();
             t.positions[k][MOTORS.iter().position(|m| *m == joint).unwrap()]
         };
         // 0.5 s of rest, the first move ends at 0.94 s, the second at 1.78 s, then 0.5 s held. Halfway through a
-        // minimum-jerk move a joint is halfway there.
-        assert_eq!((at(0.0, "HeadYaw"), at(0.0, "LShoulderPitch"), at(0.0, "RShoulderPitch")), (0.0, 1.4, 0.0));
-        assert!((at(0.72, "HeadYaw") - 0.25).abs() < 1e-9 && (at(0.72, "LShoulderPitch") - 0.7).abs() < 1e-9);
+        // minimum-jerk move a joint is halfway there. The shoulder is not searched: it keeps its rest angle.
+        assert_eq!((at(0.0, "HeadYaw"), at(0.0, "LHipPitch"), at(0.0, "RShoulderPitch")), (0.0, 0.0, 0.0));
+        assert!((at(0.72, "HeadYaw") - 0.25).abs() < 1e-9 && at(0.72, "LHipPitch").abs() < 1e-12);
         assert!((at(0.96, "HeadYaw") - 0.5).abs() < 1e-3);
-        assert!(at(1.36, "HeadYaw").abs() < 1e-9 && (at(1.36, "LShoulderPitch") - 0.5).abs() < 1e-9);
-        assert!((at(2.28, "HeadYaw") + 0.5).abs() < 1e-12 && (at(2.28, "LShoulderPitch") - 1.0).abs() < 1e-12);
+        assert!(at(1.36, "HeadYaw").abs() < 1e-9 && (at(1.36, "LHipPitch") + 0.5).abs() < 1e-9);
+        assert!((at(2.28, "HeadYaw") + 0.5).abs() < 1e-12 && (at(2.28, "LHipPitch") + 1.0).abs() < 1e-12);
+        assert!([0.0, 0.72, 1.36, 2.28].iter().all(|&secs| at(secs, "LShoulderPitch") == 1.4));
         assert!((t.time_secs.last().unwrap() - 2.28).abs() < 1e-9);
         assert_eq!(
-            s.named(&x)[..3],
-            [("key1.secs".to_owned(), 0.44), ("key1.HeadYaw".to_owned(), 0.5), ("key1.LShoulderPitch".to_owned(), 0.0)]
+            s.named(&x),
+            [
+                ("key1.secs".to_owned(), 0.44),
+                ("key1.HeadYaw".to_owned(), 0.5),
+                ("key1.LHipPitch".to_owned(), 0.0),
+                ("key2.secs".to_owned(), 0.84),
+                ("key2.HeadYaw".to_owned(), -0.5),
+                ("key2.LHipPitch".to_owned(), -1.0),
+            ]
         );
     }
 
