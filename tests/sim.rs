@@ -1,6 +1,6 @@
 //! The simulator end to end: a trajectory naming a joint the robot lacks is an exit-2 error naming it, a swarm
-//! scored by simulation is bit-identical at -j 1 and -j 2, and a swarm over keyframe postures is rebuilt as the
-//! motion it scored.
+//! scored by simulation is bit-identical at -j 1 and -j 2, a swarm over keyframe postures is rebuilt as the
+//! motion it scored, and a sim fitness scores in the physics it is given.
 
 mod browser;
 mod common;
@@ -145,10 +145,11 @@ fn keyframe_experiment(keyframes: &str, box_: &str) -> String {
     )
 }
 
+const SMALL_KEYFRAMES: &str = "{ rest: { LShoulderPitch: 1.4, RShoulderPitch: 1.4 }, joints: [HeadYaw, LHipPitch], keys: 2, durations: [0.3, 0.6] }";
+
 #[test]
 fn a_keyframe_search_is_rebuilt_as_the_motion_it_scored() {
-    let keyframes = "{ rest: { LShoulderPitch: 1.4, RShoulderPitch: 1.4 }, joints: [HeadYaw, LHipPitch], keys: 2, durations: [0.3, 0.6] }";
-    let dir = project(&keyframe_experiment(keyframes, ""), "t,j.HeadYaw\n0,0\n");
+    let dir = project(&keyframe_experiment(SMALL_KEYFRAMES, ""), "t,j.HeadYaw\n0,0\n");
     let out = lfd(dir.path(), &["run", "exp.yaml"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     let read = |path: &str| -> serde_json::Value {
@@ -187,5 +188,49 @@ fn a_keyframe_search_naming_no_motor_or_with_a_box_is_invalid_and_named() {
     let out = lfd(dir.path(), &["run", "exp.yaml"]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("the box of a keyframe search is the joints' limits"), "{}", stderr(&out));
+    assert!(!dir.path().join("artifacts/sim/pso/result.json").exists());
+}
+
+#[test]
+fn a_sim_fitness_scores_in_the_physics_it_is_given_and_a_replay_in_the_same_world_agrees() {
+    // Weak motors on slippery ground, as `physics` of the fitness; `replay` plays the best motion in the same world,
+    // `replay_default` in the default one.
+    let world = "effort_scale: 0.5, friction: 0.3, substeps: 2";
+    let yaml = keyframe_experiment(SMALL_KEYFRAMES, "")
+        .replace("initial: back, keyframes:", &format!("initial: back, physics: {{ {world} }}, keyframes:"))
+        .replace(
+            "    params: { robot: nao.urdf, initial: back }\n",
+            &format!(
+                "    params: {{ robot: nao.urdf, initial: back, {world} }}\n  replay_default:\n    kind: simulate\n    inputs: {{ trajectory: roll/trajectory }}\n    params: {{ robot: nao.urdf, initial: back }}\n"
+            ),
+        );
+    assert!(yaml.contains("physics: {") && yaml.contains("replay_default"), "{yaml}");
+    let dir = project(&yaml, "t,j.HeadYaw\n0,0\n");
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let read = |path: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(dir.path().join("artifacts/sim").join(path)).unwrap()).unwrap()
+    };
+    let best = read("pso/result.json")["best_fitness"].as_f64().unwrap();
+    let same = read("replay/metrics.json")["values"]["rollover"].as_f64().unwrap();
+    let default = read("replay_default/metrics.json")["values"]["rollover"].as_f64().unwrap();
+    assert_eq!(same, best, "the world that scored the motion replays it to the same score");
+    assert_ne!(default, best, "the default world is another world: the fitness did not score in it");
+}
+
+#[test]
+fn physics_for_a_fitness_that_simulates_nothing_or_out_of_range_is_invalid_and_named() {
+    let yaml = "name: sim\nstages:\n  pso:\n    kind: pso\n    params: { fitness: { benchmark: sphere, physics: { friction: 0.5 } }, dims: 2, lower: -1, upper: 1 }\n";
+    let dir = project(yaml, "t,j.HeadYaw\n0,0\n");
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("`physics` is the world of a `sim` fitness"), "{}", stderr(&out));
+    let yaml = keyframe_experiment(SMALL_KEYFRAMES, "")
+        .replace("initial: back, keyframes:", "initial: back, physics: { substeps: 0 }, keyframes:");
+    let dir = project(&yaml, "t,j.HeadYaw\n0,0\n");
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("`substeps` must be in 1..=64, got 0"), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--> exp.yaml:9:"), "{}", stderr(&out));
     assert!(!dir.path().join("artifacts/sim/pso/result.json").exists());
 }

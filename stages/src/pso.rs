@@ -141,6 +141,13 @@ pub struct FitnessSpec {
     #[cfg(feature = "sim")]
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub initial: Option<crate::algo::sim::InitialPose>,
+    /// With `sim`: the simulated world the candidates are scored in (`step_hz`, `substeps`, `stiffness`,
+    /// `damping`, `motor`, `effort_scale`, `friction`, `settle_secs`, `hold_secs`; `simulate`'s names and
+    /// defaults). Give the `simulate` that replays the result the same values, or it plays the best motion in
+    /// another world than the one that scored it.
+    #[cfg(feature = "sim")]
+    #[serde(default, skip_serializing_if = "crate::simulate::Physics::is_default")]
+    pub physics: crate::simulate::Physics,
     /// Seconds a command may take per candidate (default 60).
     #[serde(default = "default_timeout", skip_serializing_if = "is_default_timeout")]
     pub timeout_secs: f64,
@@ -274,6 +281,12 @@ impl TypedStage for Pso {
         if f.is_sim() != f.robot.is_some() || f.is_sim() != f.has_initial() {
             e.push(ParamError::new(&["fitness"], "a `sim` fitness needs `robot` and `initial`, and only it takes them"));
         }
+        #[cfg(feature = "sim")]
+        if !f.physics.is_default() && !f.is_sim() {
+            e.push(ParamError::new(&["fitness", "physics"], "`physics` is the world of a `sim` fitness").with_hint("add `sim: rollover` (or another simulated score), or drop `physics`"));
+        }
+        #[cfg(feature = "sim")]
+        e.extend(f.physics.check(&["fitness", "physics"]));
         #[cfg(feature = "sim")]
         if let Some(w) = &f.walk {
             e.extend(w.score.check(&["fitness", "walk", "score"]));
@@ -451,7 +464,7 @@ fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness
                     robot,
                     initial: p.fitness.initial.unwrap_or(crate::algo::sim::InitialPose::Back),
                     score: p.fitness.sim.unwrap_or(crate::fitness::SimScore::Rollover),
-                    settings: crate::algo::sim::Settings::default(),
+                    settings: p.fitness.physics.settings(),
                     gait,
                     keyframes,
                     reach: p.fitness.reach.clone(),

@@ -48,7 +48,8 @@ use std::collections::BTreeMap;
 
 pub struct Simulate;
 
-/// Params of `simulate` (and of a `sim` fitness of `pso`).
+/// Params of `simulate`. The physics among them (`step_hz` to `hold_secs`) are a `sim` fitness of `pso`'s
+/// `physics:` ([`Physics`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
@@ -288,7 +289,61 @@ fn d_hold() -> f64 {
     1.0
 }
 
-impl Params {
+/// The simulated world: the step, the motors, friction, and the still time before and after the motion.
+/// `simulate` takes these as params of its own; a `sim` fitness of `pso` takes the same names under `physics:`,
+/// with the same defaults, so that a search can score its candidates in the world that will replay them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Physics {
+    /// Physics steps per second (default 200).
+    #[serde(default = "d_step")]
+    pub step_hz: f64,
+    /// Solver substeps per step (1 to 64, default 4).
+    #[serde(default = "d_substeps")]
+    #[schemars(range(min = 1, max = 64))]
+    pub substeps: usize,
+    /// Motor stiffness and damping (defaults 1e5 and 1e3).
+    #[serde(default = "d_stiffness")]
+    pub stiffness: f64,
+    #[serde(default = "d_damping")]
+    pub damping: f64,
+    /// `acceleration` (default) or `force`.
+    #[serde(default)]
+    pub motor: MotorModelParam,
+    /// Factor on every joint's URDF effort (default 1).
+    #[serde(default = "d_one")]
+    pub effort_scale: f64,
+    /// Coulomb friction of every contact (default 0.8).
+    #[serde(default = "d_friction")]
+    pub friction: f64,
+    /// Seconds at the first posture before the motion (default 0.5) and at the last after it (1.0).
+    #[serde(default = "d_settle")]
+    pub settle_secs: f64,
+    #[serde(default = "d_hold")]
+    pub hold_secs: f64,
+}
+
+impl Default for Physics {
+    fn default() -> Self {
+        Self {
+            step_hz: d_step(),
+            substeps: d_substeps(),
+            stiffness: d_stiffness(),
+            damping: d_damping(),
+            motor: MotorModelParam::Acceleration,
+            effort_scale: d_one(),
+            friction: d_friction(),
+            settle_secs: d_settle(),
+            hold_secs: d_hold(),
+        }
+    }
+}
+
+impl Physics {
+    pub(crate) fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
     pub(crate) fn settings(&self) -> Settings {
         Settings {
             step_hz: self.step_hz,
@@ -304,6 +359,7 @@ impl Params {
         }
     }
 
+    /// Each value out of its range, at `at` followed by its name.
     pub(crate) fn check(&self, at: &[&str]) -> Vec<ParamError> {
         let mut e = Vec::new();
         let path = |k: &'static str| -> Vec<&str> { at.iter().copied().chain([k]).collect() };
@@ -323,6 +379,33 @@ impl Params {
         if !(1..=64).contains(&self.substeps) {
             e.push(ParamError::new(&path("substeps"), format!("`substeps` must be in 1..=64, got {}", self.substeps)));
         }
+        e
+    }
+}
+
+impl Params {
+    /// The world this stage plays its motion in.
+    pub(crate) fn physics(&self) -> Physics {
+        Physics {
+            step_hz: self.step_hz,
+            substeps: self.substeps,
+            stiffness: self.stiffness,
+            damping: self.damping,
+            motor: self.motor,
+            effort_scale: self.effort_scale,
+            friction: self.friction,
+            settle_secs: self.settle_secs,
+            hold_secs: self.hold_secs,
+        }
+    }
+
+    pub(crate) fn settings(&self) -> Settings {
+        self.physics().settings()
+    }
+
+    pub(crate) fn check(&self, at: &[&str]) -> Vec<ParamError> {
+        let mut e = self.physics().check(at);
+        let path = |k: &'static str| -> Vec<&str> { at.iter().copied().chain([k]).collect() };
         if let Some(r) = &self.robustness {
             if !(1..=1000).contains(&r.worlds) {
                 e.push(ParamError::new(&path("robustness"), format!("`robustness.worlds` must be in 1..=1000, got {}", r.worlds)));
