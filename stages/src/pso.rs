@@ -146,8 +146,8 @@ pub struct FitnessSpec {
     /// defaults). Give the `simulate` that replays the result the same values, or it plays the best motion in
     /// another world than the one that scored it.
     #[cfg(feature = "sim")]
-    #[serde(default, skip_serializing_if = "crate::simulate::Physics::is_default")]
-    pub physics: crate::simulate::Physics,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub physics: Option<crate::simulate::Physics>,
     /// Seconds a command may take per candidate (default 60).
     #[serde(default = "default_timeout", skip_serializing_if = "is_default_timeout")]
     pub timeout_secs: f64,
@@ -282,11 +282,12 @@ impl TypedStage for Pso {
             e.push(ParamError::new(&["fitness"], "a `sim` fitness needs `robot` and `initial`, and only it takes them"));
         }
         #[cfg(feature = "sim")]
-        if !f.physics.is_default() && !f.is_sim() {
-            e.push(ParamError::new(&["fitness", "physics"], "`physics` is the world of a `sim` fitness").with_hint("add `sim: rollover` (or another simulated score), or drop `physics`"));
+        if let Some(physics) = &f.physics {
+            if !f.is_sim() {
+                e.push(ParamError::new(&["fitness", "physics"], "`physics` is the world of a `sim` fitness").with_hint("add `sim: rollover` (or another simulated score), or drop `physics`"));
+            }
+            e.extend(physics.check(&["fitness", "physics"]));
         }
-        #[cfg(feature = "sim")]
-        e.extend(f.physics.check(&["fitness", "physics"]));
         #[cfg(feature = "sim")]
         if let Some(w) = &f.walk {
             e.extend(w.score.check(&["fitness", "walk", "score"]));
@@ -464,7 +465,7 @@ fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness
                     robot,
                     initial: p.fitness.initial.unwrap_or(crate::algo::sim::InitialPose::Back),
                     score: p.fitness.sim.unwrap_or(crate::fitness::SimScore::Rollover),
-                    settings: p.fitness.physics.settings(),
+                    settings: p.fitness.physics.clone().unwrap_or_default().settings(),
                     gait,
                     keyframes,
                     reach: p.fitness.reach.clone(),
@@ -799,4 +800,34 @@ fn convergence_figure(r: &PsoResult, problem: &Problem, p: &Params) -> Charts {
         }
     }
     Charts { panels, cols: 1, size: (p.panel_width, p.panel_height) }
+}
+
+#[cfg(all(test, feature = "sim"))]
+mod tests {
+    use super::*;
+
+    fn params(fitness: &serde_json::Value) -> Params {
+        serde_json::from_value(serde_json::json!({ "fitness": fitness, "goal": "maximize" })).unwrap()
+    }
+
+    #[test]
+    fn a_sim_fitness_without_physics_serializes_as_before_and_one_with_it_names_its_bad_values() {
+        let plain = params(&serde_json::json!({ "sim": "rollover", "robot": "nao.urdf", "initial": "back" }));
+        assert!(serde_json::to_value(&plain).unwrap()["fitness"].get("physics").is_none());
+        assert!(Pso::validate(&plain).is_empty());
+        let bad = params(&serde_json::json!({
+            "sim": "rollover", "robot": "nao.urdf", "initial": "back", "physics": { "substeps": 0, "friction": -1.0 }
+        }));
+        let paths: Vec<Vec<String>> = Pso::validate(&bad).into_iter().map(|e| e.path).collect();
+        assert_eq!(paths, [["fitness", "physics", "friction"], ["fitness", "physics", "substeps"]]);
+        // Only the values set are written, so a field added later leaves these params' cache key alone.
+        let set = params(&serde_json::json!({
+            "sim": "rollover", "robot": "nao.urdf", "initial": "back", "physics": { "effort_scale": 2.0 }
+        }));
+        assert_eq!(serde_json::to_value(&set).unwrap()["fitness"]["physics"], serde_json::json!({ "effort_scale": 2.0 }));
+        // Even a `physics: {}` says a world, and only a simulated fitness has one.
+        let benchmark = params(&serde_json::json!({ "benchmark": "sphere", "physics": {} }));
+        let e = Pso::validate(&benchmark);
+        assert!(e.iter().any(|e| e.path == ["fitness", "physics"] && e.message.contains("world of a `sim` fitness")), "{e:?}");
+    }
 }

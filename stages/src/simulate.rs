@@ -1,6 +1,6 @@
 //! `simulate`: plays a servo trajectory on the robot in a physics simulation (rapier3d; `algo::sim` has the model:
 //! one multibody from the URDF, ground with friction, gravity −Z, a position motor per joint within the URDF's
-//! effort and speed limits, a fixed 200 Hz step) from a named initial pose, and records every link's pose over time.
+//! effort and speed limits, a fixed step, 200 Hz by default) from a named initial pose, and records every link's pose over time.
 //! Pure: the URDF arrives as a file the engine read, the trajectory as an input.
 //!
 //! Metrics: the torso's front axis at the end (`front_z_end`: +1 lying on the back, −1 on the front), its up axis
@@ -48,8 +48,8 @@ use std::collections::BTreeMap;
 
 pub struct Simulate;
 
-/// Params of `simulate`. The physics among them (`step_hz` to `hold_secs`) are a `sim` fitness of `pso`'s
-/// `physics:` ([`Physics`]).
+/// Params of `simulate`. `step_hz` to `hold_secs` are the world it plays in ([`Physics`]); a `sim` fitness of
+/// `pso` takes the same under `physics:`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
@@ -296,31 +296,58 @@ fn d_hold() -> f64 {
 #[serde(deny_unknown_fields)]
 pub struct Physics {
     /// Physics steps per second (default 200).
-    #[serde(default = "d_step")]
+    #[serde(default = "d_step", skip_serializing_if = "is_d_step")]
     pub step_hz: f64,
     /// Solver substeps per step (1 to 64, default 4).
-    #[serde(default = "d_substeps")]
+    #[serde(default = "d_substeps", skip_serializing_if = "is_default_substeps")]
     #[schemars(range(min = 1, max = 64))]
     pub substeps: usize,
     /// Motor stiffness and damping (defaults 1e5 and 1e3).
-    #[serde(default = "d_stiffness")]
+    #[serde(default = "d_stiffness", skip_serializing_if = "is_d_stiffness")]
     pub stiffness: f64,
-    #[serde(default = "d_damping")]
+    #[serde(default = "d_damping", skip_serializing_if = "is_d_damping")]
     pub damping: f64,
     /// `acceleration` (default) or `force`.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "is_acceleration")]
     pub motor: MotorModelParam,
     /// Factor on every joint's URDF effort (default 1).
-    #[serde(default = "d_one")]
+    #[serde(default = "d_one", skip_serializing_if = "is_one")]
     pub effort_scale: f64,
     /// Coulomb friction of every contact (default 0.8).
-    #[serde(default = "d_friction")]
+    #[serde(default = "d_friction", skip_serializing_if = "is_d_friction")]
     pub friction: f64,
     /// Seconds at the first posture before the motion (default 0.5) and at the last after it (1.0).
-    #[serde(default = "d_settle")]
+    #[serde(default = "d_settle", skip_serializing_if = "is_d_settle")]
     pub settle_secs: f64,
-    #[serde(default = "d_hold")]
+    #[serde(default = "d_hold", skip_serializing_if = "is_d_hold")]
     pub hold_secs: f64,
+}
+
+// A value at its default is left out of a `physics:` block's serialization, so that a field added later keeps the
+// cache keys of experiments that set others.
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_d_step(v: &f64) -> bool {
+    *v == d_step()
+}
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_d_stiffness(v: &f64) -> bool {
+    *v == d_stiffness()
+}
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_d_damping(v: &f64) -> bool {
+    *v == d_damping()
+}
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_d_friction(v: &f64) -> bool {
+    *v == d_friction()
+}
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_d_settle(v: &f64) -> bool {
+    *v == d_settle()
+}
+#[allow(clippy::trivially_copy_pass_by_ref, reason = "serde's skip_serializing_if passes a reference")]
+fn is_d_hold(v: &f64) -> bool {
+    *v == d_hold()
 }
 
 impl Default for Physics {
@@ -340,10 +367,6 @@ impl Default for Physics {
 }
 
 impl Physics {
-    pub(crate) fn is_default(&self) -> bool {
-        *self == Self::default()
-    }
-
     pub(crate) fn settings(&self) -> Settings {
         Settings {
             step_hz: self.step_hz,
@@ -742,6 +765,37 @@ fn figure(run: &Run, size: (u32, u32)) -> Charts {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_physics_of_simulate_carry_every_field_and_default_to_the_default_world() {
+        assert_eq!(Physics::default().settings(), Settings::default());
+        assert_eq!(serde_json::to_value(Physics::default()).unwrap(), serde_json::json!({}));
+        let p: Params = serde_json::from_value(serde_json::json!({
+            "robot": "nao.urdf", "initial": "back", "step_hz": 400.0, "substeps": 2, "stiffness": 5.0, "damping": 0.5,
+            "motor": "force", "effort_scale": 3.0, "friction": 0.4, "settle_secs": 0.25, "hold_secs": 2.0
+        }))
+        .unwrap();
+        let want = Physics {
+            step_hz: 400.0,
+            substeps: 2,
+            stiffness: 5.0,
+            damping: 0.5,
+            motor: MotorModelParam::Force,
+            effort_scale: 3.0,
+            friction: 0.4,
+            settle_secs: 0.25,
+            hold_secs: 2.0,
+        };
+        assert_eq!(p.physics(), want);
+        let s = p.settings();
+        assert_eq!(
+            (s.step_hz, s.substeps, s.stiffness, s.damping, s.force_based, s.effort_scale, s.friction, s.settle_secs, s.hold_secs),
+            (400.0, 2, 5.0, 0.5, true, 3.0, 0.4, 0.25, 2.0)
+        );
+        // The same world read as a `physics:` block, as a `sim` fitness of `pso` takes it.
+        let block: Physics = serde_json::from_value(serde_json::to_value(&want).unwrap()).unwrap();
+        assert_eq!(block.settings(), s);
+    }
 
     #[test]
     fn substeps_default_to_four_stay_out_of_the_params_hash_and_are_range_checked() {

@@ -86,7 +86,7 @@ set +e
 wait "$driver"
 code=$?
 set -e
-[ $code -ne 0 ] || fail "the run whose job $victim was cancelled exited 0"
+[ $code -ne 0 ] || { cat "$work/cancel.log"; fail "the run whose job $victim was cancelled exited 0"; }
 grep -q "job $victim" "$work/cancel.log" || { cat "$work/cancel.log"; fail "the cancelled job is not reported"; }
 [ ! -e slow.lock ] || fail "the cancelled run wrote a lock file"
 "$LFD" run slow.yaml --allow-commands --artifacts "$work/cancel" --executor slurm >"$work/rerun.log" 2>&1 || { cat "$work/rerun.log"; fail "the rerun after scancel"; }

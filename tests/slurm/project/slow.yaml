@@ -1,12 +1,14 @@
-# A search whose every candidate takes 3 s (a `command` fitness that sleeps), so that its jobs are surely running
-# when the Slurm tests cancel one (scancel) or interrupt the driver (Ctrl-C). Needs `--allow-commands`.
+# A search whose every candidate takes 8 s (a `command` fitness that sleeps), so that its jobs are surely running
+# when the Slurm tests cancel one (scancel) or interrupt the driver (Ctrl-C), even on a loaded machine (with 3 s,
+# a run whose job was cancelled once exited 0 under load: a job that ends before the scancel lands would do that).
+# Needs `--allow-commands`.
 name: slurm-slow
 seed: 5
 stages:
   search:
     kind: pso
     params:
-      fitness: { command: [sh, -c, 'while read -r line; do sleep 3; echo 0.5; done'], timeout_secs: 30 }
+      fitness: { command: [sh, -c, 'while read -r line; do sleep 8; echo 0.5; done'], timeout_secs: 30 }
       goal: minimize
       dims: 2
       lower: -1
