@@ -138,6 +138,11 @@ fn a_gait_the_legs_cannot_make_is_invalid_and_says_why() {
     assert!(!dir.path().join("artifacts/sim/walk/trajectory.json").exists());
 }
 
+/// An artifact of the experiment `sim` in the project `dir`, as JSON.
+fn artifact(dir: &Path, path: &str) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dir.join("artifacts/sim").join(path)).unwrap()).unwrap()
+}
+
 /// A swarm over keyframe postures, as `rollover-keyframes` runs it but small.
 fn keyframe_experiment(keyframes: &str, box_: &str) -> String {
     format!(
@@ -152,9 +157,7 @@ fn a_keyframe_search_is_rebuilt_as_the_motion_it_scored() {
     let dir = project(&keyframe_experiment(SMALL_KEYFRAMES, ""), "t,j.HeadYaw\n0,0\n");
     let out = lfd(dir.path(), &["run", "exp.yaml"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    let read = |path: &str| -> serde_json::Value {
-        serde_json::from_slice(&std::fs::read(dir.path().join("artifacts/sim").join(path)).unwrap()).unwrap()
-    };
+    let read = |path: &str| artifact(dir.path(), path);
     let result = read("pso/result.json");
     let best: Vec<f64> = serde_json::from_value(result["best"].clone()).unwrap();
     assert_eq!(best.len(), 6, "two keyframes of two angles, then two durations");
@@ -208,9 +211,7 @@ fn a_sim_fitness_scores_in_the_physics_it_is_given_and_a_replay_in_the_same_worl
     let dir = project(&yaml, "t,j.HeadYaw\n0,0\n");
     let out = lfd(dir.path(), &["run", "exp.yaml"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
-    let read = |path: &str| -> serde_json::Value {
-        serde_json::from_slice(&std::fs::read(dir.path().join("artifacts/sim").join(path)).unwrap()).unwrap()
-    };
+    let read = |path: &str| artifact(dir.path(), path);
     let best = read("pso/result.json")["best_fitness"].as_f64().unwrap();
     let same = read("replay/metrics.json")["values"]["rollover"].as_f64().unwrap();
     let default = read("replay_default/metrics.json")["values"]["rollover"].as_f64().unwrap();

@@ -465,7 +465,7 @@ fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness
                     robot,
                     initial: p.fitness.initial.unwrap_or(crate::algo::sim::InitialPose::Back),
                     score: p.fitness.sim.unwrap_or(crate::fitness::SimScore::Rollover),
-                    settings: p.fitness.physics.clone().unwrap_or_default().settings(),
+                    settings: p.fitness.physics.as_ref().map_or_else(crate::algo::sim::Settings::default, crate::simulate::Physics::settings),
                     gait,
                     keyframes,
                     reach: p.fitness.reach.clone(),
