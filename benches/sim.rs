@@ -2,7 +2,7 @@
 //! standing still and playing the roll-over demo, with multibody joints (what lfd uses) and with impulse joints
 //! (for comparison: their speed, how far their joints open, how well they track); and the report's 30-simulation
 //! PSO (`experiments/rollover-pso.yaml`) and a 12-particle swarm of the same search as the engine runs them at
-//! -j 1 and -j 2; and how the results and the speed move with the step and the solver's substeps (the hand-set
+//! -j 1 and -j 2 (three runs each: median and slowest, and the same results every time); and how the results and the speed move with the step and the solver's substeps (the hand-set
 //! walk of `walk-baseline` and the roll-over demo, against a 3,200 Hz reference). Run with `cargo bench --bench sim`.
 
 use pipeline::Registry;
@@ -12,6 +12,9 @@ use stages::types::ServoTrajectory;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
+
+/// Runs of each PSO bench at each thread count.
+const PSO_REPEATS: usize = 3;
 
 fn median(mut xs: Vec<Duration>) -> Duration {
     xs.sort();
@@ -76,22 +79,38 @@ fn main() {
     ] {
         let plan = pipeline::load(std::path::Path::new("experiments/rollover-pso.yaml"), &overrides, &registry)
             .expect("valid");
-        let mut secs = Vec::new();
-        for jobs in [1, 2] {
-            let ws = Workspace::new(dir.path().join(format!("{}-j{jobs}", overrides.len())));
-            let t = Instant::now();
-            let report = execute(&plan, &ws, &RunOptions::new(jobs, Arc::new(AtomicBool::new(false))), &Quiet);
-            let wall = t.elapsed();
-            let pso = plan.order().into_iter().find(|&n| plan.graph[n].stage_id == "pso").expect("pso stage");
-            let Outcome::Done(d) = &report.outcomes[pso.index()] else { panic!("{:?}", report.outcomes[pso.index()]) };
-            secs.push(d.duration.as_secs_f64());
-            println!(
-                "{label} at -j {jobs}: pso stage {:.2} s, whole run {:.2} s",
-                d.duration.as_secs_f64(),
-                wall.as_secs_f64()
-            );
+        // Each run in a fresh workspace (no cache), -j 1 and -j 2 taking turns so that a slow spell of the
+        // machine falls on both.
+        let mut secs = [Vec::new(), Vec::new()];
+        let mut first: Option<Vec<_>> = None;
+        for repeat in 0..PSO_REPEATS {
+            for (slot, jobs) in [1, 2].into_iter().enumerate() {
+                let ws = Workspace::new(dir.path().join(format!("{}-j{jobs}-{repeat}", overrides.len())));
+                let report = execute(&plan, &ws, &RunOptions::new(jobs, Arc::new(AtomicBool::new(false))), &Quiet);
+                let pso = plan.order().into_iter().find(|&n| plan.graph[n].stage_id == "pso").expect("pso stage");
+                let Outcome::Done(d) = &report.outcomes[pso.index()] else {
+                    panic!("{:?}", report.outcomes[pso.index()])
+                };
+                secs[slot].push(d.duration);
+                let hashes: Vec<_> = d.outputs.iter().map(|o| o.hash).collect();
+                assert_eq!(
+                    first.get_or_insert_with(|| hashes.clone()),
+                    &hashes,
+                    "{label}: -j {jobs} gave other results"
+                );
+                println!("{label} at -j {jobs}, run {}: pso stage {:.2} s", repeat + 1, d.duration.as_secs_f64());
+            }
         }
-        println!("{label}: -j 2 gives {:.2}x the throughput of -j 1", secs[0] / secs[1]);
+        let worst = |xs: &[Duration]| xs.iter().max().copied().unwrap_or_default().as_secs_f64();
+        let [one, two] = secs.map(|xs| (median(xs.clone()).as_secs_f64(), worst(&xs)));
+        println!(
+            "{label}: median {:.2} s at -j 1 (slowest {:.2}), {:.2} s at -j 2 (slowest {:.2}) over {PSO_REPEATS} runs",
+            one.0, one.1, two.0, two.1
+        );
+        println!(
+            "{label}: -j 2 gives {:.2}x the throughput of -j 1 (medians), the same results in every run",
+            one.0 / two.0
+        );
     }
 }
 

@@ -434,13 +434,27 @@ struct FarmRequest {
 fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness>), StageError> {
         let start: Option<ControlPoints> = ctx.input_opt("start")?;
         #[cfg(feature = "sim")]
-        let keyframe_box = keyframe_box(p, ctx)?;
+        let robot = match p.fitness.sim {
+            Some(_) => {
+                let name = p.fitness.robot.clone().unwrap_or_default();
+                let urdf = crate::simulate::urdf_text(ctx.files, &name)?;
+                let model = if p.fitness.walk.is_some() || p.fitness.keyframes.is_some() {
+                    Some(crate::algo::robot::parse_urdf(&urdf).map_err(|e| StageError::invalid(format!("`{name}`: {e}")))?)
+                } else {
+                    None
+                };
+                Some(SimRobot { name, urdf, model })
+            }
+            None => None,
+        };
+        #[cfg(feature = "sim")]
+        let keyframe_box = keyframe_box(p, robot.as_ref())?;
         #[cfg(not(feature = "sim"))]
-        let keyframe_box = None;
+        let (robot, keyframe_box): (Option<()>, _) = (None, None);
         let problem = Problem::new(p, start, keyframe_box)?;
-        let fitness: Box<dyn Fitness> = match (&p.fitness.benchmark, &p.fitness.command) {
-            (Some(b), _) => Box::new(*b),
-            (None, Some(argv)) => {
+        let fitness: Box<dyn Fitness> = match (&p.fitness.benchmark, &p.fitness.command, robot) {
+            (Some(b), _, _) => Box::new(*b),
+            (None, Some(argv), _) => {
                 if !ctx.commands_allowed() {
                     return Err(StageError::invalid(format!(
                         "the fitness runs a program (`{}`), and this run does not allow programs",
@@ -451,14 +465,7 @@ fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness
                 Box::new(CommandFitness::new(argv.clone(), Duration::from_secs_f64(p.fitness.timeout_secs), ctx.workdir()))
             }
             #[cfg(feature = "sim")]
-            (None, None) if p.fitness.sim.is_some() => {
-                let robot = p.fitness.robot.clone().unwrap_or_default();
-                let urdf = crate::simulate::urdf_text(ctx.files, &robot)?;
-                let model = if p.fitness.walk.is_some() || p.fitness.keyframes.is_some() {
-                    Some(crate::algo::robot::parse_urdf(&urdf).map_err(|e| StageError::invalid(format!("`{robot}`: {e}")))?)
-                } else {
-                    None
-                };
+            (None, None, Some(SimRobot { name: robot, urdf, model })) => {
                 let gait = p.fitness.walk.clone().zip(model.clone()).map(|(search, model)| crate::fitness::GaitSpace { search, model });
                 let keyframes = p.fitness.keyframes.clone().zip(model).map(|(search, model)| crate::fitness::KeyframeSpace { search, model });
                 Box::new(crate::fitness::SimFitness {
@@ -472,9 +479,18 @@ fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness
                     urdf,
                 })
             }
-            (None, None) => return Err(StageError::invalid("`fitness` names no function")),
+            (None, None, _) => return Err(StageError::invalid("`fitness` names no function")),
         };
     Ok((problem, fitness))
+}
+
+/// A simulated fitness's robot: its file as the experiment names it, the URDF's text, and for a walk or a keyframe
+/// search the parsed model (read once for the box and the fitness).
+#[cfg(feature = "sim")]
+struct SimRobot {
+    name: String,
+    urdf: String,
+    model: Option<crate::algo::robot::RobotModel>,
 }
 
 /// A box's lower and upper bounds.
@@ -482,14 +498,13 @@ type Bounds = (Vec<f64>, Vec<f64>);
 
 /// A keyframe search's box: the searched joints' limits on the fitness's robot, and the moves' durations.
 #[cfg(feature = "sim")]
-fn keyframe_box(p: &Params, ctx: &StageContext<'_>) -> Result<Option<Bounds>, StageError> {
-    let Some(k) = &p.fitness.keyframes else { return Ok(None) };
-    let robot = p.fitness.robot.clone().unwrap_or_default();
-    let model = crate::algo::robot::parse_urdf(&crate::simulate::urdf_text(ctx.files, &robot)?)
-        .map_err(|e| StageError::invalid(format!("`{robot}`: {e}")))?;
-    k.bounds(&model)
+fn keyframe_box(p: &Params, robot: Option<&SimRobot>) -> Result<Option<Bounds>, StageError> {
+    let (Some(k), Some(SimRobot { name, model: Some(model), .. })) = (&p.fitness.keyframes, robot) else {
+        return Ok(None);
+    };
+    k.bounds(model)
         .map(Some)
-        .map_err(|e| StageError::invalid(format!("`{robot}`: {e}")).with_hint("a keyframe search sets the Nao's motors"))
+        .map_err(|e| StageError::invalid(format!("`{name}`: {e}")).with_hint("a keyframe search sets the Nao's motors"))
 }
 
 /// What is searched: a box, a keyframe search's box, or control points around their demo values.
