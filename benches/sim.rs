@@ -81,16 +81,17 @@ fn main() {
             .expect("valid");
         // Each run in a fresh workspace (no cache), -j 1 and -j 2 taking turns so that a slow spell of the
         // machine falls on both.
+        let pso = plan.order().into_iter().find(|&n| plan.graph[n].stage_id == "pso").expect("pso stage");
         let mut secs = [Vec::new(), Vec::new()];
         let mut first: Option<Vec<_>> = None;
         for repeat in 0..PSO_REPEATS {
             for (slot, jobs) in [1, 2].into_iter().enumerate() {
                 let ws = Workspace::new(dir.path().join(format!("{}-j{jobs}-{repeat}", overrides.len())));
                 let report = execute(&plan, &ws, &RunOptions::new(jobs, Arc::new(AtomicBool::new(false))), &Quiet);
-                let pso = plan.order().into_iter().find(|&n| plan.graph[n].stage_id == "pso").expect("pso stage");
                 let Outcome::Done(d) = &report.outcomes[pso.index()] else {
                     panic!("{:?}", report.outcomes[pso.index()])
                 };
+                assert!(!d.hit, "{label}: a fresh workspace has no cache");
                 secs[slot].push(d.duration);
                 let hashes: Vec<_> = d.outputs.iter().map(|o| o.hash).collect();
                 assert_eq!(
@@ -101,8 +102,11 @@ fn main() {
                 println!("{label} at -j {jobs}, run {}: pso stage {:.2} s", repeat + 1, d.duration.as_secs_f64());
             }
         }
-        let worst = |xs: &[Duration]| xs.iter().max().copied().unwrap_or_default().as_secs_f64();
-        let [one, two] = secs.map(|xs| (median(xs.clone()).as_secs_f64(), worst(&xs)));
+        // (median, slowest) in seconds.
+        let [one, two] = secs.map(|xs| {
+            let slowest = xs.iter().max().copied().unwrap_or_default().as_secs_f64();
+            (median(xs).as_secs_f64(), slowest)
+        });
         println!(
             "{label}: median {:.2} s at -j 1 (slowest {:.2}), {:.2} s at -j 2 (slowest {:.2}) over {PSO_REPEATS} runs",
             one.0, one.1, two.0, two.1
