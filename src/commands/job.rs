@@ -98,6 +98,11 @@ pub fn run(registry: &Registry, file: &Path, index: Option<usize>) -> anyhow::Re
             result = TaskResult::bare(TaskStatus::Cancelled);
         }
     }
+    // A task that heard the signal before its result was written reports the stop even if it came back done
+    // (what it stored is complete and stays in the cache): a job cancelled mid-run fails its run.
+    if result.status == TaskStatus::Done && options.cancel.load(Ordering::SeqCst) {
+        result = TaskResult::bare(TaskStatus::Cancelled);
+    }
     // Stopped at (about) the time limit: that is the limit, not a person.
     let limit = Duration::from_secs(task.resources.time_minutes.max(1) * 60);
     if result.status == TaskStatus::Cancelled && started.elapsed() + Duration::from_secs(15) >= limit {

@@ -90,6 +90,9 @@ impl CommandFitness {
         let start = Instant::now();
         loop {
             match w.lines.recv_timeout(Duration::from_millis(50)) {
+                // An answer that comes once the run is stopping may be the signal's doing: a program whose
+                // `sleep` was killed by the same scancel goes on to print a value it never computed.
+                Ok(Ok(_)) if cancelled() => return Err(Answer::Bad("cancelled".into())),
                 Ok(Ok(line)) => return parse(&line, id).map_err(Answer::Bad),
                 Ok(Err(e)) => return Err(Answer::Bad(format!("cannot read the answer: {e}"))),
                 Err(RecvTimeoutError::Disconnected) => return Err(Answer::Gone(exit_text(w))),
@@ -237,6 +240,22 @@ fn parse(line: &str, id: usize) -> Result<f64, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
+
+    #[cfg(unix)]
+    #[test]
+    fn an_answer_that_comes_after_the_stop_is_not_taken() {
+        let argv = ["sh", "-c", "while read -r line; do echo 0.5; done"].map(str::to_owned).to_vec();
+        let fitness = CommandFitness::new(argv, Duration::from_secs(10), Path::new(env!("CARGO_MANIFEST_DIR")));
+        let x = [0.25];
+        let c = Candidate { id: 0, iteration: 0, particle: 0, x: &x, trajectory: None };
+        assert_eq!(fitness.evaluate(&c, &|| false).ok(), Some(0.5));
+        match fitness.evaluate(&c, &|| true) {
+            Err(Failure::Candidate(why)) => assert_eq!(why, "cancelled"),
+            Ok(f) => panic!("a stopped run took the answer {f}"),
+            Err(Failure::Fatal(e)) => panic!("{e}"),
+        }
+    }
 
     #[test]
     fn answers_are_read_strictly() {

@@ -1,6 +1,7 @@
 # A search whose every candidate takes 8 s (a `command` fitness that sleeps), so that its jobs are surely running
-# when the Slurm tests cancel one (scancel) or interrupt the driver (Ctrl-C), even on a loaded machine (with 3 s,
-# a run whose job was cancelled once exited 0 under load: a job that ends before the scancel lands would do that).
+# when the Slurm tests cancel one (scancel) or interrupt the driver (Ctrl-C), even on a loaded machine. The same
+# scancel kills the `sleep`, and the loop goes on to print 0.5: lfd must not take that answer (nor report the job
+# done).
 # Needs `--allow-commands`.
 name: slurm-slow
 seed: 5
