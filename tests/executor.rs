@@ -276,3 +276,20 @@ fn ctrl_c_cancels_every_job_the_run_submitted_and_exits_130() {
     assert_eq!(running_tasks(&state, 0), vec![], "jobs left running after Ctrl-C");
     assert!(!dir.path().join("slow.lock").exists());
 }
+
+#[cfg(unix)]
+#[test]
+fn a_fitness_answer_given_after_its_job_was_told_to_stop_fails_the_run() {
+    let dir = project();
+    // Each candidate's program signals its `lfd job` (as scancel would) and answers at once, as a loop whose
+    // `sleep` the same scancel killed goes on to print a value it never computed.
+    let late = "name: slurm-late\nseed: 5\nstages:\n  search:\n    kind: pso\n    params:\n      fitness: { command: [sh, -c, 'while read -r line; do kill -TERM $PPID; echo 0.5; done'], timeout_secs: 30 }\n      goal: minimize\n      dims: 2\n      lower: -1\n      upper: 1\n      particles: 2\n      iterations: 1\n";
+    std::fs::write(dir.path().join("late.yaml"), late).unwrap();
+    let state = dir.path().join("fake-slurm");
+    let args = ["run", "late.yaml", "--allow-commands", "--artifacts", "cluster", "--executor", "slurm"];
+    let out = lfd(dir.path(), &args, Some(&state));
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    assert!(t.contains("was cancelled outside this run"), "{t}");
+    assert!(!dir.path().join("late.lock").exists(), "a cancelled run wrote a lock file");
+}
