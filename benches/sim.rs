@@ -2,8 +2,9 @@
 //! standing still and playing the roll-over demo, with multibody joints (what lfd uses) and with impulse joints
 //! (for comparison: their speed, how far their joints open, how well they track); and the report's 30-simulation
 //! PSO (`experiments/rollover-pso.yaml`) and a 12-particle swarm of the same search as the engine runs them at
-//! -j 1 and -j 2 (three runs each: median and slowest, and the same results every time); and how the results and the speed move with the step and the solver's substeps (the hand-set
-//! walk of `walk-baseline` and the roll-over demo, against a 3,200 Hz reference). Run with `cargo bench --bench sim`.
+//! -j 1 and -j 2 (three runs each: median and slowest, and the same results every time); and how the results and
+//! the speed move with the step and the solver's substeps (the hand-set walk of `walk-baseline` and the roll-over
+//! demo, against a 3,200 Hz reference). Run with `cargo bench --bench sim`.
 
 use pipeline::Registry;
 use pipeline::exec::{Outcome, Quiet, RunOptions, Workspace, execute};

@@ -283,7 +283,20 @@ fn a_fitness_answer_given_after_its_job_was_told_to_stop_fails_the_run() {
     let dir = project();
     // Each candidate's program signals its `lfd job` (as scancel would) and answers at once, as a loop whose
     // `sleep` the same scancel killed goes on to print a value it never computed.
-    let late = "name: slurm-late\nseed: 5\nstages:\n  search:\n    kind: pso\n    params:\n      fitness: { command: [sh, -c, 'while read -r line; do kill -TERM $PPID; echo 0.5; done'], timeout_secs: 30 }\n      goal: minimize\n      dims: 2\n      lower: -1\n      upper: 1\n      particles: 2\n      iterations: 1\n";
+    let late = r"name: slurm-late
+seed: 5
+stages:
+  search:
+    kind: pso
+    params:
+      fitness: { command: [sh, -c, 'while read -r line; do kill -TERM $PPID; echo 0.5; done'], timeout_secs: 30 }
+      goal: minimize
+      dims: 2
+      lower: -1
+      upper: 1
+      particles: 2
+      iterations: 1
+";
     std::fs::write(dir.path().join("late.yaml"), late).unwrap();
     let state = dir.path().join("fake-slurm");
     let args = ["run", "late.yaml", "--allow-commands", "--artifacts", "cluster", "--executor", "slurm"];
