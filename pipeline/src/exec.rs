@@ -106,6 +106,9 @@ pub struct Report {
     /// The plan's label of each instance, in the same order.
     pub labels: Vec<String>,
     pub wall: Duration,
+    /// Why the run's files could not be made durable (a failed fsync: the disk is failing or full), if they could
+    /// not. They are published and readable; a power failure could still lose them.
+    pub unsynced: Option<String>,
 }
 
 impl Report {
@@ -280,13 +283,12 @@ pub fn execute(plan: &Plan<'_>, ws: &Workspace, options: &RunOptions, observer: 
         }
     }
     let outcomes = shared.sched.into_inner().map_or_else(|p| p.into_inner().outcomes, |s| s.outcomes);
-    if let Err(e) = syncs.finish() {
-        observer.warn(&format!("the run's results may not survive a power failure: {e}"));
-    }
+    let unsynced = syncs.finish().err();
     Report {
         outcomes: outcomes.into_iter().map(|o| o.unwrap_or(Outcome::Cancelled)).collect(),
         labels: plan.graph.node_indices().map(|n| plan.label(n)).collect(),
         wall: start.elapsed(),
+        unsynced,
     }
 }
 

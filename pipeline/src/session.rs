@@ -65,7 +65,13 @@ pub fn failures(plan: &Plan<'_>, report: &Report) -> Vec<Failure> {
 
 /// The worst way the report ended.
 pub fn exit_of(report: &Report) -> Exit {
-    let mut exit = if report.cancelled() { Exit::Interrupted } else { Exit::Ok };
+    let mut exit = if report.unsynced.is_some() {
+        Exit::Io
+    } else if report.cancelled() {
+        Exit::Interrupted
+    } else {
+        Exit::Ok
+    };
     for o in &report.outcomes {
         if let Outcome::Failed(e) | Outcome::CheckFailed(_, e) = o {
             let this = if e.is_invalid() {
@@ -197,4 +203,25 @@ fn temps_outside_cache(ws: &Workspace) -> Vec<PathBuf> {
     }
     temps.sort();
     temps
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    fn report(outcomes: Vec<Outcome>, unsynced: Option<&str>) -> Report {
+        let labels = (0..outcomes.len()).map(|i| format!("s{i}")).collect();
+        Report { outcomes, labels, wall: Duration::ZERO, unsynced: unsynced.map(str::to_owned) }
+    }
+
+    #[test]
+    fn a_sync_the_disk_refused_is_an_io_exit_unless_something_worse_happened() {
+        assert_eq!(exit_of(&report(vec![], None)), Exit::Ok);
+        assert_eq!(exit_of(&report(vec![], Some("cannot sync `x`: EIO"))), Exit::Io);
+        assert_eq!(exit_of(&report(vec![Outcome::Cancelled], Some("EIO"))), Exit::Io);
+        let invalid = Outcome::Failed(StageError::invalid("bad"));
+        assert_eq!(exit_of(&report(vec![invalid], Some("EIO"))), Exit::Invalid);
+        assert_eq!(exit_of(&report(vec![Outcome::Failed(StageError::new("x"))], None)), Exit::Failed);
+    }
 }

@@ -61,6 +61,10 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
         ..RunOptions::new(jobs, Arc::new(AtomicBool::new(false)))
     };
     let report = session::run(&plan, &scratch, &options, &Progress::new()).report;
+    // The scratch workspace is removed at the end (kept only with `--keep`): its durability decides no result.
+    if let Some(e) = &report.unsynced {
+        say!("warning: the disk did not confirm that this check's results are stored ({e})");
+    }
     if !report.succeeded() {
         super::print_failures(&session::failures(&plan, &report));
         cleanup(o.keep, &temp);

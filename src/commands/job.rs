@@ -90,17 +90,13 @@ pub fn run(registry: &Registry, file: &Path, index: Option<usize>) -> anyhow::Re
     let reporter = LogLines { last: Mutex::new(None) };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let mut result = pool.install(|| serve_task(&plan, &ws, &options, task, &reporter));
-    // A fitness program may die of the signal a moment before this process hears of it: a failure followed at
-    // once by the signal was the signal.
+    // A task that heard the signal before its result was written reports the stop, whatever it came back with: a
+    // job cancelled mid-run fails its run (what a done task stored is complete and stays in the cache). A fitness
+    // program may die of the signal a moment before this process hears of it, so a failure waits a moment first.
     if !matches!(result.status, TaskStatus::Done | TaskStatus::Cancelled) {
         std::thread::sleep(Duration::from_millis(500));
-        if options.cancel.load(Ordering::SeqCst) {
-            result = TaskResult::bare(TaskStatus::Cancelled);
-        }
     }
-    // A task that heard the signal before its result was written reports the stop even if it came back done
-    // (what it stored is complete and stays in the cache): a job cancelled mid-run fails its run.
-    if result.status == TaskStatus::Done && options.cancel.load(Ordering::SeqCst) {
+    if result.status != TaskStatus::Cancelled && options.cancel.load(Ordering::SeqCst) {
         result = TaskResult::bare(TaskStatus::Cancelled);
     }
     // Stopped at (about) the time limit: that is the limit, not a person.

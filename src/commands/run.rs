@@ -95,6 +95,12 @@ pub fn run(
         format_duration(report.wall),
         ws.outputs_dir(&plan.output_name()).display()
     );
+    if let Some(e) = &report.unsynced {
+        say!(
+            "error: the results are in place, but the disk did not confirm that they are stored ({e}); a power \
+             failure could lose them. Hint: check the disk (free space, `dmesg`); a rerun recomputes only what is lost"
+        );
+    }
     if report.succeeded() && exp.set.is_empty() {
         let lock_path = pipeline::lock::lock_path(&exp.experiment);
         match session::write_lock(&plan, &report, ws, &exp.experiment) {
