@@ -2,8 +2,8 @@
 # How often does a keyframe search find a roll-over, and one that survives perturbed worlds? rollover-keyframes is
 # one search with one seed; this is the same search (three keyframe postures of 14 joints and the moves'
 # durations, fitness = rollover) with a fifth of its budget, 24 particles x 5 iterations (120 simulations), for
-# seeds 1 to 5. Each best motion is rebuilt and replayed in 8 perturbed worlds (friction +-20 %, motor gains
-# +-20 %, link masses +-10 %) drawn from its seed. Success: rollover >= 0.9. (`lfd table
+# seeds 1 to 5. Of each search the most robust of its 6 best particles' bests is picked (`pick`), rebuilt and
+# replayed in 8 perturbed worlds (friction +-20 %, motor gains +-20 %, link masses +-10 %) drawn from its seed. Success: rollover >= 0.9. (`lfd table
 # experiments/rollover-keyframes-seeds.yaml`)
 name: rollover-keyframes-seeds
 description: The keyframe roll-over search over 5 seeds with 120 simulations each; each best re-scored in 8 perturbed worlds
@@ -52,9 +52,19 @@ stages:
       goal: maximize
       particles: 24
       iterations: 5
+  # The search's best often holds only in the world it was scored in: the 6 best particles' bests are re-scored
+  # in 8 perturbed worlds of this stage's own seed, and the one that succeeds in the most goes on. The replay
+  # below scores the pick on worlds of another seed, which it was not chosen on.
+  pick:
+    kind: pick
+    inputs: { search: pso/result }
+    params:
+      robot: robots/nao.urdf
+      candidates: 6
+      robustness: { score: rollover, success: 0.9, worlds: 8 }
   roll:
     kind: keyframes
-    inputs: { robot: robot/robot, best: pso/result }
+    inputs: { robot: robot/robot, best: pick/result }
   replay:
     kind: simulate
     inputs: { trajectory: roll/trajectory }

@@ -519,26 +519,38 @@ fn the_keyframe_rollover_claims_are_the_locked_result() {
     assert!(readme.contains(&claim), "README lacks `{claim}`");
 }
 
-/// The README's `rollover-keyframes-seeds` row is its locked result: each seed's best and its perturbed worlds.
+/// The README's `rollover-keyframes-seeds` row is its locked result: each seed's best, the pick, and the pick's
+/// perturbed worlds.
 #[test]
 fn the_keyframe_seed_row_in_the_readme_is_the_locked_result() {
     let readme = std::fs::read_to_string("README.md").unwrap();
     let file = "experiments/rollover-keyframes-seeds.lock";
     let seeds: Vec<u32> = (1..=5).collect();
     let best: Vec<f64> = seeds.iter().map(|s| locked(file, &format!("pso [seed={s}]"))["best"]).collect();
+    let picks: Vec<BTreeMap<String, f64>> = seeds.iter().map(|s| locked(file, &format!("pick [seed={s}]"))).collect();
     let replays: Vec<BTreeMap<String, f64>> =
         seeds.iter().map(|s| locked(file, &format!("replay [seed={s}]"))).collect();
-    for (b, r) in best.iter().zip(&replays) {
-        assert_eq!(*b, r["rollover"], "each replay scores what its swarm found");
+    let mut picked = Vec::new();
+    for ((b, p), r) in best.iter().zip(&picks).zip(&replays) {
+        assert_eq!(p["search.best_fitness"], *b);
+        // With no candidate at 0.9 the search's best goes on; each replay scores what was passed on.
+        let passed = if p["candidates"] > 0.0 { p["pick.fitness"] } else { *b };
+        assert_eq!(passed, r["rollover"], "each replay scores the pick");
+        picked.push(passed);
     }
     let mut sorted = best.clone();
     sorted.sort_by(f64::total_cmp);
-    let by_seed = best.iter().map(|b| format!("{b:.3}")).collect::<Vec<_>>().join(", ");
+    let list = |v: &[f64]| v.iter().map(|b| format!("{b:.3}")).collect::<Vec<_>>().join(", ");
+    let and = |v: Vec<String>| format!("{} and {}", v[..v.len() - 1].join(", "), v[v.len() - 1]);
     let rolled = best.iter().filter(|b| **b >= 0.9).count();
-    let worlds: Vec<String> = replays.iter().map(|r| format!("{}", (r["robust.success_rate"] * 8.0).round())).collect();
+    let candidates = and(picks.iter().map(|p| format!("{}", p["candidates"])).collect());
+    let worlds = and(replays.iter().map(|r| format!("{}", (r["robust.success_rate"] * 8.0).round())).collect());
     let claim = format!(
-        "best `rollover` by seed {by_seed} (median {:.3}, worst {:.3}), so {rolled} of 5 seeds rolls over (≥ 0.9); in its 8 perturbed worlds each seed's best rolls over in {}, {}, {}, {} and {}",
-        sorted[2], sorted[0], worlds[0], worlds[1], worlds[2], worlds[3], worlds[4]
+        "best `rollover` by seed {} (median {:.3}, worst {:.3}), so {rolled} of 5 seeds rolls over (≥ 0.9); `pick` passes on {} ({candidates} candidates at 0.9), which roll over in {worlds} of the replay's 8 perturbed worlds",
+        list(&best),
+        sorted[2],
+        sorted[0],
+        list(&picked)
     );
     assert!(readme.contains(&claim), "README lacks `{claim}`");
 }

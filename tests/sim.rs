@@ -1,6 +1,7 @@
 //! The simulator end to end: a trajectory naming a joint the robot lacks is an exit-2 error naming it, a swarm
 //! scored by simulation is bit-identical at -j 1 and -j 2, a swarm over keyframe postures is rebuilt as the
-//! motion it scored, and a sim fitness scores in the physics it is given.
+//! motion it scored, `pick` takes the particle's best that holds in the most perturbed worlds, and a sim fitness
+//! scores in the physics it is given.
 
 mod browser;
 mod common;
@@ -172,6 +173,55 @@ fn a_keyframe_search_is_rebuilt_as_the_motion_it_scored() {
     assert_eq!(named, best.iter().map(|v| Some(*v)).collect::<Vec<_>>());
     // The replayed motion is the one the swarm scored.
     assert_eq!(read("replay/metrics.json")["values"]["rollover"].as_f64(), result["best_fitness"].as_f64());
+}
+
+#[test]
+fn a_pick_is_a_particles_best_that_holds_in_the_most_perturbed_worlds_and_names_a_wrong_robot() {
+    // Success at 0 (every roll-over score reaches it): each candidate succeeds in every world, so the higher worst
+    // score decides, as the tie-break says.
+    let pick = "  pick:\n    kind: pick\n    inputs: { search: pso/result }\n    params: { robot: ROBOT, candidates: 3, robustness: { score: rollover, success: 0, worlds: 2 } }\n";
+    let yaml = keyframe_experiment(SMALL_KEYFRAMES, "").replace("particles: 2", "particles: 3")
+        + &pick.replace("ROBOT", "nao.urdf");
+    let dir = project(&yaml, "t,j.HeadYaw\n0,0\n");
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let search = artifact(dir.path(), "pso/result.json");
+    let picked = artifact(dir.path(), "pick/result.json");
+    let m = &artifact(dir.path(), "pick/metrics.json")["values"];
+    assert_eq!(m["candidates"].as_f64(), Some(3.0), "{m}");
+    // The candidates are the three particles' bests, best first, with the fitness the search logged.
+    let log = search["log"].as_array().unwrap();
+    let best_of = |p: u64| {
+        log.iter()
+            .filter(|e| e["particle"].as_u64() == Some(p))
+            .max_by(|a, b| a["fitness"].as_f64().unwrap().total_cmp(&b["fitness"].as_f64().unwrap()))
+            .unwrap()
+    };
+    let mut bests: Vec<&serde_json::Value> = (0..3).map(best_of).collect();
+    bests.sort_by(|a, b| b["fitness"].as_f64().unwrap().total_cmp(&a["fitness"].as_f64().unwrap()));
+    for (k, e) in bests.iter().enumerate() {
+        assert_eq!(m[format!("cand{k}.fitness")].as_f64(), e["fitness"].as_f64(), "{m}");
+        assert_eq!(m[format!("cand{k}.success_rate")].as_f64(), Some(1.0), "{m}");
+    }
+    assert_eq!(m["cand0.fitness"].as_f64(), search["best_fitness"].as_f64());
+    // The pick has the highest worst score, and the result carries its vector and fitness; the rest is the search's.
+    let rank = m["pick.rank"].as_f64().unwrap() as usize;
+    let worst = |k: usize| m[format!("cand{k}.worst")].as_f64().unwrap();
+    assert!((0..3).all(|k| worst(k) <= worst(rank)), "{m}");
+    assert_eq!(picked["best"], bests[rank]["x"]);
+    assert_eq!(picked["best_fitness"], bests[rank]["fitness"]);
+    assert_eq!(picked["log"], search["log"]);
+    // The same pick on another robot file is refused, naming both.
+    std::fs::copy(dir.path().join("nao.urdf"), dir.path().join("other.urdf")).unwrap();
+    let yaml = yaml.replace("params: { robot: nao.urdf, candidates", "params: { robot: other.urdf, candidates");
+    std::fs::write(dir.path().join("exp.yaml"), yaml).unwrap();
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("`robot` is `other.urdf`, and the search was scored on `nao.urdf`"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 #[test]

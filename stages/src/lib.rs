@@ -86,4 +86,6 @@ stage_kinds! {
     export_servo_text::ExportServoText,
     #[cfg(feature = "sim")]
     simulate::Simulate,
+    #[cfg(feature = "sim")]
+    pick::Pick,
 }

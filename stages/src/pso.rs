@@ -465,23 +465,33 @@ fn setup(p: &Params, ctx: &StageContext<'_>) -> Result<(Problem, Box<dyn Fitness
                 Box::new(CommandFitness::new(argv.clone(), Duration::from_secs_f64(p.fitness.timeout_secs), ctx.workdir()))
             }
             #[cfg(feature = "sim")]
-            (None, None, Some(SimRobot { name: robot, urdf, model })) => {
-                let gait = p.fitness.walk.clone().zip(model.clone()).map(|(search, model)| crate::fitness::GaitSpace { search, model });
-                let keyframes = p.fitness.keyframes.clone().zip(model).map(|(search, model)| crate::fitness::KeyframeSpace { search, model });
-                Box::new(crate::fitness::SimFitness {
-                    robot,
-                    initial: p.fitness.initial.unwrap_or(crate::algo::sim::InitialPose::Back),
-                    score: p.fitness.sim.unwrap_or(crate::fitness::SimScore::Rollover),
-                    settings: p.fitness.physics.as_ref().map_or_else(crate::algo::sim::Settings::default, crate::simulate::Physics::settings),
-                    gait,
-                    keyframes,
-                    reach: p.fitness.reach.clone(),
-                    urdf,
-                })
-            }
+            (None, None, Some(SimRobot { name, urdf, model })) => Box::new(sim_fitness(&p.fitness, name, urdf, model)),
             (None, None, _) => return Err(StageError::invalid("`fitness` names no function")),
         };
     Ok((problem, fitness))
+}
+
+/// The simulated fitness of `spec` on the robot `name` (its URDF text, and for a walk or a keyframe search its parsed
+/// model): what `pso` scores with, and what `pick` re-scores the same candidates with.
+#[cfg(feature = "sim")]
+pub(crate) fn sim_fitness(
+    spec: &FitnessSpec,
+    name: String,
+    urdf: String,
+    model: Option<crate::algo::robot::RobotModel>,
+) -> crate::fitness::SimFitness {
+    let gait = spec.walk.clone().zip(model.clone()).map(|(search, model)| crate::fitness::GaitSpace { search, model });
+    let keyframes = spec.keyframes.clone().zip(model).map(|(search, model)| crate::fitness::KeyframeSpace { search, model });
+    crate::fitness::SimFitness {
+        robot: name,
+        initial: spec.initial.unwrap_or(crate::algo::sim::InitialPose::Back),
+        score: spec.sim.unwrap_or(crate::fitness::SimScore::Rollover),
+        settings: spec.physics.as_ref().map_or_else(crate::algo::sim::Settings::default, crate::simulate::Physics::settings),
+        gait,
+        keyframes,
+        reach: spec.reach.clone(),
+        urdf,
+    }
 }
 
 /// A simulated fitness's robot: its file as the experiment names it, the URDF's text, and for a walk or a keyframe

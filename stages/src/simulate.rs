@@ -430,20 +430,7 @@ impl Params {
         let mut e = self.physics().check(at);
         let path = |k: &'static str| -> Vec<&str> { at.iter().copied().chain([k]).collect() };
         if let Some(r) = &self.robustness {
-            if !(1..=1000).contains(&r.worlds) {
-                e.push(ParamError::new(&path("robustness"), format!("`robustness.worlds` must be in 1..=1000, got {}", r.worlds)));
-            }
-            for (k, v) in [("friction", r.friction), ("gains", r.gains), ("masses", r.masses)] {
-                if !(v.is_finite() && (0.0..0.9).contains(&v)) {
-                    e.push(ParamError::new(&path("robustness"), format!("`robustness.{k}` must be a fraction in [0, 0.9), got {v}")));
-                }
-            }
-            if !r.success.is_finite() {
-                e.push(ParamError::new(&path("robustness"), "`robustness.success` must be finite"));
-            }
-            if !(r.slope_deg.is_finite() && (0.0..=30.0).contains(&r.slope_deg)) {
-                e.push(ParamError::new(&path("robustness"), format!("`robustness.slope_deg` must be in [0, 30], got {}", r.slope_deg)));
-            }
+            e.extend(r.check(&path("robustness")));
         }
         let walk_at: Vec<&str> = at.iter().copied().chain(["walk_score"]).collect();
         e.extend(self.walk_score.check(&walk_at));
@@ -552,8 +539,28 @@ impl TypedStage for Simulate {
 }
 
 impl Robustness {
+    /// The range errors of its fields, at `at` (the `robustness` block's path).
+    pub(crate) fn check(&self, at: &[&str]) -> Vec<ParamError> {
+        let mut e = Vec::new();
+        if !(1..=1000).contains(&self.worlds) {
+            e.push(ParamError::new(at, format!("`robustness.worlds` must be in 1..=1000, got {}", self.worlds)));
+        }
+        for (k, v) in [("friction", self.friction), ("gains", self.gains), ("masses", self.masses)] {
+            if !(v.is_finite() && (0.0..0.9).contains(&v)) {
+                e.push(ParamError::new(at, format!("`robustness.{k}` must be a fraction in [0, 0.9), got {v}")));
+            }
+        }
+        if !self.success.is_finite() {
+            e.push(ParamError::new(at, "`robustness.success` must be finite"));
+        }
+        if !(self.slope_deg.is_finite() && (0.0..=30.0).contains(&self.slope_deg)) {
+            e.push(ParamError::new(at, format!("`robustness.slope_deg` must be in [0, 30], got {}", self.slope_deg)));
+        }
+        e
+    }
+
     /// How far the perturbed worlds stray from the nominal one.
-    fn perturbation(&self) -> Perturbation {
+    pub(crate) fn perturbation(&self) -> Perturbation {
         Perturbation { friction: self.friction, gains: self.gains, masses: self.masses, slope_deg: self.slope_deg }
     }
 }
@@ -570,7 +577,7 @@ fn quantile(v: &[f64], q: f64) -> f64 {
     if i + 1 < v.len() { v[i] + f * (v[i + 1] - v[i]) } else { v[i] }
 }
 
-fn median(v: &[f64]) -> f64 {
+pub(crate) fn median(v: &[f64]) -> f64 {
     let mut v = v.to_vec();
     v.sort_by(f64::total_cmp);
     let n = v.len();

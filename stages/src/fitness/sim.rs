@@ -81,8 +81,9 @@ pub(crate) struct SimFitness {
     pub reach: Option<crate::simulate::ReachTarget>,
 }
 
-impl Fitness for SimFitness {
-    fn evaluate(&self, c: &Candidate<'_>, _: &(dyn Fn() -> bool + Sync)) -> Result<f64, Failure> {
+impl SimFitness {
+    /// The candidate's motion played in the world `settings` (the fitness's own, or a perturbed copy).
+    pub(crate) fn run_in(&self, c: &Candidate<'_>, settings: &Settings) -> Result<crate::algo::sim::Run, Failure> {
         let walked;
         let t = match (&self.gait, &self.keyframes, c.trajectory) {
             (None, Some(k), _) => {
@@ -107,13 +108,29 @@ impl Fitness for SimFitness {
                 ));
             }
         };
-        let walk = self.gait.as_ref().map(|g| g.search.score.clone()).unwrap_or_default();
-        let scoring = Scoring { walk: &walk, reach: self.reach.as_ref() };
-        match simulate(&self.urdf, t, self.initial, &self.settings) {
-            Ok(run) => score(self.score, &run, &scoring).map_err(Failure::Fatal),
+        match simulate(&self.urdf, t, self.initial, settings) {
+            Ok(run) => Ok(run),
             Err(e @ SimError::Unstable { .. }) => Err(Failure::Candidate(e.to_string())),
             Err(e) => Err(Failure::Fatal(crate::simulate::sim_error(&e, &self.robot))),
         }
+    }
+
+    /// A run's `s` score, with this fitness's walk scoring and point to reach.
+    pub(crate) fn score_of(&self, s: Score, run: &crate::algo::sim::Run) -> Result<f64, StageError> {
+        let walk = self.gait.as_ref().map(|g| g.search.score.clone()).unwrap_or_default();
+        score(s, run, &Scoring { walk: &walk, reach: self.reach.as_ref() })
+    }
+
+    /// Whether a candidate is a vector alone (keyframes, a walk), not control points that need the search's start.
+    pub(crate) fn self_contained(&self) -> bool {
+        self.gait.is_some() || self.keyframes.is_some()
+    }
+}
+
+impl Fitness for SimFitness {
+    fn evaluate(&self, c: &Candidate<'_>, _: &(dyn Fn() -> bool + Sync)) -> Result<f64, Failure> {
+        let run = self.run_in(c, &self.settings)?;
+        self.score_of(self.score, &run).map_err(Failure::Fatal)
     }
     fn expensive(&self) -> bool {
         true

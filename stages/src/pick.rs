@@ -1,0 +1,327 @@
+//! `pick`: the most robust of a simulated `pso` search's best candidates. The best of one search is often a motion
+//! that works only in the exact world it was scored in, while another particle's best, nearly as good there, holds
+//! in perturbed ones. This stage takes each particle's best evaluation from the search's log, the `candidates`
+//! best of them (by the search's fitness), replays each in `robustness.worlds` perturbed worlds (friction, motor
+//! gains and link masses scaled as `simulate`'s `robustness` does, drawn from this stage's seed) and gives the
+//! search's result back with `best` set to the candidate that succeeds in the most worlds (ties: the higher worst
+//! score, then the higher median, then the better search fitness). Its worlds are drawn from its own seed, so a
+//! `simulate` with `robustness` after it checks the pick on worlds it was not chosen on.
+//!
+//! Each candidate is first replayed in the search's own world, and its score must equal the one in the log bit for
+//! bit: a `robot` other than the search's is an error, not a silent re-scoring of another robot. The candidates
+//! must be vectors alone (a `keyframes` or `walk` search); control points need the search's start. With the
+//! search's own score, a particle's best that does not reach `success` in the search's world is no candidate; when
+//! none does, the search's result goes on unchanged. Pure.
+//!
+//! ```yaml
+//! pick:
+//!   kind: pick
+//!   inputs: { search: pso/result }
+//!   params:
+//!     robot: robots/nao.urdf
+//!     candidates: 6
+//!     robustness: { score: rollover, success: 0.9, worlds: 8 }
+//! ```
+
+use crate::fitness::{Candidate, Failure};
+use crate::simulate::Robustness;
+use crate::typed::TypedStage;
+use crate::types::{Metrics, PsoResult};
+use pipeline::{ParamError, Port, Resources, StageContext, StageError};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use std::cmp::Ordering;
+
+pub struct Pick;
+
+/// Params of `pick`.
+#[derive(Clone, Debug, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// The search's robot (its URDF, relative to the experiment): the one its `fitness.robot` names.
+    pub robot: String,
+    /// How many particles' bests are re-scored (1 to 100, default 6).
+    #[serde(default = "d_candidates")]
+    #[schemars(range(min = 1, max = 100))]
+    pub candidates: usize,
+    /// The perturbed worlds and what counts as a success in one (`simulate`'s `robustness`).
+    pub robustness: Robustness,
+}
+
+fn d_candidates() -> usize {
+    6
+}
+
+/// One re-scored candidate.
+#[derive(Clone, Debug)]
+struct Scored {
+    /// Its place in the search's log.
+    entry: usize,
+    fitness: f64,
+    successes: usize,
+    worst: f64,
+    median: f64,
+}
+
+impl TypedStage for Pick {
+    type Params = Params;
+    const KIND: &'static str = "pick";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str = "The candidate of a simulated `pso` search that holds in the most perturbed worlds";
+    const INPUTS: &'static [Port] =
+        &[Port::new::<PsoResult>("search", "the `result` of a `pso` with a `sim` fitness over keyframes or a walk")];
+    const OUTPUTS: &'static [Port] = &[
+        Port::new::<PsoResult>("result", "the search's result with `best` set to the pick"),
+        Port::new::<Metrics>(
+            "metrics",
+            "the pick's rank, success rate, worst and median score, and each candidate's (`candK.*`)",
+        ),
+    ];
+
+    /// The replays run in parallel: a core each, up to 8.
+    fn resources(p: &Params) -> Resources {
+        let runs = p.candidates * (p.robustness.worlds + 1);
+        Resources { cores: u32::try_from(runs.clamp(1, 8)).unwrap_or(8), memory_mb: 2048, time_minutes: 60 }
+    }
+
+    fn files(p: &Params) -> Vec<String> {
+        vec![p.robot.clone()]
+    }
+
+    fn randomized(_: &Params) -> bool {
+        true
+    }
+
+    fn validate(p: &Params) -> Vec<ParamError> {
+        let mut e = p.robustness.check(&["robustness"]);
+        if !(1..=100).contains(&p.candidates) {
+            e.push(ParamError::new(&["candidates"], format!("`candidates` must be in 1..=100, got {}", p.candidates)));
+        }
+        e
+    }
+
+    fn compute(p: &Params, ctx: &StageContext<'_>) -> Result<(), StageError> {
+        let search: PsoResult = ctx.input("search")?;
+        let spec: crate::pso::FitnessSpec = serde_json::from_value(search.fitness.clone())
+            .map_err(|e| StageError::invalid(format!("the `pso` result's fitness does not read: {e}")))?;
+        if spec.sim.is_none() {
+            return Err(not_simulated());
+        }
+        if spec.robot.as_deref() != Some(p.robot.as_str()) {
+            return Err(StageError::invalid(format!(
+                "`robot` is `{}`, and the search was scored on `{}`",
+                p.robot,
+                spec.robot.as_deref().unwrap_or("no robot")
+            ))
+            .with_hint("give `pick` the URDF the `pso` fitness names"));
+        }
+        let urdf = crate::simulate::urdf_text(ctx.files, &p.robot)?;
+        let model = crate::algo::robot::parse_urdf(&urdf)
+            .map_err(|e| StageError::invalid(format!("`{}`: {e}", p.robot)))?;
+        let fitness = crate::pso::sim_fitness(&spec, p.robot.clone(), urdf, Some(model));
+        if !fitness.self_contained() {
+            return Err(StageError::invalid("`pick` re-scores keyframe and walk searches; this one is over control points")
+                .with_hint("a control point candidate rebuilds its motion from the search's start, which `pick` does not have"));
+        }
+        let maximize = search.goal == "maximize";
+        // Scored as the search was, a candidate that fails in the search's own world is not worth replaying in
+        // others: only those that reach `success` there are candidates. None may: the search's best goes on.
+        let floor = (p.robustness.score == fitness.score).then_some(p.robustness.success);
+        let entries = candidates(&search, maximize, p.candidates, floor);
+        if entries.is_empty() {
+            if floor.is_none() || !search.best_fitness.is_finite() {
+                return Err(StageError::new("the search has no successful evaluation to pick from"));
+            }
+            let values = [("candidates".to_owned(), 0.0), ("search.best_fitness".to_owned(), search.best_fitness)];
+            ctx.output("metrics", &Metrics { values: values.into_iter().collect() })?;
+            return ctx.output("result", &search);
+        }
+        let seed = ctx.seed()?;
+        let by = p.robustness.perturbation();
+        // In the search's own world first: the check that this is the search's robot, and the link count the
+        // perturbed worlds scale.
+        let nominal = ctx.par_map(&entries, |&i| replay(&fitness, &search, i, ctx));
+        let nominal = nominal.into_iter().collect::<Result<Vec<_>, _>>()?;
+        for (&i, (_, score)) in entries.iter().zip(&nominal) {
+            let logged = search.log[i].fitness.unwrap_or(f64::NAN);
+            if score.to_bits() != logged.to_bits() {
+                return Err(StageError::invalid(format!(
+                    "iteration {} particle {} scores {score} on `{}` in the search's world, and the search logged {logged}",
+                    search.log[i].iteration, search.log[i].particle, p.robot
+                ))
+                .with_hint("the robot file or the simulator changed since the search ran: run the search again"));
+            }
+        }
+        let links = nominal[0].0;
+        let jobs: Vec<(usize, u64)> =
+            entries.iter().flat_map(|&i| (0..p.robustness.worlds as u64).map(move |w| (i, w))).collect();
+        let scores = ctx.par_map(&jobs, |&(i, w)| {
+            if ctx.cancelled() {
+                return Err(StageError::cancelled());
+            }
+            let settings = fitness.settings.perturbed(&by, links, seed, w);
+            let c = candidate(&search, i);
+            let run = fitness.run_in(&c, &settings).map_err(failure)?;
+            fitness.score_of(p.robustness.score, &run)
+        });
+        let scores = scores.into_iter().collect::<Result<Vec<_>, _>>()?;
+        let worlds = p.robustness.worlds;
+        let mut scored: Vec<Scored> = entries
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| {
+                let s = &scores[k * worlds..(k + 1) * worlds];
+                Scored {
+                    entry: i,
+                    fitness: search.log[i].fitness.unwrap_or(f64::NAN),
+                    successes: s.iter().filter(|v| **v >= p.robustness.success).count(),
+                    worst: s.iter().copied().fold(f64::INFINITY, f64::min),
+                    median: crate::simulate::median(s),
+                }
+            })
+            .collect();
+        let chosen = (0..scored.len()).max_by(|&a, &b| better(&scored[a], &scored[b]).then(b.cmp(&a))).unwrap_or(0);
+        let mut metrics = Metrics { values: std::collections::BTreeMap::new() };
+        let put = |m: &mut Metrics, k: String, v: f64| {
+            m.values.insert(k, v);
+        };
+        for (k, s) in scored.iter().enumerate() {
+            put(&mut metrics, format!("cand{k}.fitness"), s.fitness);
+            put(&mut metrics, format!("cand{k}.success_rate"), s.successes as f64 / worlds as f64);
+            put(&mut metrics, format!("cand{k}.worst"), s.worst);
+            put(&mut metrics, format!("cand{k}.median"), s.median);
+        }
+        let pick = scored.swap_remove(chosen);
+        put(&mut metrics, "candidates".to_owned(), entries.len() as f64);
+        put(&mut metrics, "pick.rank".to_owned(), chosen as f64);
+        put(&mut metrics, "pick.fitness".to_owned(), pick.fitness);
+        put(&mut metrics, "pick.success_rate".to_owned(), pick.successes as f64 / worlds as f64);
+        put(&mut metrics, "pick.worst".to_owned(), pick.worst);
+        put(&mut metrics, "pick.median".to_owned(), pick.median);
+        put(&mut metrics, "search.best_fitness".to_owned(), search.best_fitness);
+        let mut result = search.clone();
+        result.best.clone_from(&search.log[pick.entry].x);
+        result.best_fitness = pick.fitness;
+        ctx.output("metrics", &metrics)?;
+        ctx.output("result", &result)
+    }
+}
+
+/// `a` against `b`: more successes, then a higher worst score, then a higher median (the search's order breaks the
+/// remaining ties).
+fn better(a: &Scored, b: &Scored) -> Ordering {
+    a.successes.cmp(&b.successes).then(a.worst.total_cmp(&b.worst)).then(a.median.total_cmp(&b.median))
+}
+
+/// The log entries of the `n` best particles' bests that reach `floor` (when given), best first (ties: the earlier
+/// evaluation).
+fn candidates(search: &PsoResult, maximize: bool, n: usize, floor: Option<f64>) -> Vec<usize> {
+    let mut best_of: std::collections::BTreeMap<usize, usize> = std::collections::BTreeMap::new();
+    let sign = if maximize { 1.0 } else { -1.0 };
+    for (i, e) in search.log.iter().enumerate() {
+        let Some(f) = e.fitness.filter(|f| f.is_finite()) else { continue };
+        let slot = best_of.entry(e.particle).or_insert(i);
+        let held = search.log[*slot].fitness.unwrap_or(f64::NAN);
+        if sign * f > sign * held {
+            *slot = i;
+        }
+    }
+    let reaches = |i: &usize| floor.is_none_or(|f| search.log[*i].fitness.is_some_and(|v| v >= f));
+    let mut entries: Vec<usize> = best_of.into_values().filter(reaches).collect();
+    entries.sort_by(|&a, &b| {
+        let (fa, fb) = (search.log[a].fitness.unwrap_or(f64::NAN), search.log[b].fitness.unwrap_or(f64::NAN));
+        (sign * fb).total_cmp(&(sign * fa)).then(a.cmp(&b))
+    });
+    entries.truncate(n);
+    entries
+}
+
+fn candidate(search: &PsoResult, i: usize) -> Candidate<'_> {
+    let e = &search.log[i];
+    Candidate { id: i, iteration: e.iteration, particle: e.particle, x: &e.x, trajectory: None }
+}
+
+/// Entry `i` replayed in the search's world: the run's link count and the search's score of it.
+fn replay(
+    fitness: &crate::fitness::SimFitness,
+    search: &PsoResult,
+    i: usize,
+    ctx: &StageContext<'_>,
+) -> Result<(usize, f64), StageError> {
+    if ctx.cancelled() {
+        return Err(StageError::cancelled());
+    }
+    let run = fitness.run_in(&candidate(search, i), &fitness.settings).map_err(failure)?;
+    Ok((run.link_names.len(), fitness.score_of(fitness.score, &run)?))
+}
+
+fn failure(f: Failure) -> StageError {
+    match f {
+        Failure::Candidate(why) => StageError::new(format!("a candidate's replay failed: {why}")),
+        Failure::Fatal(e) => e,
+    }
+}
+
+fn not_simulated() -> StageError {
+    StageError::invalid("`pick` re-scores a search with a simulated fitness, and this `pso` result has no `sim`")
+        .with_hint("wire the `result` of a `pso` whose fitness is `{ sim: rollover, robot: …, initial: … }`")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::PsoEvaluation;
+
+    fn result(log: &[(usize, usize, Option<f64>)]) -> PsoResult {
+        PsoResult {
+            goal: "maximize".into(),
+            fitness: serde_json::json!({}),
+            lower: vec![0.0],
+            upper: vec![1.0],
+            start: None,
+            start_fitness: None,
+            best: vec![0.0],
+            best_fitness: 0.0,
+            stopped: "budget".into(),
+            iterations: 1,
+            evaluations: log.len(),
+            failed: 0,
+            trace: vec![],
+            log: log
+                .iter()
+                .map(|&(iteration, particle, fitness)| PsoEvaluation {
+                    iteration,
+                    particle,
+                    x: vec![fitness.unwrap_or(0.0)],
+                    fitness,
+                    failure: None,
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn the_candidates_are_each_particles_best_best_first_and_failures_never_count() {
+        // Particle 0's best is entry 2 (0.9), particle 1's entry 1 (0.7), particle 2 only failed.
+        let r = result(&[(0, 0, Some(0.5)), (0, 1, Some(0.7)), (1, 0, Some(0.9)), (1, 1, Some(0.6)), (0, 2, None)]);
+        assert_eq!(candidates(&r, true, 6, None), vec![2, 1]);
+        assert_eq!(candidates(&r, true, 1, None), vec![2]);
+        // Only those that reach the floor.
+        assert_eq!(candidates(&r, true, 6, Some(0.8)), vec![2]);
+        assert_eq!(candidates(&r, true, 6, Some(0.95)), Vec::<usize>::new());
+        // Minimizing: particle 0's best is entry 0 (0.5), particle 1's entry 3 (0.6).
+        assert_eq!(candidates(&r, false, 6, None), vec![0, 3]);
+        // A tie goes to the earlier evaluation.
+        let tie = result(&[(0, 0, Some(1.0)), (0, 1, Some(1.0))]);
+        assert_eq!(candidates(&tie, true, 6, None), vec![0, 1]);
+    }
+
+    #[test]
+    fn more_successes_win_then_the_worst_then_the_median() {
+        let s = |successes, worst, median| Scored { entry: 0, fitness: 1.0, successes, worst, median };
+        assert_eq!(better(&s(8, 0.1, 0.9), &s(7, 0.9, 1.0)), Ordering::Greater);
+        assert_eq!(better(&s(7, 0.2, 0.5), &s(7, 0.1, 1.0)), Ordering::Greater);
+        assert_eq!(better(&s(7, 0.2, 0.5), &s(7, 0.2, 0.6)), Ordering::Less);
+        assert_eq!(better(&s(7, 0.2, 0.5), &s(7, 0.2, 0.5)), Ordering::Equal);
+    }
+}
