@@ -6,7 +6,7 @@
 # replayed in 8 perturbed worlds (friction +-20 %, motor gains +-20 %, link masses +-10 %) drawn from its seed. Success: rollover >= 0.9. (`lfd table
 # experiments/rollover-keyframes-seeds.yaml`)
 name: rollover-keyframes-seeds
-description: The keyframe roll-over search over 5 seeds with 120 simulations each; each best re-scored in 8 perturbed worlds
+description: The keyframe roll-over search over 5 seeds with 120 simulations each; the most robust of each search's best particles picked and re-scored in 8 perturbed worlds
 seed: 1
 stages:
   robot:

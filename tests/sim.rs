@@ -194,7 +194,8 @@ fn a_pick_is_a_particles_best_that_holds_in_the_most_perturbed_worlds_and_names_
     let best_of = |p: u64| {
         log.iter()
             .filter(|e| e["particle"].as_u64() == Some(p))
-            .max_by(|a, b| a["fitness"].as_f64().unwrap().total_cmp(&b["fitness"].as_f64().unwrap()))
+            // The earliest of equal bests, as the search keeps it.
+            .reduce(|a, b| if b["fitness"].as_f64().unwrap() > a["fitness"].as_f64().unwrap() { b } else { a })
             .unwrap()
     };
     let mut bests: Vec<&serde_json::Value> = (0..3).map(best_of).collect();

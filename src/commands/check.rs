@@ -68,6 +68,7 @@ pub fn run(registry: &Registry, ws: &Workspace, exp: &ExpArgs, o: &Options<'_>) 
     if !report.succeeded() {
         super::print_failures(&session::failures(&plan, &report));
         cleanup(o.keep, &temp);
+        let report = pipeline::exec::Report { unsynced: None, ..report };
         return Ok(match session::exit_of(&report) {
             session::Exit::Ok => Code::Failed,
             exit => Code::from(exit),

@@ -9,9 +9,10 @@
 //!
 //! Each candidate is first replayed in the search's own world, and its score must equal the one in the log bit for
 //! bit: a `robot` other than the search's is an error, not a silent re-scoring of another robot. The candidates
-//! must be vectors alone (a `keyframes` or `walk` search); control points need the search's start. With the
-//! search's own score, a particle's best that does not reach `success` in the search's world is no candidate; when
-//! none does, the search's result goes on unchanged. Pure.
+//! must be vectors alone (a `keyframes` or `walk` search); control points need the search's start. When
+//! `robustness.score` is the search's own score, a particle's best that does not reach `success` in the search's
+//! world is no candidate; when none does, the search's result goes on unchanged. A world succeeds when the score
+//! reaches `success` (every simulated score is higher-is-better), whatever the search's `goal`. Pure.
 //!
 //! ```yaml
 //! pick:
@@ -115,6 +116,10 @@ impl TypedStage for Pick {
             ))
             .with_hint("give `pick` the URDF the `pso` fitness names"));
         }
+        if p.robustness.score == crate::fitness::SimScore::Reach && spec.reach.is_none() {
+            return Err(StageError::invalid("a `reach` robustness score needs the search's point to reach")
+                .with_hint("the `pso` fitness has no `reach: { link, target }`: score the pick by what the search scored"));
+        }
         let urdf = crate::simulate::urdf_text(ctx.files, &p.robot)?;
         let model = crate::algo::robot::parse_urdf(&urdf)
             .map_err(|e| StageError::invalid(format!("`{}`: {e}", p.robot)))?;
@@ -145,11 +150,14 @@ impl TypedStage for Pick {
         for (&i, (_, score)) in entries.iter().zip(&nominal) {
             let logged = search.log[i].fitness.unwrap_or(f64::NAN);
             if score.to_bits() != logged.to_bits() {
-                return Err(StageError::invalid(format!(
+                return Err(StageError::new(format!(
                     "iteration {} particle {} scores {score} on `{}` in the search's world, and the search logged {logged}",
                     search.log[i].iteration, search.log[i].particle, p.robot
                 ))
-                .with_hint("the robot file or the simulator changed since the search ran: run the search again"));
+                .with_hint(
+                    "the search was scored by another build of the simulator or on another machine (its last bits can \
+                     differ between CPUs): pick where the search ran, or search again with this build",
+                ));
             }
         }
         let links = nominal[0].0;
@@ -161,7 +169,9 @@ impl TypedStage for Pick {
             }
             let settings = fitness.settings.perturbed(&by, links, seed, w);
             let c = candidate(&search, i);
-            let run = fitness.run_in(&c, &settings).map_err(failure)?;
+            let run = fitness.run_in(&c, &settings).map_err(|f| {
+                failure(f, &format!("iteration {} particle {} in perturbed world {w}", c.iteration, c.particle))
+            })?;
             fitness.score_of(p.robustness.score, &run)
         });
         let scores = scores.into_iter().collect::<Result<Vec<_>, _>>()?;
@@ -251,13 +261,19 @@ fn replay(
     if ctx.cancelled() {
         return Err(StageError::cancelled());
     }
-    let run = fitness.run_in(&candidate(search, i), &fitness.settings).map_err(failure)?;
+    let c = candidate(search, i);
+    let run = fitness
+        .run_in(&c, &fitness.settings)
+        .map_err(|f| failure(f, &format!("iteration {} particle {} in the search's world", c.iteration, c.particle)))?;
     Ok((run.link_names.len(), fitness.score_of(fitness.score, &run)?))
 }
 
-fn failure(f: Failure) -> StageError {
+/// A replay that has no result fails the pick, naming the candidate and the world: a ranking with a world left out
+/// would compare the candidates on different worlds.
+fn failure(f: Failure, which: &str) -> StageError {
     match f {
-        Failure::Candidate(why) => StageError::new(format!("a candidate's replay failed: {why}")),
+        Failure::Candidate(why) => StageError::new(format!("the replay of {which} failed: {why}"))
+            .with_hint("an unstable world is the simulator's limit, not the candidate's: try fewer or smaller perturbations"),
         Failure::Fatal(e) => e,
     }
 }
