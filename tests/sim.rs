@@ -225,6 +225,37 @@ fn a_pick_is_a_particles_best_that_holds_in_the_most_perturbed_worlds_and_names_
     );
 }
 
+/// A control-point search's pick rebuilds each candidate from the search's start: the picked motion, rebuilt by
+/// `servo_trajectory` and replayed, scores what the search logged for it; without the start, the pick is refused.
+#[test]
+fn a_pick_of_a_control_point_search_rebuilds_its_motion_from_the_start() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let csv = std::fs::read_to_string(root.join("experiments/data/rollover/demo-01.csv")).unwrap();
+    let yaml = "name: sim\nseed: 4\nstages:\n  demos:\n    kind: load_demos\n    params: { files: data/*.csv }\n  pca:\n    kind: pca\n    inputs: { demos: demos/demos }\n  points:\n    kind: control_points\n    inputs: { basis: pca/basis, latent: pca/latent, demos: demos/demos }\n  pso:\n    kind: pso\n    inputs: { start: points/points }\n    params: { fitness: { sim: rollover, robot: nao.urdf, initial: back }, goal: maximize, particles: 2, iterations: 2, span: 0.5 }\n  pick:\n    kind: pick\n    inputs: { search: pso/result, start: points/points }\n    params: { robot: nao.urdf, candidates: 2, robustness: { score: rollover, success: 0, worlds: 1 } }\n  motion:\n    kind: servo_trajectory\n    inputs: { points: points/points, best: pick/result }\n  replay:\n    kind: simulate\n    inputs: { trajectory: motion/trajectory }\n    params: { robot: nao.urdf, initial: back }\n";
+    let dir = project(yaml, &csv);
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let m = &artifact(dir.path(), "pick/metrics.json")["values"];
+    assert_eq!(m["candidates"].as_f64(), Some(2.0), "{m}");
+    let picked = artifact(dir.path(), "pick/result.json");
+    let search = artifact(dir.path(), "pso/result.json");
+    // The pick is one particle's best, and its motion played again scores what the search logged for it.
+    let entry = search["log"].as_array().unwrap().iter().find(|e| e["x"] == picked["best"]).unwrap();
+    assert_eq!(picked["best_fitness"], entry["fitness"]);
+    let replay = &artifact(dir.path(), "replay/metrics.json")["values"];
+    assert_eq!(replay["rollover"].as_f64(), picked["best_fitness"].as_f64(), "{replay}");
+    // Without the start, a control-point candidate has no motion: refused before any simulation, naming the fix.
+    std::fs::write(
+        dir.path().join("exp.yaml"),
+        yaml.replace("{ search: pso/result, start: points/points }", "{ search: pso/result }"),
+    )
+    .unwrap();
+    let out = lfd(dir.path(), &["run", "exp.yaml"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("the search is over control points, and `pick` has no `start`"), "{}", stderr(&out));
+    assert!(stderr(&out).contains("start: points/points"), "{}", stderr(&out));
+}
+
 #[test]
 fn a_keyframe_search_naming_no_motor_or_with_a_box_is_invalid_and_named() {
     let unknown = "{ joints: [HeadYaw, Tail] }";

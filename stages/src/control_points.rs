@@ -197,6 +197,13 @@ pub fn summarize(
     Ok((points, trajectory, Metrics { values }))
 }
 
+/// The servo trajectory of a search vector `x`: the latent values of the control points one after the other (as
+/// `pso` lays them out), played by [`servo`].
+pub(crate) fn servo_of_vector(cp: &ControlPoints, x: &[f64]) -> ServoTrajectory {
+    let rows: Vec<Vec<f64>> = x.chunks(cp.basis.components.len().max(1)).map(<[f64]>::to_vec).collect();
+    servo(cp, &rows)
+}
+
 /// The servo trajectory of latent values `points` at the control points' times: PCHIP in latent space, inverse PCA,
 /// each joint clamped to its limits.
 pub(crate) fn servo(cp: &ControlPoints, points: &[Vec<f64>]) -> ServoTrajectory {

@@ -8,8 +8,9 @@
 //! `simulate` with `robustness` after it checks the pick on worlds it was not chosen on.
 //!
 //! Each candidate is first replayed in the search's own world, and its score must equal the one in the log bit for
-//! bit: a `robot` other than the search's is an error, not a silent re-scoring of another robot. The candidates
-//! must be vectors alone (a `keyframes` or `walk` search); control points need the search's start. When
+//! bit: a `robot` other than the search's is an error, not a silent re-scoring of another robot. A search over
+//! control points needs its `start` wired here too (the same `control_points` output the `pso` was given; its
+//! values must be the search's start): a candidate's motion is rebuilt from it. When
 //! `robustness.score` is the search's own score, a particle's best that does not reach `success` in the search's
 //! world is no candidate; when none does, the search's result goes on unchanged. A world succeeds when the score
 //! reaches `success` (every simulated score is higher-is-better), whatever the search's `goal`. Pure.
@@ -17,7 +18,7 @@
 //! ```yaml
 //! pick:
 //!   kind: pick
-//!   inputs: { search: pso/result }
+//!   inputs: { search: pso/result }   # and `start: points/points` for a control-point search
 //!   params:
 //!     robot: robots/nao.urdf
 //!     candidates: 6
@@ -27,7 +28,7 @@
 use crate::fitness::{Candidate, Failure};
 use crate::simulate::Robustness;
 use crate::typed::TypedStage;
-use crate::types::{Metrics, PsoResult};
+use crate::types::{ControlPoints, Metrics, PsoResult, ServoTrajectory};
 use pipeline::{ParamError, Port, Resources, StageContext, StageError};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -69,8 +70,11 @@ impl TypedStage for Pick {
     const KIND: &'static str = "pick";
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "The candidate of a simulated `pso` search that holds in the most perturbed worlds";
-    const INPUTS: &'static [Port] =
-        &[Port::new::<PsoResult>("search", "the `result` of a `pso` with a `sim` fitness over keyframes or a walk")];
+    const INPUTS: &'static [Port] = &[
+        Port::new::<PsoResult>("search", "the `result` of a `pso` with a `sim` fitness"),
+        Port::new::<ControlPoints>("start", "the control points the search started from (a control-point search only)")
+            .optional(),
+    ];
     const OUTPUTS: &'static [Port] = &[
         Port::new::<PsoResult>("result", "the search's result with `best` set to the pick"),
         Port::new::<Metrics>(
@@ -124,10 +128,8 @@ impl TypedStage for Pick {
         let model = crate::algo::robot::parse_urdf(&urdf)
             .map_err(|e| StageError::invalid(format!("`{}`: {e}", p.robot)))?;
         let fitness = crate::pso::sim_fitness(&spec, p.robot.clone(), urdf, Some(model));
-        if !fitness.self_contained() {
-            return Err(StageError::invalid("`pick` re-scores keyframe and walk searches; this one is over control points")
-                .with_hint("a control point candidate rebuilds its motion from the search's start, which `pick` does not have"));
-        }
+        let points = start_of(&search, ctx.input_opt("start")?, fitness.self_contained())?;
+        let motion = Motion { fitness: &fitness, search: &search, points: points.as_ref() };
         let maximize = search.goal == "maximize";
         // Scored as the search was, a candidate that fails in the search's own world is not worth replaying in
         // others: only those that reach `success` there are candidates. None may: the search's best goes on.
@@ -145,7 +147,7 @@ impl TypedStage for Pick {
         let by = p.robustness.perturbation();
         // In the search's own world first: the check that this is the search's robot, and the link count the
         // perturbed worlds scale.
-        let nominal = ctx.par_map(&entries, |&i| replay(&fitness, &search, i, ctx));
+        let nominal = ctx.par_map(&entries, |&i| replay(&motion, i, ctx));
         let nominal = nominal.into_iter().collect::<Result<Vec<_>, _>>()?;
         for (&i, (_, score)) in entries.iter().zip(&nominal) {
             let logged = search.log[i].fitness.unwrap_or(f64::NAN);
@@ -168,10 +170,7 @@ impl TypedStage for Pick {
                 return Err(StageError::cancelled());
             }
             let settings = fitness.settings.perturbed(&by, links, seed, w);
-            let c = candidate(&search, i);
-            let run = fitness.run_in(&c, &settings).map_err(|f| {
-                failure(f, &format!("iteration {} particle {} in perturbed world {w}", c.iteration, c.particle))
-            })?;
+            let run = motion.run(i, &settings, &format!("perturbed world {w}"))?;
             fitness.score_of(p.robustness.score, &run)
         });
         let scores = scores.into_iter().collect::<Result<Vec<_>, _>>()?;
@@ -246,26 +245,60 @@ fn candidates(search: &PsoResult, maximize: bool, n: usize, floor: Option<f64>) 
     entries
 }
 
-fn candidate(search: &PsoResult, i: usize) -> Candidate<'_> {
-    let e = &search.log[i];
-    Candidate { id: i, iteration: e.iteration, particle: e.particle, x: &e.x, trajectory: None }
+/// The control points a search's candidates are rebuilt from: needed (and checked against the search's start) for
+/// a control-point search, refused for one whose candidates are whole motions.
+fn start_of(
+    search: &PsoResult,
+    points: Option<ControlPoints>,
+    self_contained: bool,
+) -> Result<Option<ControlPoints>, StageError> {
+    match (points, self_contained) {
+        (None, true) => Ok(None),
+        (Some(_), true) => Err(StageError::invalid("`start` is wired, and the search's candidates are whole motions")
+            .with_hint("a keyframe or walk search rebuilds its motions itself: drop `start` from `pick`'s inputs")),
+        (None, false) => Err(StageError::invalid("the search is over control points, and `pick` has no `start`")
+            .with_hint("wire the `pso`'s own start: `inputs: { search: pso/result, start: points/points }`")),
+        (Some(cp), false) => {
+            let values: Vec<f64> = cp.points.iter().flatten().copied().collect();
+            let same = search.start.as_ref().is_some_and(|s| {
+                s.len() == values.len() && s.iter().zip(&values).all(|(a, b)| a.to_bits() == b.to_bits())
+            });
+            if !same {
+                return Err(StageError::invalid("`start` is not the control points the search started from")
+                    .with_hint("wire the same `control_points` output that the `pso` takes as its `start`"));
+            }
+            Ok(Some(cp))
+        }
+    }
+}
+
+/// What a log entry's motion is made from: the fitness, the search, and its control points when it has them.
+struct Motion<'a> {
+    fitness: &'a crate::fitness::SimFitness,
+    search: &'a PsoResult,
+    points: Option<&'a ControlPoints>,
+}
+
+impl Motion<'_> {
+    /// Log entry `i` played in the world `settings`; `world` names that world in an error.
+    fn run(&self, i: usize, settings: &crate::algo::sim::Settings, world: &str) -> Result<crate::algo::sim::Run, StageError> {
+        let e = &self.search.log[i];
+        let trajectory: Option<ServoTrajectory> =
+            self.points.map(|cp| crate::control_points::servo_of_vector(cp, &e.x));
+        let c = Candidate { id: i, iteration: e.iteration, particle: e.particle, x: &e.x, trajectory: trajectory.as_ref() };
+        self.fitness
+            .run_in(&c, settings)
+            .map_err(|f| failure(f, &format!("iteration {} particle {} in {world}", e.iteration, e.particle)))
+    }
 }
 
 /// Entry `i` replayed in the search's world: the run's link count and the search's score of it.
-fn replay(
-    fitness: &crate::fitness::SimFitness,
-    search: &PsoResult,
-    i: usize,
-    ctx: &StageContext<'_>,
-) -> Result<(usize, f64), StageError> {
+fn replay(motion: &Motion<'_>, i: usize, ctx: &StageContext<'_>) -> Result<(usize, f64), StageError> {
     if ctx.cancelled() {
         return Err(StageError::cancelled());
     }
-    let c = candidate(search, i);
-    let run = fitness
-        .run_in(&c, &fitness.settings)
-        .map_err(|f| failure(f, &format!("iteration {} particle {} in the search's world", c.iteration, c.particle)))?;
-    Ok((run.link_names.len(), fitness.score_of(fitness.score, &run)?))
+    let run = motion.run(i, &motion.fitness.settings, "the search's world")?;
+    Ok((run.link_names.len(), motion.fitness.score_of(motion.fitness.score, &run)?))
 }
 
 /// A replay that has no result fails the pick, naming the candidate and the world: a ranking with a world left out

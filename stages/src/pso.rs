@@ -582,10 +582,7 @@ impl Problem {
 
     /// The servo trajectory a candidate stands for (control points only).
     fn trajectory(&self, x: &[f64]) -> Option<ServoTrajectory> {
-        let cp = self.points.as_ref()?;
-        let k = cp.basis.components.len();
-        let rows: Vec<Vec<f64>> = x.chunks(k).map(<[f64]>::to_vec).collect();
-        Some(crate::control_points::servo(cp, &rows))
+        Some(crate::control_points::servo_of_vector(self.points.as_ref()?, x))
     }
 }
 
