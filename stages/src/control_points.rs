@@ -198,7 +198,8 @@ pub fn summarize(
 }
 
 /// The servo trajectory of a search vector `x`: the latent values of the control points one after the other (as
-/// `pso` lays them out), played by [`servo`].
+/// `pso` lays them out), played by [`servo`]. A basis has at least one component (`pca` keeps one or more); were it
+/// empty, the vector would give no rows rather than a panic.
 pub(crate) fn servo_of_vector(cp: &ControlPoints, x: &[f64]) -> ServoTrajectory {
     let rows: Vec<Vec<f64>> = x.chunks(cp.basis.components.len().max(1)).map(<[f64]>::to_vec).collect();
     servo(cp, &rows)

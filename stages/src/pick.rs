@@ -10,7 +10,8 @@
 //! Each candidate is first replayed in the search's own world, and its score must equal the one in the log bit for
 //! bit: a `robot` other than the search's is an error, not a silent re-scoring of another robot. A search over
 //! control points needs its `start` wired here too (the same `control_points` output the `pso` was given; its
-//! values must be the search's start): a candidate's motion is rebuilt from it. When
+//! values must be the search's start): a candidate's motion is rebuilt from it. A keyframe or walk search, whose
+//! candidates are whole motions, is refused a `start`. When
 //! `robustness.score` is the search's own score, a particle's best that does not reach `success` in the search's
 //! world is no candidate; when none does, the search's result goes on unchanged. A world succeeds when the score
 //! reaches `success` (every simulated score is higher-is-better), whatever the search's `goal`. Pure.
@@ -156,10 +157,15 @@ impl TypedStage for Pick {
                     "iteration {} particle {} scores {score} on `{}` in the search's world, and the search logged {logged}",
                     search.log[i].iteration, search.log[i].particle, p.robot
                 ))
-                .with_hint(
+                .with_hint(if points.is_some() {
+                    "`start` may be other control points with the same values (another basis, times or joint limits): \
+                     wire the `pso`'s own `start`; otherwise the search was scored by another build of the simulator or \
+                     on another machine (its last bits can differ between CPUs): pick where the search ran, or search \
+                     again with this build"
+                } else {
                     "the search was scored by another build of the simulator or on another machine (its last bits can \
-                     differ between CPUs): pick where the search ran, or search again with this build",
-                ));
+                     differ between CPUs): pick where the search ran, or search again with this build"
+                }));
             }
         }
         let links = nominal[0].0;
@@ -372,5 +378,48 @@ mod tests {
         assert_eq!(better(&s(7, 0.2, 0.5), &s(7, 0.1, 1.0)), Ordering::Greater);
         assert_eq!(better(&s(7, 0.2, 0.5), &s(7, 0.2, 0.6)), Ordering::Less);
         assert_eq!(better(&s(7, 0.2, 0.5), &s(7, 0.2, 0.5)), Ordering::Equal);
+    }
+
+    fn points(values: &[[f64; 2]]) -> ControlPoints {
+        ControlPoints {
+            basis: crate::types::PcaBasis {
+                joint_names: vec!["HeadYaw".into()],
+                mean: vec![0.0],
+                components: vec![vec![1.0], vec![0.0]],
+                variances: vec![1.0, 0.0],
+                explained: vec![1.0, 0.0],
+            },
+            demo: "demo".into(),
+            sample_times: vec![0.0, 1.0],
+            indices: vec![0, 1],
+            time_secs: vec![0.0, 1.0],
+            points: values.iter().map(|v| v.to_vec()).collect(),
+            lower: vec![],
+            upper: vec![],
+        }
+    }
+
+    #[test]
+    fn a_control_point_search_needs_its_own_start_and_a_whole_motion_search_none() {
+        let mut search = result(&[(0, 0, Some(0.5))]);
+        search.start = Some(vec![0.1, 0.2, 0.3, 0.4]);
+        let given = || Some(points(&[[0.1, 0.2], [0.3, 0.4]]));
+        assert!(start_of(&search, given(), false).unwrap().is_some());
+        // Missing, off by one bit, or of another length: refused, before any simulation, as invalid input.
+        let off = Some(points(&[[0.1, 0.2], [0.3, f64::from_bits(0.4f64.to_bits() + 1)]]));
+        let short = Some(points(&[[0.1, 0.2]]));
+        for (wired, says) in [
+            (None, "`pick` has no `start`"),
+            (off, "is not the control points the search started from"),
+            (short, "is not the control points the search started from"),
+        ] {
+            let e = start_of(&search, wired, false).unwrap_err();
+            assert!(e.is_invalid() && e.message.contains(says), "{}", e.message);
+        }
+        // A keyframe or walk search rebuilds its own motions: no start, and one wired is refused.
+        search.start = None;
+        assert!(start_of(&search, None, true).unwrap().is_none());
+        let e = start_of(&search, given(), true).unwrap_err();
+        assert!(e.is_invalid() && e.message.contains("the search's candidates are whole motions"), "{}", e.message);
     }
 }

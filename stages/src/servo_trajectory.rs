@@ -57,6 +57,5 @@ pub fn trajectory(cp: &ControlPoints, best: Option<&PsoResult>) -> Result<ServoT
         ))
         .with_hint("wire the `pso` stage whose `start` is these control points"));
     }
-    let rows: Vec<Vec<f64>> = r.best.chunks(k).map(<[f64]>::to_vec).collect();
-    Ok(crate::control_points::servo(cp, &rows))
+    Ok(crate::control_points::servo_of_vector(cp, &r.best))
 }
