@@ -157,15 +157,7 @@ impl TypedStage for Pick {
                     "iteration {} particle {} scores {score} on `{}` in the search's world, and the search logged {logged}",
                     search.log[i].iteration, search.log[i].particle, p.robot
                 ))
-                .with_hint(if points.is_some() {
-                    "`start` may be other control points with the same values (another basis, times or joint limits): \
-                     wire the `pso`'s own `start`; otherwise the search was scored by another build of the simulator or \
-                     on another machine (its last bits can differ between CPUs): pick where the search ran, or search \
-                     again with this build"
-                } else {
-                    "the search was scored by another build of the simulator or on another machine (its last bits can \
-                     differ between CPUs): pick where the search ran, or search again with this build"
-                }));
+                .with_hint(mismatch_hint(points.is_some())));
             }
         }
         let links = nominal[0].0;
@@ -275,6 +267,20 @@ fn start_of(
             }
             Ok(Some(cp))
         }
+    }
+}
+
+/// What to do about a candidate that does not replay to its logged score; with control points, they may be the cause.
+fn mismatch_hint(control_points: bool) -> String {
+    let build = "the search was scored by another build of the simulator or on another machine (its last bits can \
+                 differ between CPUs): pick where the search ran, or search again with this build";
+    if control_points {
+        format!(
+            "`start` may be other control points with the same values (another basis, times or joint limits): wire \
+             the `pso`'s own `start`; otherwise {build}"
+        )
+    } else {
+        build.to_owned()
     }
 }
 
