@@ -256,9 +256,9 @@ pub enum Command {
     Generate {
         #[arg(value_enum)]
         task: crate::commands::generate::Task,
-        /// Number of demos.
-        #[arg(long, default_value_t = 3)]
-        demos: usize,
+        /// Number of demos (default 3; `rollover-timid` writes one).
+        #[arg(long)]
+        demos: Option<usize>,
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Obstacle height (obstacle tasks; metres for `nao-obstacle`).

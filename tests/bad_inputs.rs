@@ -402,6 +402,11 @@ fn cases() -> Vec<Case> {
             args: vec!["generate", "mouse", "--out", "gen", "--demos", "100000000"],
             ..yaml("", BASE, "demos")
         },
+        Case {
+            name: "generate a timid roll twice",
+            args: vec!["generate", "rollover-timid", "--out", "gen", "--demos", "2"],
+            ..yaml("", BASE, "--demos 2")
+        },
         #[cfg(target_os = "linux")]
         Case {
             name: "generate into a file",

@@ -555,6 +555,56 @@ fn the_keyframe_seed_row_in_the_readme_is_the_locked_result() {
     assert!(readme.contains(&claim), "README lacks `{claim}`");
 }
 
+/// The README's `rollover-timid` rows are the locked results: the timid demo does not roll the robot over, the
+/// search with seed 2 does, and its pick holds in at least 80 % of the perturbed worlds; over seeds 1 to 5 one rolls.
+#[test]
+fn the_timid_rollover_claims_in_the_readme_are_the_locked_result() {
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let file = "experiments/rollover-timid.lock";
+    let (demo, pso, pick, r) =
+        (locked(file, "replay_demo"), locked(file, "pso"), locked(file, "pick"), locked(file, "replay"));
+    assert!(demo["rollover"] < 0.5 && demo["front_z_end"] > 0.0, "the demo ends on its back or side: {demo:?}");
+    assert_eq!(pick["search.best_fitness"], pso["best"]);
+    assert_eq!(pick["pick.fitness"], r["rollover"], "the replay scores the pick");
+    assert!(r["rollover"] >= 0.9 && r["robust.success_rate"] >= 0.8, "{r:?}");
+    let claim = format!(
+        "Played as recorded it tips the robot and lets it fall back: `rollover` {:.3} (front axis z {:.2})",
+        demo["rollover"], demo["front_z_end"]
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    let claim = format!(
+        "with seed 2 reaches `rollover` {:.3}; `pick` over the {} particles' bests at 0.9 passes on {:.3} (it held in {} of its own 8 worlds), which rolls over (front axis z {:.2}) in {} of the replay's 8 perturbed worlds: median {:.3}, worst {:.3}, success rate {}",
+        pso["best"],
+        pick["candidates"],
+        pick["pick.fitness"],
+        pick["pick.success_rate"] * 8.0,
+        r["front_z_end"],
+        r["robust.success_rate"] * 8.0,
+        r["robust.median"],
+        r["robust.worst"],
+        r["robust.success_rate"]
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    let seeds = "experiments/rollover-timid-seeds.lock";
+    assert_eq!(locked(seeds, "replay [seed=2]"), r, "the seed study's seed 2 is `rollover-timid`");
+    let best: Vec<f64> = (1..=5).map(|s| locked(seeds, &format!("pso [seed={s}]"))["best"]).collect();
+    let replays: Vec<_> = (1..=5).map(|s| locked(seeds, &format!("replay [seed={s}]"))).collect();
+    let mut sorted = best.clone();
+    sorted.sort_by(f64::total_cmp);
+    let rolled = best.iter().filter(|b| **b >= 0.9).count();
+    let list = best.iter().map(|b| format!("{b:.3}")).collect::<Vec<_>>().join(", ");
+    let claim = format!(
+        "best `rollover` by seed {list} (median {:.3}, worst {:.3}), so {rolled} of 5 seeds rolls over (≥ 0.9)",
+        sorted[2], sorted[0]
+    );
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+    let others: Vec<_> = replays.iter().filter(|r| r["rollover"] < 0.9).collect();
+    assert!(others.iter().all(|r| r["robust.success_rate"] == 0.0), "the others roll over in none of the worlds");
+    let axes = others.iter().map(|r| format!("{:.2}", r["front_z_end"])).collect::<Vec<_>>();
+    let claim = format!("(front axis z {} and {})", axes[..axes.len() - 1].join(", "), axes[axes.len() - 1]);
+    assert!(readme.contains(&claim), "README lacks `{claim}`");
+}
+
 /// The README's stand-up row is `standup-pso`'s locked result: the demo stays on its back, the swarm sits the robot up.
 #[test]
 fn the_standup_claims_in_the_readme_are_the_locked_result() {

@@ -4,7 +4,8 @@
 use crate::cli::Code;
 use stages::algo::synth::{
     Arm, MouseParams, NaoObstacleParams, NaoReachParams, ObstacleParams, RolloverParams, SynthDemo, mouse_demos,
-    nao_csv, nao_obstacle_demos, nao_reach_demos, obstacle_demos, rollover_csv, rollover_demos, standup_demos, to_csv,
+    nao_csv, nao_obstacle_demos, nao_reach_demos, obstacle_demos, rollover_csv, rollover_demos, standup_demos,
+    timid_rollover_demos, to_csv,
 };
 use std::path::Path;
 
@@ -20,13 +21,17 @@ pub enum Task {
     NaoObstacle,
     /// The whole Nao rolling over from its back to its front: the 25 motors' angles over time.
     Rollover,
+    /// The whole Nao rolling over too timidly: a roll that works in simulation (`rollover-keyframes`' best) with
+    /// every joint's move cut to 70 %; one clean recording.
+    RolloverTimid,
     /// The whole Nao getting up from its back to standing: the 25 motors' angles over time.
     Standup,
 }
 
 pub struct Options<'a> {
     pub task: Task,
-    pub demos: usize,
+    /// `None`: 3, or 1 for `rollover-timid`.
+    pub demos: Option<usize>,
     pub seed: u64,
     pub height: Option<f64>,
     pub robot: &'a Path,
@@ -36,13 +41,29 @@ pub struct Options<'a> {
     pub force: bool,
 }
 
+impl Options<'_> {
+    fn demos(&self) -> usize {
+        self.demos.unwrap_or(3)
+    }
+}
+
 pub fn run(o: &Options<'_>) -> anyhow::Result<Code> {
+    if let (Task::RolloverTimid, Some(n)) = (o.task, o.demos)
+        && n != 1
+    {
+        say!("error: `rollover-timid` writes one clean recording, not `--demos {n}`");
+        say!(
+            "  = hint: leave out `--demos`, or vary the recordings with a `synth_demos` stage \
+             (`task: rollover_timid`, `rollover_timid: {{ demos: 5, angle_jitter: 0.05, noise: 0.01 }}`)"
+        );
+        return Ok(Code::Invalid);
+    }
     let texts: Vec<String> = match o.task {
         Task::Mouse | Task::Obstacle => match planar(o) {
             Ok(demos) => demos.iter().map(to_csv).collect(),
             Err(code) => return Ok(code),
         },
-        Task::NaoReach | Task::NaoObstacle | Task::Rollover | Task::Standup => match nao(o) {
+        Task::NaoReach | Task::NaoObstacle | Task::Rollover | Task::RolloverTimid | Task::Standup => match nao(o) {
             Ok(texts) => texts,
             Err(code) => return Ok(code),
         },
@@ -84,24 +105,24 @@ fn nao(o: &Options<'_>) -> Result<Vec<String>, Code> {
         say!("error: {e}");
         Code::Invalid
     };
-    if matches!(o.task, Task::Rollover | Task::Standup) {
-        let p = RolloverParams { demos: o.demos, ..RolloverParams::default() };
-        let demos = if matches!(o.task, Task::Rollover) {
-            rollover_demos(&p, &robot, o.seed)
-        } else {
-            standup_demos(&p, &robot, o.seed)
+    if matches!(o.task, Task::Rollover | Task::RolloverTimid | Task::Standup) {
+        let p = RolloverParams { demos: o.demos(), ..RolloverParams::default() };
+        let demos = match o.task {
+            Task::Rollover => rollover_demos(&p, &robot, o.seed),
+            Task::Standup => standup_demos(&p, &robot, o.seed),
+            _ => timid_rollover_demos(&RolloverParams::clean(), &robot, o.seed),
         };
         return Ok(demos.map_err(fail)?.iter().map(rollover_csv).collect());
     }
     let arm = Arm::right(&robot).map_err(fail)?;
     let demos = match o.task {
         Task::NaoReach => {
-            nao_reach_demos(&NaoReachParams { demos: o.demos, ..NaoReachParams::default() }, &arm, o.seed)
+            nao_reach_demos(&NaoReachParams { demos: o.demos(), ..NaoReachParams::default() }, &arm, o.seed)
         }
         _ => {
             let d = NaoObstacleParams::default();
             nao_obstacle_demos(
-                &NaoObstacleParams { demos: o.demos, height: o.height.unwrap_or(d.height), ..d },
+                &NaoObstacleParams { demos: o.demos(), height: o.height.unwrap_or(d.height), ..d },
                 &arm,
                 o.seed,
             )
@@ -115,7 +136,7 @@ fn nao(o: &Options<'_>) -> Result<Vec<String>, Code> {
 fn planar(o: &Options<'_>) -> Result<Vec<SynthDemo>, Code> {
     Ok(match o.task {
         Task::Mouse => {
-            let p = MouseParams { demos: o.demos, ..MouseParams::default() };
+            let p = MouseParams { demos: o.demos(), ..MouseParams::default() };
             if let Err(e) = p.check() {
                 say!("error: {e}");
                 return Err(Code::Invalid);
@@ -125,7 +146,7 @@ fn planar(o: &Options<'_>) -> Result<Vec<SynthDemo>, Code> {
         Task::Obstacle => {
             let d = ObstacleParams::default();
             let p = ObstacleParams {
-                demos: o.demos,
+                demos: o.demos(),
                 height: o.height.unwrap_or(d.height),
                 tilt: o.tilt.unwrap_or(d.tilt),
                 ..d
@@ -137,6 +158,6 @@ fn planar(o: &Options<'_>) -> Result<Vec<SynthDemo>, Code> {
             obstacle_demos(&p, o.seed)
         }
         // Written by `nao`.
-        Task::NaoReach | Task::NaoObstacle | Task::Rollover | Task::Standup => Vec::new(),
+        Task::NaoReach | Task::NaoObstacle | Task::Rollover | Task::RolloverTimid | Task::Standup => Vec::new(),
     })
 }

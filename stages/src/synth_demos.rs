@@ -1,7 +1,7 @@
 //! `synth_demos`: deterministic human-like demonstrations from the stage's seed: the 2-D mouse and obstacle tasks,
 //! the Nao's right arm in 3-D (`nao_reach`: reach an object, carry it to a goal; `nao_obstacle`: over an
-//! obstacle) and the whole Nao in joint space (`rollover`: from its back to its front; `standup`: from its back to
-//! standing), which need the robot (`robot` input, from `load_robot`). Pure.
+//! obstacle) and the whole Nao in joint space (`rollover`: from its back to its front; `rollover_timid`: a roll
+//! that works in simulation with every move cut to 70 %; `standup`: from its back to standing), which need the robot (`robot` input, from `load_robot`). Pure.
 //!
 //! The same generator writes the shipped CSVs (`lfd generate`). See `algo/synth` for the motion models
 //! (minimum-jerk segments, Flash & Hogan 1985, with per-demo timing, curvature and smooth noise; for the Nao,
@@ -16,6 +16,7 @@
 use crate::algo::synth::{
     Arm, MOTORS, MouseParams, NaoDemo, NaoObstacleParams, NaoReachParams, ObstacleParams, RolloverDemo, RolloverParams,
     SynthDemo, mouse_demos, nao_obstacle_demos, nao_reach_demos, obstacle_demos, rollover_demos, standup_demos,
+    timid_rollover_demos,
 };
 use crate::typed::TypedStage;
 use crate::types::{Demo, Demos, Orientation, RobotModel, Rows};
@@ -30,7 +31,7 @@ pub struct SynthDemos;
 #[serde(deny_unknown_fields)]
 pub struct Params {
     /// `mouse` (start → file → bin), `obstacle` (over an obstacle to a goal), `nao_reach`, `nao_obstacle`,
-    /// `rollover` or `standup`.
+    /// `rollover`, `rollover_timid` or `standup`.
     pub task: Task,
     /// Mouse-task settings (defaults documented in `lfd stages synth_demos`).
     #[serde(default)]
@@ -47,9 +48,16 @@ pub struct Params {
     /// Nao roll-over settings (all 25 motors).
     #[serde(default, skip_serializing_if = "is_default")]
     pub rollover: RolloverParams,
+    /// Timid roll-over settings (all 25 motors; by default one clean recording: no jitter, no noise, no overlap).
+    #[serde(default = "RolloverParams::clean", skip_serializing_if = "is_clean")]
+    pub rollover_timid: RolloverParams,
     /// Nao stand-up settings (all 25 motors; the same settings as the roll-over's).
     #[serde(default, skip_serializing_if = "is_default")]
     pub standup: RolloverParams,
+}
+
+fn is_clean(v: &RolloverParams) -> bool {
+    *v == RolloverParams::clean()
 }
 
 /// Settings left at their defaults stay out of the canonical params (and so out of older cache keys).
@@ -66,6 +74,8 @@ pub enum Task {
     NaoObstacle,
     /// The Nao rolling over from its back to its front: a full-body servo recording.
     Rollover,
+    /// The Nao rolling over too timidly: `rollover-keyframes`' roll with every joint's move cut to 70 %.
+    RolloverTimid,
     /// The Nao getting up from its back to standing: a full-body servo recording.
     Standup,
 }
@@ -89,7 +99,7 @@ impl TypedStage for SynthDemos {
         let dims = match p.task {
             Task::Mouse | Task::Obstacle => "2",
             Task::NaoReach | Task::NaoObstacle => "3",
-            Task::Rollover | Task::Standup => "0",
+            Task::Rollover | Task::RolloverTimid | Task::Standup => "0",
         };
         vec![pipeline::Facts::new().with_values(crate::types::facts::DIMS, [dims])]
     }
@@ -101,6 +111,7 @@ impl TypedStage for SynthDemos {
             Task::NaoReach => p.nao_reach.check().map_err(|e| ("nao_reach", e)),
             Task::NaoObstacle => p.nao_obstacle.check().map_err(|e| ("nao_obstacle", e)),
             Task::Rollover => p.rollover.check().map_err(|e| ("rollover", e)),
+            Task::RolloverTimid => p.rollover_timid.check().map_err(|e| ("rollover_timid", e)),
             Task::Standup => p.standup.check().map_err(|e| ("standup", e)),
         };
         match result {
@@ -113,15 +124,15 @@ impl TypedStage for SynthDemos {
         let raw = match p.task {
             Task::Mouse => mouse_demos(&p.mouse, ctx.seed()?),
             Task::Obstacle => obstacle_demos(&p.obstacle, ctx.seed()?),
-            Task::Rollover | Task::Standup => {
+            Task::Rollover | Task::RolloverTimid | Task::Standup => {
                 let robot = ctx.input_opt::<RobotModel>("robot")?.ok_or_else(|| {
                     StageError::invalid("the whole-body tasks need the robot")
                         .with_hint("wire `inputs: { robot: robot/robot }` from a `load_robot` stage")
                 })?;
-                let demos = if p.task == Task::Rollover {
-                    rollover_demos(&p.rollover, &robot, ctx.seed()?)
-                } else {
-                    standup_demos(&p.standup, &robot, ctx.seed()?)
+                let demos = match p.task {
+                    Task::Rollover => rollover_demos(&p.rollover, &robot, ctx.seed()?),
+                    Task::RolloverTimid => timid_rollover_demos(&p.rollover_timid, &robot, ctx.seed()?),
+                    _ => standup_demos(&p.standup, &robot, ctx.seed()?),
                 };
                 let demos = demos.map_err(|e| StageError::invalid(e.to_string()))?;
                 return ctx.output("demos", &rollover_to_demos(&demos));

@@ -130,15 +130,10 @@ impl Keyframes {
             }
             keyframes.push((*secs, q));
         }
-        let exact = RolloverParams {
-            noise: 0.0,
-            angle_jitter: 0.0,
-            duration_jitter: 0.0,
-            overlap: 0.0,
-            ..RolloverParams::default()
-        };
         let RolloverDemo { time_secs, joints } =
-            keyframe_demos(&exact, &keyframes, "a keyframe motion", robot, 0).map_err(|e| e.to_string())?.remove(0);
+            keyframe_demos(&RolloverParams::clean(), &keyframes, "a keyframe motion", robot, 0)
+                .map_err(|e| e.to_string())?
+                .remove(0);
         Ok(ServoTrajectory {
             time_secs,
             joint_names: MOTORS.iter().map(|m| (*m).to_owned()).collect(),

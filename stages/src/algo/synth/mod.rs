@@ -27,6 +27,7 @@ mod nao;
 mod obstacle;
 mod rollover;
 mod standup;
+mod timid_roll;
 
 use motion::{
     GOAL_X, MAX_PLACEMENT_ATTEMPTS, TOP_X_MARGIN, curved_segment, dist, intervals, jittered, min_jerk, random_sign,
@@ -38,6 +39,7 @@ use obstacle::{plan_obstacle, render_obstacle};
 pub use nao::{Aabb, Arm, NaoDemo, NaoObstacleParams, NaoReachParams, nao_csv, nao_obstacle_demos, nao_reach_demos};
 pub use rollover::{MOTORS, RolloverDemo, RolloverParams, keyframe_demos, rollover_csv, rollover_demos};
 pub use standup::standup_demos;
+pub use timid_roll::{SHARE as TIMID_SHARE, timid_keyframes, timid_rollover_demos};
 
 /// One synthetic demonstration, sampled at a constant rate.
 ///

@@ -52,6 +52,11 @@ impl Default for RolloverParams {
 }
 
 impl RolloverParams {
+    /// One recording exactly through the keyframes: no jitter, no noise, no overlap between the moves.
+    pub fn clean() -> Self {
+        Self { noise: 0.0, angle_jitter: 0.0, duration_jitter: 0.0, overlap: 0.0, ..Self::default() }
+    }
+
     pub fn check(&self) -> Result<(), SynthError> {
         let range = |field: &str, v: f64, req: &str, ok: bool| if ok { Ok(()) } else { Err(invalid(field, req, &v)) };
         if !(1..=100).contains(&self.demos) {
@@ -107,7 +112,7 @@ pub const MOTORS: [&str; 25] = [
 
 /// Keyframe postures, rad, in [`MOTORS`] order, and the duration (s) of the move into each from the one before.
 #[rustfmt::skip]
-const KEYFRAMES: [(f64, [f64; 25]); 6] = [
+pub(super) const KEYFRAMES: [(f64, [f64; 25]); 6] = [
     //        Head          LHipYP LHipR LHipP LKnee LAnkP LAnkR  RHipR RHipP RKnee RAnkP RAnkR  LShP  LShR  LElY  LElR  LWrY LHand  RShP  RShR  RElY  RElR  RWrY RHand
     // Lying on the back, arms along the body.
     (0.0, [0.0, 0.0,   0.0,  0.0,  0.0,  0.0,  0.0,  0.0,   0.0,  0.0,  0.0,  0.0,  0.0,   1.4,  0.2, -1.2, -0.4,  0.0, 0.3,   1.4, -0.2,  1.2,  0.4,  0.0, 0.3]),
