@@ -1,13 +1,11 @@
 # yaml-language-server: $schema=./schema.json
-# The report's method (PCA, control points, PSO with simulated fitness) from a demonstration that comes close to a
-# roll-over: `lfd generate rollover-timid` writes rollover-keyframes' roll with every joint's move from its first
-# posture cut to 70 %. Played as recorded it tips the robot and lets it fall back (`replay_demo`). The search is
-# rollover-pso-large's (12 particles x 25 iterations, 300 simulations, span 1.0); `pick` re-scores the 6 best
-# particles' bests in 8 perturbed worlds of its own seed and passes on the most robust, and `replay` checks that
-# one in 8 other worlds (friction +-20 %, motor gains +-20 %, link masses +-10 %). Success: rollover >= 0.9.
-# One search with one seed: the README gives seeds 1 to 5 (`--set seed=N`).
+# rollover-timid for seeds 1 to 5: how often does the report's method (PCA, control points, PSO with simulated
+# fitness, 12 particles x 25 iterations) find a roll-over from the timid demo (`lfd generate rollover-timid`:
+# rollover-keyframes' roll with every joint's move cut to 70 %), and does the pick hold in 8 perturbed worlds?
+# Five 300-simulation searches, about 15 minutes at -j 2: CI skips it (rollover-timid is its seed 2), and
+# `lfd check experiments/rollover-timid-seeds.yaml` recomputes its lock. Success: rollover >= 0.9.
 name: rollover-timid-seeds
-description: Roll-over control points from a timid demo optimized by PSO with simulated fitness, 12 particles x 25 iterations, the most robust best picked and re-scored in 8 perturbed worlds
+description: rollover-timid over seeds 1 to 5, the most robust best of each search picked and re-scored in 8 perturbed worlds
 seed: 1
 stages:
   robot:

@@ -5,7 +5,7 @@
 # rollover-pso-large's (12 particles x 25 iterations, 300 simulations, span 1.0); `pick` re-scores the 6 best
 # particles' bests in 8 perturbed worlds of its own seed and passes on the most robust, and `replay` checks that
 # one in 8 other worlds (friction +-20 %, motor gains +-20 %, link masses +-10 %). Success: rollover >= 0.9.
-# One search with one seed: the README gives seeds 1 to 5 (`--set seed=N`).
+# One search with one seed, the one of seeds 1 to 5 that rolls over: rollover-timid-seeds runs all five.
 name: rollover-timid
 description: Roll-over control points from a timid demo optimized by PSO with simulated fitness, 12 particles x 25 iterations, the most robust best picked and re-scored in 8 perturbed worlds
 seed: 2

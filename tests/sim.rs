@@ -34,11 +34,13 @@ fn a_trajectory_for_a_joint_the_robot_lacks_is_invalid_and_named() {
     assert!(!dir.path().join("artifacts/sim/replay/run.json").exists());
 }
 
+/// Three particles on two threads: at -j 2 the thread left idle scores guesses at the next iteration into the memo,
+/// which must not change a bit of the result.
 #[test]
 fn a_swarm_scored_by_simulation_is_identical_at_j1_and_j2() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let csv = std::fs::read_to_string(root.join("experiments/data/rollover/demo-01.csv")).unwrap();
-    let yaml = "name: sim\nseed: 4\nstages:\n  demos:\n    kind: load_demos\n    params: { files: data/*.csv }\n  pca:\n    kind: pca\n    inputs: { demos: demos/demos }\n  points:\n    kind: control_points\n    inputs: { basis: pca/basis, latent: pca/latent, demos: demos/demos }\n  pso:\n    kind: pso\n    inputs: { start: points/points }\n    params: { fitness: { sim: rollover, robot: nao.urdf, initial: back }, goal: maximize, particles: 2, iterations: 2, span: 0.5 }\n";
+    let yaml = "name: sim\nseed: 4\nstages:\n  demos:\n    kind: load_demos\n    params: { files: data/*.csv }\n  pca:\n    kind: pca\n    inputs: { demos: demos/demos }\n  points:\n    kind: control_points\n    inputs: { basis: pca/basis, latent: pca/latent, demos: demos/demos }\n  pso:\n    kind: pso\n    inputs: { start: points/points }\n    params: { fitness: { sim: rollover, robot: nao.urdf, initial: back }, goal: maximize, particles: 3, iterations: 3, span: 0.5 }\n";
     let dir = project(yaml, &csv);
     let one = lfd(dir.path(), &["run", "exp.yaml", "-j", "1"]);
     assert_eq!(one.status.code(), Some(0), "{}", stderr(&one));
@@ -48,7 +50,7 @@ fn a_swarm_scored_by_simulation_is_identical_at_j1_and_j2() {
     assert_eq!(two.status.code(), Some(0), "{}", stderr(&two));
     assert_eq!(std::fs::read(dir.path().join("artifacts/sim/pso/result.json")).unwrap(), a);
     let r: serde_json::Value = serde_json::from_slice(&a).unwrap();
-    assert_eq!((r["evaluations"].as_u64(), r["failed"].as_u64()), (Some(4), Some(0)));
+    assert_eq!((r["evaluations"].as_u64(), r["failed"].as_u64()), (Some(9), Some(0)));
     let best = r["best_fitness"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&best), "{best}");
 }
@@ -231,7 +233,7 @@ fn a_pick_is_a_particles_best_that_holds_in_the_most_perturbed_worlds_and_names_
 fn a_pick_of_a_control_point_search_rebuilds_its_motion_from_the_start() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let csv = std::fs::read_to_string(root.join("experiments/data/rollover/demo-01.csv")).unwrap();
-    let yaml = "name: sim\nseed: 4\nstages:\n  demos:\n    kind: load_demos\n    params: { files: data/*.csv }\n  pca:\n    kind: pca\n    inputs: { demos: demos/demos }\n  points:\n    kind: control_points\n    inputs: { basis: pca/basis, latent: pca/latent, demos: demos/demos }\n  pso:\n    kind: pso\n    inputs: { start: points/points }\n    params: { fitness: { sim: rollover, robot: nao.urdf, initial: back }, goal: maximize, particles: 2, iterations: 2, span: 0.5 }\n  pick:\n    kind: pick\n    inputs: { search: pso/result, start: points/points }\n    params: { robot: nao.urdf, candidates: 2, robustness: { score: rollover, success: 0, worlds: 1 } }\n  motion:\n    kind: servo_trajectory\n    inputs: { points: points/points, best: pick/result }\n  replay:\n    kind: simulate\n    inputs: { trajectory: motion/trajectory }\n    params: { robot: nao.urdf, initial: back }\n";
+    let yaml = "name: sim\nseed: 4\nstages:\n  demos:\n    kind: load_demos\n    params: { files: data/*.csv }\n  pca:\n    kind: pca\n    inputs: { demos: demos/demos }\n  points:\n    kind: control_points\n    inputs: { basis: pca/basis, latent: pca/latent, demos: demos/demos }\n  pso:\n    kind: pso\n    inputs: { start: points/points }\n    params: { fitness: { sim: rollover, robot: nao.urdf, initial: back }, goal: maximize, particles: 3, iterations: 3, span: 0.5 }\n  pick:\n    kind: pick\n    inputs: { search: pso/result, start: points/points }\n    params: { robot: nao.urdf, candidates: 2, robustness: { score: rollover, success: 0, worlds: 1 } }\n  motion:\n    kind: servo_trajectory\n    inputs: { points: points/points, best: pick/result }\n  replay:\n    kind: simulate\n    inputs: { trajectory: motion/trajectory }\n    params: { robot: nao.urdf, initial: back }\n";
     let dir = project(yaml, &csv);
     let out = lfd(dir.path(), &["run", "exp.yaml"]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));

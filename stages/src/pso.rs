@@ -635,10 +635,18 @@ fn optimize(p: &Params, problem: &Problem, fitness: &dyn Fitness, ctx: &StageCon
             farm_out(&jobs, iteration, &memo_prefix, ctx)?;
         }
         let cancelled = || ctx.cancelled();
-        let answers = ctx.par_map(&jobs, |(particle, x)| {
+        let score = |(particle, x): &(usize, Vec<f64>)| {
             let id = iteration * p.particles + particle;
             evaluate(fitness, problem, &memo_prefix, Candidate { id, iteration, particle: *particle, x, trajectory: None }, &cancelled, ctx)
-        });
+        };
+        let answers = if p.fitness.is_sim() && !ctx.farmed() && !p.particles.is_multiple_of(ctx.threads()) {
+            let taken = std::sync::Mutex::new(vec![false; p.particles]);
+            ctx.par_map_idle(&jobs, score, |known| {
+                score_a_guess(&state.swarm, known, &taken, &stop, p, fitness, problem, &memo_prefix, &cancelled, ctx);
+            })
+        } else {
+            ctx.par_map(&jobs, score)
+        };
         ctx.check_cancel()?;
         let mut values = Vec::with_capacity(answers.len());
         for ((particle, x), answer) in jobs.into_iter().zip(answers) {
@@ -753,6 +761,51 @@ fn memo_prefix(p: &Params, problem: &Problem, ctx: &StageContext<'_>) -> Vec<u8>
         key.extend_from_slice(serde_json::to_string(cp).unwrap_or_default().as_bytes());
     }
     pipeline::hash::ContentHash::of(&key).0.to_vec()
+}
+
+/// A thread left idle at the end of an iteration (3 particles on 2 threads leave one idle every other
+/// simulation) scores a guess at the next iteration into the memo: the next position of a particle whose score is
+/// in, as the swarm will move it if the scores still out do not change the best of any particle's guide. When they
+/// do, or the swarm stops, the guess is never asked for; when they do not (most iterations), the next iteration
+/// finds its score in the memo. The result is the same either way: a memo entry is the fitness of those exact
+/// bytes, and nothing else of the guess is kept. Only a simulated fitness guesses (pure, in process: a command's
+/// program is not run on candidates the swarm never asks for).
+#[allow(clippy::too_many_arguments)]
+fn score_a_guess(
+    swarm: &Swarm,
+    known: &[Option<&Result<f64, Failure>>],
+    taken: &std::sync::Mutex<Vec<bool>>,
+    stop: &Stop,
+    p: &Params,
+    fitness: &dyn Fitness,
+    problem: &Problem,
+    prefix: &[u8],
+    cancelled: &(dyn Fn() -> bool + Sync),
+    ctx: &StageContext<'_>,
+) {
+    // The scores as `observe` takes them; those still out as failures, which never become a best.
+    let values: Vec<f64> = known
+        .iter()
+        .map(|a| match a {
+            Some(Ok(f)) => p.goal.internal(*f),
+            _ => f64::INFINITY,
+        })
+        .collect();
+    let mut guess = swarm.clone();
+    if guess.observe(&values, stop).is_some() {
+        return;
+    }
+    let particle = {
+        let mut taken = taken.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let Some(i) = (0..known.len()).find(|&i| known[i].is_some() && !taken[i]) else { return };
+        taken[i] = true;
+        i
+    };
+    let iteration = guess.iteration;
+    let x = &guess.x[particle];
+    let id = iteration * p.particles + particle;
+    // A failure here is the next iteration's to find and report, if it asks for this candidate.
+    let _ = evaluate(fitness, problem, prefix, Candidate { id, iteration, particle, x, trajectory: None }, cancelled, ctx);
 }
 
 /// Scores one candidate, from the memo when an expensive fitness has scored these bytes before. Failures are not
