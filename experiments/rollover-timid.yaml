@@ -1,10 +1,10 @@
 # yaml-language-server: $schema=./schema.json
 # The report's method (PCA, control points, PSO with simulated fitness) from a demonstration that comes close to a
 # roll-over: `lfd generate rollover-timid` writes rollover-keyframes' roll with every joint's move from its first
-# posture cut to 70 %. Played as recorded it tips the robot and lets it fall back (`replay_demo`). The search is
-# rollover-pso-large's (12 particles x 25 iterations, 300 simulations, span 1.0); `pick` re-scores the 6 best
-# particles' bests in 8 perturbed worlds of its own seed and passes on the most robust, and `replay` checks that
-# one in 8 other worlds (friction +-20 %, motor gains +-20 %, link masses +-10 %). Success: rollover >= 0.9.
+# posture cut to 70 %. Played as recorded it tips the robot partway toward its side (`replay_demo`). The search is
+# rollover-pso-large's (12 particles x 25 iterations, 300 simulations, span 1.0); `pick` re-scores the particles'
+# bests that reach 0.9 (the 6 best at most) in 8 perturbed worlds of its own seed and passes on the most robust,
+# and `replay` checks that one in 8 other worlds (friction +-20 %, motor gains +-20 %, link masses +-10 %). Success: rollover >= 0.9.
 # One search with one seed, the one of seeds 1 to 5 that rolls over: rollover-timid-seeds runs all five.
 name: rollover-timid
 description: Roll-over control points from a timid demo optimized by PSO with simulated fitness, 12 particles x 25 iterations, the most robust best picked and re-scored in 8 perturbed worlds

@@ -568,7 +568,7 @@ fn the_timid_rollover_claims_in_the_readme_are_the_locked_result() {
     assert_eq!(pick["pick.fitness"], r["rollover"], "the replay scores the pick");
     assert!(r["rollover"] >= 0.9 && r["robust.success_rate"] >= 0.8, "{r:?}");
     let claim = format!(
-        "Played as recorded it tips the robot and lets it fall back: `rollover` {:.3} (front axis z {:.2})",
+        "Played as recorded it tips the robot partway toward its side and no further: `rollover` {:.3} (front axis z {:.2})",
         demo["rollover"], demo["front_z_end"]
     );
     assert!(readme.contains(&claim), "README lacks `{claim}`");

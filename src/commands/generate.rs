@@ -54,7 +54,7 @@ pub fn run(o: &Options<'_>) -> anyhow::Result<Code> {
         say!("error: `rollover-timid` writes one clean recording, not `--demos {n}`");
         say!(
             "  = hint: leave out `--demos`, or vary the recordings with a `synth_demos` stage \
-             (`task: rollover_timid`, `rollover_timid: {{ demos: 5, angle_jitter: 0.05, noise: 0.01 }}`)"
+             (`task: rollover_timid`, `rollover_timid: {{ demos: 5 }}`: the roll-over's jitter and noise)"
         );
         return Ok(Code::Invalid);
     }

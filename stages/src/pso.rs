@@ -783,6 +783,9 @@ fn score_a_guess(
     cancelled: &(dyn Fn() -> bool + Sync),
     ctx: &StageContext<'_>,
 ) {
+    if cancelled() {
+        return;
+    }
     // The scores as `observe` takes them; those still out as failures, which never become a best.
     let values: Vec<f64> = known
         .iter()

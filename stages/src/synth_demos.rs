@@ -48,16 +48,14 @@ pub struct Params {
     /// Nao roll-over settings (all 25 motors).
     #[serde(default, skip_serializing_if = "is_default")]
     pub rollover: RolloverParams,
-    /// Timid roll-over settings (all 25 motors; by default one clean recording: no jitter, no noise, no overlap).
-    #[serde(default = "RolloverParams::clean", skip_serializing_if = "is_clean")]
+    /// Timid roll-over settings (all 25 motors; the roll-over's defaults, jitter and noise included). The shipped
+    /// recording (`lfd generate rollover-timid`) is the clean one: `{ noise: 0, angle_jitter: 0, duration_jitter:
+    /// 0, overlap: 0 }`.
+    #[serde(default, skip_serializing_if = "is_default")]
     pub rollover_timid: RolloverParams,
     /// Nao stand-up settings (all 25 motors; the same settings as the roll-over's).
     #[serde(default, skip_serializing_if = "is_default")]
     pub standup: RolloverParams,
-}
-
-fn is_clean(v: &RolloverParams) -> bool {
-    *v == RolloverParams::clean()
 }
 
 /// Settings left at their defaults stay out of the canonical params (and so out of older cache keys).

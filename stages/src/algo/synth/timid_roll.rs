@@ -5,14 +5,15 @@
 //! principal subspace rolls it over. This recording is a demonstration that comes close: a roll that does work in
 //! simulation, `rollover-keyframes`' best (three keyframes of 14 joints found by `pso`, copied below from that
 //! experiment's lock), with every joint's move away from the first posture cut to [`SHARE`] of its size. So the
-//! demonstrator makes the right moves, each too small: played as recorded it tips the robot onto its side and lets
-//! it fall back. Because the recording is the roll scaled toward its first posture, the full roll lies in the
+//! demonstrator makes the right moves, each too small: played as recorded it tips the robot partway toward its
+//! side and no further. Because the recording is the roll scaled toward its first posture, the full roll lies in the
 //! recording's principal subspace, and the question the recording asks is whether PCA, control points and PSO
 //! find it from there.
 //!
 //! Between keyframes the joints move by minimum-jerk submovements, as in the roll-over; with
-//! [`RolloverParams::clean`] (what `lfd generate rollover-timid` uses) the recording is exactly the scaled roll:
-//! no jitter, no noise, no overlap, the moves one after another as the search played them.
+//! [`RolloverParams::clean`] (what `lfd generate rollover-timid` uses, so its `--seed` changes nothing) the
+//! recording is exactly the scaled roll: no jitter, no noise, no overlap, the moves one after another as the
+//! search played them.
 
 use super::rollover::{KEYFRAMES, MOTORS, keyframe_demos};
 use super::{RolloverDemo, RolloverParams, SynthError};
