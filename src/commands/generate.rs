@@ -58,15 +58,14 @@ pub fn run(o: &Options<'_>) -> anyhow::Result<Code> {
         );
         return Ok(Code::Invalid);
     }
-    let texts: Vec<String> = match o.task {
-        Task::Mouse | Task::Obstacle => match planar(o) {
-            Ok(demos) => demos.iter().map(to_csv).collect(),
-            Err(code) => return Ok(code),
-        },
-        Task::NaoReach | Task::NaoObstacle | Task::Rollover | Task::RolloverTimid | Task::Standup => match nao(o) {
-            Ok(texts) => texts,
-            Err(code) => return Ok(code),
-        },
+    let texts = if matches!(o.task, Task::Mouse | Task::Obstacle) {
+        planar(o).map(|demos| demos.iter().map(to_csv).collect())
+    } else {
+        nao(o)
+    };
+    let texts: Vec<String> = match texts {
+        Ok(texts) => texts,
+        Err(code) => return Ok(code),
     };
     let paths: Vec<_> = (0..texts.len()).map(|i| o.out.join(format!("demo-{:02}.csv", i + 1))).collect();
     if !o.force
@@ -132,7 +131,7 @@ fn nao(o: &Options<'_>) -> Result<Vec<String>, Code> {
     Ok(demos.iter().map(|d| nao_csv(d, &arm.chain.joint_names)).collect())
 }
 
-/// The 2-D tasks.
+/// The 2-D tasks: the mouse task, and otherwise the obstacle.
 fn planar(o: &Options<'_>) -> Result<Vec<SynthDemo>, Code> {
     Ok(match o.task {
         Task::Mouse => {
@@ -143,7 +142,7 @@ fn planar(o: &Options<'_>) -> Result<Vec<SynthDemo>, Code> {
             }
             mouse_demos(&p, o.seed)
         }
-        Task::Obstacle => {
+        _ => {
             let d = ObstacleParams::default();
             let p = ObstacleParams {
                 demos: o.demos(),
@@ -157,7 +156,5 @@ fn planar(o: &Options<'_>) -> Result<Vec<SynthDemo>, Code> {
             }
             obstacle_demos(&p, o.seed)
         }
-        // Written by `nao`.
-        Task::NaoReach | Task::NaoObstacle | Task::Rollover | Task::RolloverTimid | Task::Standup => Vec::new(),
     })
 }

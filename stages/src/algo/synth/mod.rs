@@ -41,6 +41,12 @@ pub use rollover::{MOTORS, RolloverDemo, RolloverParams, keyframe_demos, rollove
 pub use standup::standup_demos;
 pub use timid_roll::{SHARE as TIMID_SHARE, timid_keyframes, timid_rollover_demos};
 
+/// The shipped Nao, for the whole-body tasks' tests.
+#[cfg(test)]
+fn test_nao() -> crate::algo::robot::RobotModel {
+    crate::algo::robot::parse_urdf(include_str!("../../../../experiments/robots/nao.urdf")).unwrap()
+}
+
 /// One synthetic demonstration, sampled at a constant rate.
 ///
 /// All vectors have one entry per sample.

@@ -248,10 +248,7 @@ pub fn rollover_csv(d: &RolloverDemo) -> String {
 mod tests {
     use super::*;
 
-    fn nao() -> RobotModel {
-        let text = include_str!("../../../../experiments/robots/nao.urdf");
-        crate::algo::robot::parse_urdf(text).unwrap()
-    }
+    use crate::algo::synth::test_nao as nao;
 
     #[test]
     fn a_recording_starts_on_the_back_ends_on_the_front_within_the_limits() {

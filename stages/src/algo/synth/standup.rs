@@ -38,9 +38,7 @@ mod tests {
     use super::*;
     use crate::algo::synth::MOTORS;
 
-    fn nao() -> RobotModel {
-        crate::algo::robot::parse_urdf(include_str!("../../../../experiments/robots/nao.urdf")).unwrap()
-    }
+    use crate::algo::synth::test_nao as nao;
 
     #[test]
     fn a_recording_starts_lying_ends_standing_within_the_limits_and_repeats() {

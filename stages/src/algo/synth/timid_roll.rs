@@ -75,9 +75,7 @@ mod tests {
     use super::*;
     use crate::algo::synth::rollover_csv;
 
-    fn nao() -> RobotModel {
-        crate::algo::robot::parse_urdf(include_str!("../../../../experiments/robots/nao.urdf")).unwrap()
-    }
+    use crate::algo::synth::test_nao as nao;
 
     #[test]
     fn the_recording_is_the_searched_roll_with_every_move_cut_to_its_share() {
