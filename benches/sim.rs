@@ -4,7 +4,8 @@
 //! PSO (`experiments/rollover-pso.yaml`) and a 12-particle swarm of the same search as the engine runs them at
 //! -j 1 and -j 2 (three runs each: median and slowest, and the same results every time); and how the results and
 //! the speed move with the step and the solver's substeps (the hand-set walk of `walk-baseline` and the roll-over
-//! demo, against a 3,200 Hz reference). Run with `cargo bench --bench sim`.
+//! demo, against a 3,200 Hz reference). Run with `cargo bench --bench sim`; `cargo bench --bench sim -- pso` runs
+//! only the PSO part.
 
 use pipeline::Registry;
 use pipeline::exec::{Outcome, Quiet, RunOptions, Workspace, execute};
@@ -38,6 +39,9 @@ fn main() {
         joint_names: header[1..].iter().map(|h| h.trim_start_matches("j.").to_owned()).collect(),
         positions: rows.iter().map(|r| r[1..].to_vec()).collect(),
     };
+    if std::env::args().skip(1).any(|a| a == "pso") {
+        return pso();
+    }
     for joints in [Joints::Multibody, Joints::Impulse] {
         let s = Settings { joints, ..Settings::default() };
         for (name, traj, initial) in [
@@ -69,6 +73,11 @@ fn main() {
         }
     }
     steps_and_substeps(&urdf, &rollover);
+    pso();
+}
+
+/// The report's 30-simulation PSO and a 12-particle swarm at -j 1 and -j 2.
+fn pso() {
     let registry = Registry::new(stages::all());
     let dir = tempfile::tempdir().expect("temp dir");
     for (label, overrides) in [

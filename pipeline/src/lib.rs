@@ -11,6 +11,7 @@ pub mod lock;
 pub mod paths;
 pub mod plan;
 pub mod record;
+pub mod rounds;
 pub mod session;
 pub mod slurm;
 pub mod spec;

@@ -579,18 +579,19 @@ impl<'a> StageContext<'a> {
         items.par_iter().map(f).collect()
     }
 
-    /// [`Self::par_map`] that lends idle threads: a thread that finds no item left to take while others are still
-    /// out calls `idle` once, with the answers so far (`None` for those still out), if those have about half an
-    /// item's time or more to go (by the mean time of the items done). That is room for work that only warms a memo,
-    /// such as scoring a guess at what the caller will ask for next; `idle` must not change what `f` returns, and
-    /// the results are `par_map`'s. The timing decides only whether `idle` runs.
-    pub fn par_map_idle<T: Sync, R: Send + Sync>(
+    /// Rounds of parallel work in which each round's items come from the last round's answers, on this stage's
+    /// threads, with a thread that runs out of items lent to a guess at the next round's ([`crate::rounds`]): `next`
+    /// gets each round's items and answers in order and gives the next round (and what a guess needs to know of it),
+    /// or `None` to stop. The answers are those of running the rounds one after another whatever the threads, the
+    /// timing and the guesses, as long as an answer is a function of its item's key. Returns early, with some
+    /// rounds not run, when the run is cancelled.
+    pub fn rounds<R: crate::rounds::Rounds, E: Send>(
         &self,
-        items: &[T],
-        f: impl Fn(&T) -> R + Sync,
-        idle: impl Fn(&[Option<&R>]) + Sync,
-    ) -> Vec<R> {
-        map_lending_idle(self.threads(), items, f, idle)
+        work: &R,
+        first: (Vec<R::Item>, R::Guesser),
+        next: impl FnMut(Vec<R::Item>, Vec<R::Answer>) -> Result<Option<(Vec<R::Item>, R::Guesser)>, E> + Send,
+    ) -> Result<(), E> {
+        crate::rounds::run(self.threads(), work, first, next, &|| self.cancelled())
     }
 
     /// Whether [`Self::farm_out`] sends work to a cluster in this run (`lfd run --executor slurm`).
@@ -896,97 +897,4 @@ fn humanize(message: &str, _field: &str) -> String {
 /// Serializes a checked params struct into canonical JSON.
 pub fn canonical<P: serde::Serialize>(params: &P) -> Result<serde_json::Value, Vec<ParamError>> {
     serde_json::to_value(params).map_err(|e| vec![ParamError::new(&[], format!("params do not serialize: {e}"))])
-}
-
-/// [`StageContext::par_map_idle`] on `threads` workers of the current pool.
-fn map_lending_idle<T: Sync, R: Send + Sync>(
-    threads: usize,
-    items: &[T],
-    f: impl Fn(&T) -> R + Sync,
-    idle: impl Fn(&[Option<&R>]) + Sync,
-) -> Vec<R> {
-    use std::sync::OnceLock;
-    use std::sync::atomic::AtomicUsize;
-    use std::time::{Duration, Instant};
-    let answers: Vec<OnceLock<R>> = items.iter().map(|_| OnceLock::new()).collect();
-    let started: Vec<OnceLock<Instant>> = items.iter().map(|_| OnceLock::new()).collect();
-    let took: Mutex<Vec<Duration>> = Mutex::new(Vec::new());
-    let next = AtomicUsize::new(0);
-    let worker = || {
-        loop {
-            let i = next.fetch_add(1, Ordering::Relaxed);
-            let Some(item) = items.get(i) else { break };
-            let t0 = Instant::now();
-            let _ = started[i].set(t0);
-            let _ = answers[i].set(f(item));
-            took.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push(t0.elapsed());
-        }
-        let known: Vec<Option<&R>> = answers.iter().map(OnceLock::get).collect();
-        let took = took.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
-        if took.is_empty() || known.iter().all(Option::is_some) {
-            return;
-        }
-        let mean = took.iter().sum::<Duration>() / took.len() as u32;
-        // The item out that started last, and so ends last if items take about the same time.
-        let newest_out = known
-            .iter()
-            .zip(&started)
-            .filter(|(a, _)| a.is_none())
-            .filter_map(|(_, t)| t.get().map(Instant::elapsed))
-            .min()
-            .unwrap_or_default();
-        if mean.saturating_sub(newest_out) >= mean / 2 {
-            idle(&known);
-        }
-    };
-    let workers = threads.min(items.len());
-    rayon::scope(|s| {
-        for _ in 0..workers {
-            s.spawn(|_| worker());
-        }
-    });
-    answers.into_iter().map(|a| a.into_inner().expect("every item is mapped before the scope ends")).collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::map_lending_idle;
-    use std::sync::Mutex;
-    use std::time::Duration;
-
-    /// Items of 300 ms each on a pool of 2 threads, so that the timing is far from the half-item threshold.
-    fn lend(items: &[u64]) -> (Vec<u64>, Vec<Vec<Option<u64>>>) {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        let calls = Mutex::new(Vec::new());
-        let out = pool.install(|| {
-            map_lending_idle(
-                2,
-                items,
-                |i| {
-                    std::thread::sleep(Duration::from_millis(300));
-                    i * 10
-                },
-                |known| calls.lock().unwrap().push(known.iter().map(|a| a.copied()).collect()),
-            )
-        });
-        (out, calls.into_inner().unwrap())
-    }
-
-    #[test]
-    fn a_thread_left_without_an_item_while_one_has_long_to_go_is_lent_to_idle() {
-        // Two at a time: the third item runs alone, and the other thread is lent with it out and the first two in.
-        let (out, calls) = lend(&[0, 1, 2]);
-        assert_eq!(out, [0, 10, 20]);
-        assert_eq!(calls, [vec![Some(0), Some(10), None]]);
-    }
-
-    #[test]
-    fn threads_that_run_out_together_are_not_lent() {
-        // Both items end at about the same time: a lent thread would hold the map up by a whole item.
-        let (out, calls) = lend(&[3, 4]);
-        assert_eq!(out, [30, 40]);
-        assert!(calls.is_empty(), "{calls:?}");
-        let (out, calls) = lend(&[]);
-        assert!(out.is_empty() && calls.is_empty());
-    }
 }

@@ -413,8 +413,9 @@ impl TypedStage for Pso {
         }
         let prefix = memo_prefix(p, &problem, ctx);
         let cancelled = || ctx.cancelled();
+        let scorer = Scorer { fitness: fitness.as_ref(), problem: &problem, prefix: &prefix, cancelled: &cancelled, ctx };
         let candidate = Candidate { id: r.iteration * p.particles + r.particle, iteration: r.iteration, particle: r.particle, x: &x, trajectory: None };
-        match evaluate(fitness.as_ref(), &problem, &prefix, candidate, &cancelled, ctx) {
+        match scorer.evaluate(candidate) {
             Ok(_) => Ok(()),
             Err(Failure::Candidate(why)) => Err(StageError::new(why)),
             Err(Failure::Fatal(e)) => Err(e),
@@ -627,49 +628,34 @@ fn optimize(p: &Params, problem: &Problem, fitness: &dyn Fitness, ctx: &StageCon
     let memo_prefix = memo_prefix(p, problem, ctx);
     let total_iterations = stop.max_evaluations / p.particles;
     let mut saved = Instant::now();
+    let cancelled = || ctx.cancelled();
+    let scorer = Scorer { fitness, problem, prefix: &memo_prefix, cancelled: &cancelled, ctx };
+    let jobs_of = |swarm: &Swarm| -> Vec<Job> {
+        let iteration = swarm.iteration;
+        let job = |(particle, x): (usize, &Vec<f64>)| Job { id: iteration * p.particles + particle, iteration, particle, x: x.clone() };
+        swarm.x.iter().enumerate().map(job).collect()
+    };
+    // A simulated fitness, scored here on more than one thread: an idle thread scores a guess at the next
+    // iteration (`Lookahead`).
+    if p.fitness.is_sim() && !ctx.farmed() && ctx.threads() > 1 && state.done.is_none() {
+        let look = Lookahead { scorer: &scorer, p, stop: &stop };
+        let first = (jobs_of(&state.swarm), Guesser::of(&state.swarm));
+        ctx.rounds(&look, first, |jobs, answers| {
+            ctx.check_cancel()?;
+            record(&mut state, jobs, answers, p, problem, &stop, total_iterations, &mut saved, fitness.expensive(), ctx)?;
+            Ok(state.done.is_none().then(|| (jobs_of(&state.swarm), Guesser::of(&state.swarm))))
+        })?;
+        ctx.check_cancel()?;
+    }
     while state.done.is_none() {
         ctx.check_cancel()?;
-        let iteration = state.swarm.iteration;
-        let jobs: Vec<(usize, Vec<f64>)> = state.swarm.x.iter().cloned().enumerate().collect();
+        let jobs = jobs_of(&state.swarm);
         if ctx.farmed() && fitness.expensive() {
-            farm_out(&jobs, iteration, &memo_prefix, ctx)?;
+            farm_out(&jobs, state.swarm.iteration, &memo_prefix, ctx)?;
         }
-        let cancelled = || ctx.cancelled();
-        let score = |(particle, x): &(usize, Vec<f64>)| {
-            let id = iteration * p.particles + particle;
-            evaluate(fitness, problem, &memo_prefix, Candidate { id, iteration, particle: *particle, x, trajectory: None }, &cancelled, ctx)
-        };
-        let answers = if p.fitness.is_sim() && !ctx.farmed() && !p.particles.is_multiple_of(ctx.threads()) {
-            let taken = std::sync::Mutex::new(vec![false; p.particles]);
-            ctx.par_map_idle(&jobs, score, |known| {
-                score_a_guess(&state.swarm, known, &taken, &stop, p, fitness, problem, &memo_prefix, &cancelled, ctx);
-            })
-        } else {
-            ctx.par_map(&jobs, score)
-        };
+        let answers = ctx.par_map(&jobs, |j| scorer.evaluate(j.candidate()));
         ctx.check_cancel()?;
-        let mut values = Vec::with_capacity(answers.len());
-        for ((particle, x), answer) in jobs.into_iter().zip(answers) {
-            let (fitness, failure) = match answer {
-                Ok(f) => (Some(f), None),
-                Err(Failure::Candidate(why)) => (None, Some(why)),
-                Err(Failure::Fatal(e)) => return Err(e),
-            };
-            values.push(fitness.map_or(f64::INFINITY, |f| p.goal.internal(f)));
-            if iteration == 0 && particle == 0 && problem.start.is_some() {
-                state.start_fitness = fitness;
-            }
-            state.log.push(PsoEvaluation { iteration, particle, x, fitness, failure });
-        }
-        state.done = state.swarm.observe(&values, &stop);
-        let best = state.swarm.best().1;
-        let shown = if best.is_finite() { format!("{:.6}", p.goal.internal(best)) } else { "none yet".into() };
-        ctx.progress((iteration + 1) as f64 / total_iterations.max(1) as f64, &format!("iteration {} of {total_iterations}, best {shown}", iteration + 1));
-        if state.done.is_none() && (fitness.expensive() || saved.elapsed() >= CHECKPOINT_EVERY) {
-            let bytes = serde_json::to_vec(&state).map_err(|e| StageError::new(format!("cannot encode the checkpoint: {e}")))?;
-            ctx.save_checkpoint(&bytes)?;
-            saved = Instant::now();
-        }
+        record(&mut state, jobs, answers, p, problem, &stop, total_iterations, &mut saved, fitness.expensive(), ctx)?;
     }
     let (best_x, best) = state.swarm.best();
     if !best.is_finite() {
@@ -711,10 +697,124 @@ fn optimize(p: &Params, problem: &Problem, fitness: &dyn Fitness, ctx: &StageCon
 /// Sends this iteration's candidates that the memo does not hold to the cluster, one job each; they leave their
 /// fitness in the memo, where [`evaluate`] finds it. A candidate whose job failed is scored here, so the outcome
 /// (a fitness or the same failure) is what a local run gives.
-fn farm_out(jobs: &[(usize, Vec<f64>)], iteration: usize, prefix: &[u8], ctx: &StageContext<'_>) -> Result<(), StageError> {
+/// One particle's candidate in one iteration.
+#[derive(Clone)]
+struct Job {
+    /// The running number of the evaluation (iteration × particles + particle).
+    id: usize,
+    iteration: usize,
+    particle: usize,
+    x: Vec<f64>,
+}
+
+impl Job {
+    fn candidate(&self) -> Candidate<'_> {
+        Candidate { id: self.id, iteration: self.iteration, particle: self.particle, x: &self.x, trajectory: None }
+    }
+}
+
+/// Takes an iteration's scores: logs them, moves the swarm, shows progress and saves a checkpoint.
+#[allow(clippy::too_many_arguments)]
+fn record(
+    state: &mut State,
+    jobs: Vec<Job>,
+    answers: Vec<Result<f64, Failure>>,
+    p: &Params,
+    problem: &Problem,
+    stop: &Stop,
+    total_iterations: usize,
+    saved: &mut Instant,
+    expensive: bool,
+    ctx: &StageContext<'_>,
+) -> Result<(), StageError> {
+    let iteration = state.swarm.iteration;
+    let mut values = Vec::with_capacity(answers.len());
+    for (job, answer) in jobs.into_iter().zip(answers) {
+        let (fitness, failure) = match answer {
+            Ok(f) => (Some(f), None),
+            Err(Failure::Candidate(why)) => (None, Some(why)),
+            Err(Failure::Fatal(e)) => return Err(e),
+        };
+        values.push(fitness.map_or(f64::INFINITY, |f| p.goal.internal(f)));
+        if iteration == 0 && job.particle == 0 && problem.start.is_some() {
+            state.start_fitness = fitness;
+        }
+        state.log.push(PsoEvaluation { iteration, particle: job.particle, x: job.x, fitness, failure });
+    }
+    state.done = state.swarm.observe(&values, stop);
+    let best = state.swarm.best().1;
+    let shown = if best.is_finite() { format!("{:.6}", p.goal.internal(best)) } else { "none yet".into() };
+    ctx.progress((iteration + 1) as f64 / total_iterations.max(1) as f64, &format!("iteration {} of {total_iterations}, best {shown}", iteration + 1));
+    if state.done.is_none() && (expensive || saved.elapsed() >= CHECKPOINT_EVERY) {
+        let bytes = serde_json::to_vec(&state).map_err(|e| StageError::new(format!("cannot encode the checkpoint: {e}")))?;
+        ctx.save_checkpoint(&bytes)?;
+        *saved = Instant::now();
+    }
+    Ok(())
+}
+
+/// The iterations of a simulated fitness as rounds ([`StageContext::rounds`]): a thread left idle (3 particles
+/// on 2 threads leave one idle every other simulation) scores a guess at the next iteration, the next position of a
+/// particle whose score is in, as the swarm will move it if the scores still out do not change the best of any
+/// particle's guide. The guess runs on while the next iteration starts; when it was right (most iterations), the
+/// next iteration takes its score instead of simulating that candidate again. The result is the same either way:
+/// a score is the fitness of the candidate's exact bytes (and is memoized as any other). Only a simulated fitness
+/// guesses (pure, in process: a command's program is not run on candidates the swarm never asks for).
+struct Lookahead<'a> {
+    scorer: &'a Scorer<'a>,
+    p: &'a Params,
+    stop: &'a Stop,
+}
+
+/// An iteration's swarm, and which particles' next positions have been guessed.
+struct Guesser {
+    swarm: Swarm,
+    taken: Vec<bool>,
+}
+
+impl Guesser {
+    fn of(swarm: &Swarm) -> Self {
+        Self { swarm: swarm.clone(), taken: vec![false; swarm.x.len()] }
+    }
+}
+
+impl pipeline::rounds::Rounds for Lookahead<'_> {
+    type Item = Job;
+    type Answer = Result<f64, Failure>;
+    type Guesser = Guesser;
+
+    fn answer(&self, job: &Job) -> Result<f64, Failure> {
+        self.scorer.evaluate(job.candidate())
+    }
+
+    fn key(&self, job: &Job) -> Vec<u8> {
+        job.x.iter().flat_map(|v| v.to_le_bytes()).collect()
+    }
+
+    fn guess(&self, g: &mut Guesser, known: &[Option<&Result<f64, Failure>>]) -> Option<Job> {
+        let particle = (0..known.len()).find(|&i| known[i].is_some() && !g.taken[i])?;
+        g.taken[particle] = true;
+        // The scores as `observe` takes them; those still out as failures, which never become a best.
+        let values: Vec<f64> = known
+            .iter()
+            .map(|a| match a {
+                Some(Ok(f)) => self.p.goal.internal(*f),
+                _ => f64::INFINITY,
+            })
+            .collect();
+        let mut next = g.swarm.clone();
+        if next.observe(&values, self.stop).is_some() {
+            return None;
+        }
+        let iteration = next.iteration;
+        Some(Job { id: iteration * self.p.particles + particle, iteration, particle, x: next.x[particle].clone() })
+    }
+}
+
+fn farm_out(jobs: &[Job], iteration: usize, prefix: &[u8], ctx: &StageContext<'_>) -> Result<(), StageError> {
     let mut requests = Vec::new();
     let mut keys: Vec<Vec<u8>> = Vec::new();
-    for (particle, x) in jobs {
+    for Job { particle, x, .. } in jobs {
         let key = memo_key(prefix, x);
         // Two particles on the same spot (clamped to a corner) are one job.
         if keys.contains(&key) || ctx.memo_get(&key).is_some() {
@@ -763,77 +863,33 @@ fn memo_prefix(p: &Params, problem: &Problem, ctx: &StageContext<'_>) -> Vec<u8>
     pipeline::hash::ContentHash::of(&key).0.to_vec()
 }
 
-/// A thread left idle at the end of an iteration (3 particles on 2 threads leave one idle every other
-/// simulation) scores a guess at the next iteration into the memo: the next position of a particle whose score is
-/// in, as the swarm will move it if the scores still out do not change the best of any particle's guide. When they
-/// do, or the swarm stops, the guess is never asked for; when they do not (most iterations), the next iteration
-/// finds its score in the memo. The result is the same either way: a memo entry is the fitness of those exact
-/// bytes, and nothing else of the guess is kept. Only a simulated fitness guesses (pure, in process: a command's
-/// program is not run on candidates the swarm never asks for).
-#[allow(clippy::too_many_arguments)]
-fn score_a_guess(
-    swarm: &Swarm,
-    known: &[Option<&Result<f64, Failure>>],
-    taken: &std::sync::Mutex<Vec<bool>>,
-    stop: &Stop,
-    p: &Params,
-    fitness: &dyn Fitness,
-    problem: &Problem,
-    prefix: &[u8],
-    cancelled: &(dyn Fn() -> bool + Sync),
-    ctx: &StageContext<'_>,
-) {
-    if cancelled() {
-        return;
-    }
-    // The scores as `observe` takes them; those still out as failures, which never become a best.
-    let values: Vec<f64> = known
-        .iter()
-        .map(|a| match a {
-            Some(Ok(f)) => p.goal.internal(*f),
-            _ => f64::INFINITY,
-        })
-        .collect();
-    let mut guess = swarm.clone();
-    if guess.observe(&values, stop).is_some() {
-        return;
-    }
-    let particle = {
-        let mut taken = taken.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let Some(i) = (0..known.len()).find(|&i| known[i].is_some() && !taken[i]) else { return };
-        taken[i] = true;
-        i
-    };
-    let iteration = guess.iteration;
-    let x = &guess.x[particle];
-    let id = iteration * p.particles + particle;
-    // A failure here is the next iteration's to find and report, if it asks for this candidate.
-    let _ = evaluate(fitness, problem, prefix, Candidate { id, iteration, particle, x, trajectory: None }, cancelled, ctx);
+/// What scoring a candidate needs: the fitness, the search's problem, the memo's key prefix, the run's cancel flag.
+struct Scorer<'a> {
+    fitness: &'a dyn Fitness,
+    problem: &'a Problem,
+    prefix: &'a [u8],
+    cancelled: &'a (dyn Fn() -> bool + Sync),
+    ctx: &'a StageContext<'a>,
 }
 
-/// Scores one candidate, from the memo when an expensive fitness has scored these bytes before. Failures are not
-/// memoized: a rerun tries again.
-fn evaluate(
-    fitness: &dyn Fitness,
-    problem: &Problem,
-    prefix: &[u8],
-    candidate: Candidate<'_>,
-    cancelled: &(dyn Fn() -> bool + Sync),
-    ctx: &StageContext<'_>,
-) -> Result<f64, Failure> {
-    let key = fitness.expensive().then(|| memo_key(prefix, candidate.x));
-    if let Some(k) = &key
-        && let Some(b) = ctx.memo_get(k)
-        && let Ok(bytes) = <[u8; 8]>::try_from(b.as_slice())
-    {
-        return Ok(f64::from_le_bytes(bytes));
+impl Scorer<'_> {
+    /// Scores one candidate, from the memo when an expensive fitness has scored these bytes before. Failures are
+    /// not memoized: a rerun tries again.
+    fn evaluate(&self, candidate: Candidate<'_>) -> Result<f64, Failure> {
+        let key = self.fitness.expensive().then(|| memo_key(self.prefix, candidate.x));
+        if let Some(k) = &key
+            && let Some(b) = self.ctx.memo_get(k)
+            && let Ok(bytes) = <[u8; 8]>::try_from(b.as_slice())
+        {
+            return Ok(f64::from_le_bytes(bytes));
+        }
+        let trajectory = self.problem.trajectory(candidate.x);
+        let f = self.fitness.evaluate(&Candidate { trajectory: trajectory.as_ref(), ..candidate }, self.cancelled)?;
+        if let Some(k) = &key {
+            self.ctx.memo_put(k, &f.to_le_bytes()).map_err(Failure::Fatal)?;
+        }
+        Ok(f)
     }
-    let trajectory = problem.trajectory(candidate.x);
-    let f = fitness.evaluate(&Candidate { trajectory: trajectory.as_ref(), ..candidate }, cancelled)?;
-    if let Some(k) = &key {
-        ctx.memo_put(k, &f.to_le_bytes()).map_err(Failure::Fatal)?;
-    }
-    Ok(f)
 }
 
 fn metrics(r: &PsoResult) -> Metrics {
