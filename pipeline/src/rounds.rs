@@ -1,7 +1,8 @@
 //! Rounds of parallel work in which each round's items come from the answers of the round before (a swarm's
 //! iterations), with a thread that runs out of items lent to a guess at an item of the next round. A guess does not
-//! hold its round up: it runs on while the next round starts, and when the next round has an item with the guess's
-//! key, that item takes the guess's answer (waiting for it if need be) instead of computing it again. So the answers
+//! hold its round up: it runs on while the next round starts on the other threads, and when the next round has an
+//! item with the guess's key, that item takes the guess's answer (waiting for it if need be) instead of computing it
+//! again. So the answers
 //! are those of computing every round's items in turn, whatever the threads, the timing and the guesses, as long as
 //! an answer is a function of its item's key.
 //!
@@ -217,7 +218,7 @@ where
 #[cfg(test)]
 mod tests {
     use super::{Rounds, run};
-    use std::sync::Mutex;
+    use std::sync::{Barrier, Mutex};
     use std::time::Duration;
 
     /// Rounds of numbers: an item's answer is its square (wrapping; after `ms` milliseconds), the next round is the last
@@ -228,6 +229,16 @@ mod tests {
         off: u64,
         answered: Mutex<Vec<u64>>,
         guessed: Mutex<usize>,
+        /// With more than one thread, the first round's first two items wait for each other, so that two threads
+        /// are at work when the third item starts and the other one must guess (whatever the machine's load).
+        both: Option<Barrier>,
+    }
+
+    impl Squares {
+        fn new(threads: usize, ms: u64, off: u64) -> Self {
+            let both = (threads > 1).then(|| Barrier::new(2));
+            Self { ms, off, answered: Mutex::new(Vec::new()), guessed: Mutex::new(0), both }
+        }
     }
 
     impl Rounds for Squares {
@@ -235,6 +246,11 @@ mod tests {
         type Answer = u64;
         type Guesser = Vec<bool>;
         fn answer(&self, item: &u64) -> u64 {
+            if let Some(b) = &self.both
+                && (*item == 2 || *item == 3)
+            {
+                b.wait();
+            }
             std::thread::sleep(Duration::from_millis(self.ms));
             self.answered.lock().unwrap().push(*item);
             item.wrapping_mul(*item)
@@ -253,7 +269,7 @@ mod tests {
     /// The rounds' answers (3 items, 4 rounds) on a pool of `threads`, the items answered and the guesses made.
     fn rounds(threads: usize, ms: u64, off: u64) -> (Vec<Vec<u64>>, Vec<u64>, usize) {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        let work = Squares { ms, off, answered: Mutex::new(Vec::new()), guessed: Mutex::new(0) };
+        let work = Squares::new(threads, ms, off);
         let mut seen = Vec::new();
         pool.install(|| {
             run(
@@ -312,7 +328,7 @@ mod tests {
     #[test]
     fn a_failing_round_stops_the_rounds_with_its_error() {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-        let work = Squares { ms: 10, off: 0, answered: Mutex::new(Vec::new()), guessed: Mutex::new(0) };
+        let work = Squares::new(2, 10, 0);
         let mut calls = 0;
         let r = pool.install(|| {
             run(
