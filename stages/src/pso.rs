@@ -630,6 +630,7 @@ fn optimize(p: &Params, problem: &Problem, fitness: &dyn Fitness, ctx: &StageCon
     let mut saved = Instant::now();
     let cancelled = || ctx.cancelled();
     let scorer = Scorer { fitness, problem, prefix: &memo_prefix, cancelled: &cancelled, ctx };
+    let recorder = Recorder { p, problem, stop: &stop, total_iterations, expensive: fitness.expensive(), ctx };
     let jobs_of = |swarm: &Swarm| -> Vec<Job> {
         let iteration = swarm.iteration;
         let job = |(particle, x): (usize, &Vec<f64>)| Job { id: iteration * p.particles + particle, iteration, particle, x: x.clone() };
@@ -642,7 +643,7 @@ fn optimize(p: &Params, problem: &Problem, fitness: &dyn Fitness, ctx: &StageCon
         let first = (jobs_of(&state.swarm), Guesser::of(&state.swarm));
         ctx.rounds(&look, first, |jobs, answers| {
             ctx.check_cancel()?;
-            record(&mut state, jobs, answers, p, problem, &stop, total_iterations, &mut saved, fitness.expensive(), ctx)?;
+            recorder.record(&mut state, &mut saved, jobs, answers)?;
             Ok(state.done.is_none().then(|| (jobs_of(&state.swarm), Guesser::of(&state.swarm))))
         })?;
         ctx.check_cancel()?;
@@ -655,7 +656,7 @@ fn optimize(p: &Params, problem: &Problem, fitness: &dyn Fitness, ctx: &StageCon
         }
         let answers = ctx.par_map(&jobs, |j| scorer.evaluate(j.candidate()));
         ctx.check_cancel()?;
-        record(&mut state, jobs, answers, p, problem, &stop, total_iterations, &mut saved, fitness.expensive(), ctx)?;
+        recorder.record(&mut state, &mut saved, jobs, answers)?;
     }
     let (best_x, best) = state.swarm.best();
     if !best.is_finite() {
@@ -694,9 +695,6 @@ fn optimize(p: &Params, problem: &Problem, fitness: &dyn Fitness, ctx: &StageCon
     })
 }
 
-/// Sends this iteration's candidates that the memo does not hold to the cluster, one job each; they leave their
-/// fitness in the memo, where [`evaluate`] finds it. A candidate whose job failed is scored here, so the outcome
-/// (a fitness or the same failure) is what a local run gives.
 /// One particle's candidate in one iteration.
 #[derive(Clone)]
 struct Job {
@@ -713,44 +711,46 @@ impl Job {
     }
 }
 
-/// Takes an iteration's scores: logs them, moves the swarm, shows progress and saves a checkpoint.
-#[allow(clippy::too_many_arguments)]
-fn record(
-    state: &mut State,
-    jobs: Vec<Job>,
-    answers: Vec<Result<f64, Failure>>,
-    p: &Params,
-    problem: &Problem,
-    stop: &Stop,
+/// What taking an iteration's scores needs besides the state.
+struct Recorder<'a> {
+    p: &'a Params,
+    problem: &'a Problem,
+    stop: &'a Stop,
     total_iterations: usize,
-    saved: &mut Instant,
     expensive: bool,
-    ctx: &StageContext<'_>,
-) -> Result<(), StageError> {
-    let iteration = state.swarm.iteration;
-    let mut values = Vec::with_capacity(answers.len());
-    for (job, answer) in jobs.into_iter().zip(answers) {
-        let (fitness, failure) = match answer {
-            Ok(f) => (Some(f), None),
-            Err(Failure::Candidate(why)) => (None, Some(why)),
-            Err(Failure::Fatal(e)) => return Err(e),
-        };
-        values.push(fitness.map_or(f64::INFINITY, |f| p.goal.internal(f)));
-        if iteration == 0 && job.particle == 0 && problem.start.is_some() {
-            state.start_fitness = fitness;
+    ctx: &'a StageContext<'a>,
+}
+
+impl Recorder<'_> {
+    /// Takes an iteration's scores: logs them, moves the swarm, shows progress and saves a checkpoint (`saved`: when
+    /// the last one was saved).
+    fn record(&self, state: &mut State, saved: &mut Instant, jobs: Vec<Job>, answers: Vec<Result<f64, Failure>>) -> Result<(), StageError> {
+        let Self { p, problem, stop, total_iterations, expensive, ctx } = *self;
+        let iteration = state.swarm.iteration;
+        let mut values = Vec::with_capacity(answers.len());
+        for (job, answer) in jobs.into_iter().zip(answers) {
+            let (fitness, failure) = match answer {
+                Ok(f) => (Some(f), None),
+                Err(Failure::Candidate(why)) => (None, Some(why)),
+                Err(Failure::Fatal(e)) => return Err(e),
+            };
+            values.push(fitness.map_or(f64::INFINITY, |f| p.goal.internal(f)));
+            if iteration == 0 && job.particle == 0 && problem.start.is_some() {
+                state.start_fitness = fitness;
+            }
+            state.log.push(PsoEvaluation { iteration, particle: job.particle, x: job.x, fitness, failure });
         }
-        state.log.push(PsoEvaluation { iteration, particle: job.particle, x: job.x, fitness, failure });
+        state.done = state.swarm.observe(&values, stop);
+        let best = state.swarm.best().1;
+        let shown = if best.is_finite() { format!("{:.6}", p.goal.internal(best)) } else { "none yet".into() };
+        ctx.progress((iteration + 1) as f64 / total_iterations.max(1) as f64, &format!("iteration {} of {total_iterations}, best {shown}", iteration + 1));
+        if state.done.is_none() && (expensive || saved.elapsed() >= CHECKPOINT_EVERY) {
+            let bytes = serde_json::to_vec(&state).map_err(|e| StageError::new(format!("cannot encode the checkpoint: {e}")))?;
+            ctx.save_checkpoint(&bytes)?;
+            *saved = Instant::now();
+        }
+        Ok(())
     }
-    state.done = state.swarm.observe(&values, stop);
-    let best = state.swarm.best().1;
-    let shown = if best.is_finite() { format!("{:.6}", p.goal.internal(best)) } else { "none yet".into() };
-    ctx.progress((iteration + 1) as f64 / total_iterations.max(1) as f64, &format!("iteration {} of {total_iterations}, best {shown}", iteration + 1));
-    if state.done.is_none() && (expensive || saved.elapsed() >= CHECKPOINT_EVERY) {
-        let bytes = serde_json::to_vec(&state).map_err(|e| StageError::new(format!("cannot encode the checkpoint: {e}")))?;
-        ctx.save_checkpoint(&bytes)?;
-        *saved = Instant::now();
-    }
-    Ok(())
 }
 
 /// The iterations of a simulated fitness as rounds ([`StageContext::rounds`]): a thread left idle (3 particles
@@ -788,7 +788,7 @@ impl pipeline::rounds::Rounds for Lookahead<'_> {
     }
 
     fn key(&self, job: &Job) -> Vec<u8> {
-        job.x.iter().flat_map(|v| v.to_le_bytes()).collect()
+        memo_key(self.scorer.prefix, &job.x)
     }
 
     fn guess(&self, g: &mut Guesser, known: &[Option<&Result<f64, Failure>>]) -> Option<Job> {
@@ -811,6 +811,9 @@ impl pipeline::rounds::Rounds for Lookahead<'_> {
     }
 }
 
+/// Sends this iteration's candidates that the memo does not hold to the cluster, one job each; they leave their
+/// fitness in the memo, where [`Scorer::evaluate`] finds it. A candidate whose job failed is scored here, so the outcome
+/// (a fitness or the same failure) is what a local run gives.
 fn farm_out(jobs: &[Job], iteration: usize, prefix: &[u8], ctx: &StageContext<'_>) -> Result<(), StageError> {
     let mut requests = Vec::new();
     let mut keys: Vec<Vec<u8>> = Vec::new();
